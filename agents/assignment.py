@@ -1,0 +1,75 @@
+"""Who takes which place: local Hungarian, taken/available sets, Algorithm 1.
+
+Section III of the paper.  Robot i runs the Hungarian algorithm on what it knows — its
+own position and its neighbours' — against all M target points, and claims the role it
+gets; with more robots than roles it may get none, and then claims the nearest point, so
+that every robot starts with a claim.  Claims travel hop by hop (the team board), giving
+each robot its taken set I^t_i and available set I^a_i.  Two neighbours claiming the
+same role negotiate (Algorithm 1): the robot with the higher index asks, the asked robot
+decides — the closer one keeps the role, the other takes the nearest available role or,
+if none is left, becomes surplus.
+
+A robot whose task is done (it stands at its point) always keeps its role: nobody else
+can be closer without the two touching, and it makes completion a one-way latch.
+Ties on distance go to the lower id, so every robot applies one total order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
+                    targets: list[tuple[float, float]]) -> int | None:
+    """Role for ``me`` from the optimal assignment of the known robots (squared
+    distance); None if ``me`` is left out (more known robots than roles)."""
+    ids = sorted(positions)
+    p = np.array([positions[i] for i in ids], dtype=float)
+    t = np.array(targets, dtype=float)
+    cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
+    rows, cols = linear_sum_assignment(cost)
+    mine = ids.index(me)
+    for r, c in zip(rows.tolist(), cols.tolist()):
+        if r == mine:
+            return int(c)
+    return None
+
+
+def nearest(pos: tuple[float, float], targets: list[tuple[float, float]],
+            allowed: list[int] | None = None) -> int | None:
+    """Index of the nearest target among ``allowed`` (all if None); ties to the lower index."""
+    cands = range(len(targets)) if allowed is None else allowed
+    best, best_d = None, math.inf
+    for k in cands:
+        d = (targets[k][0] - pos[0]) ** 2 + (targets[k][1] - pos[1]) ** 2
+        if d < best_d - 1e-15:
+            best, best_d = k, d
+    return best
+
+
+def available(n_roles: int, claims: dict[int, int], me: int, exclude: int | None = None) -> list[int]:
+    """I^a_i: roles that no other robot is known to claim (minus ``exclude``)."""
+    taken = {r for rid, r in claims.items() if rid != me and r >= 0}
+    return [k for k in range(n_roles) if k not in taken and k != exclude]
+
+
+def wins(d_a: float, done_a: bool, id_a: int, d_b: float, done_b: bool, id_b: int) -> bool:
+    """Algorithm 1's rule: does robot a keep the role against robot b?
+
+    A robot that is done wins; otherwise the closer one; equal distances (within 1 um)
+    go to the lower id."""
+    if done_a != done_b:
+        return done_a
+    if abs(d_a - d_b) > 1e-6:
+        return d_a < d_b
+    return id_a < id_b
+
+
+def conflict_queue(me: int, role: int | None, neighbour_claims: dict[int, int]) -> list[int]:
+    """A_i of Algorithm 1: neighbours claiming my role, in descending index order."""
+    if role is None:
+        return []
+    return sorted((j for j, r in neighbour_claims.items() if r == role and j != me), reverse=True)

@@ -1,0 +1,90 @@
+"""The team board: what a robot knows of every robot it has heard of, passed hop by hop.
+
+Each robot writes only its own line (``transport.messages.Entry``) and bumps its version;
+lines travel in every broadcast and a higher version replaces a lower one, so the board
+converges to the truth over any connected graph despite loss, delay and reordering.
+
+It answers the questions that need the whole team and no central node:
+
+* has every robot settled consensus round r?  (when to move to the next round — and,
+  from the ``more`` flags of that very round, whether to do another power iteration:
+  every robot reads the same flags, so every robot decides the same);
+* has every robot finished formation k?  (the confirmation a switch needs besides eq. 11);
+* which roles are taken?  (I^t of Algorithm 1, and the available set I^a).
+
+Why "every robot known" means every robot: a robot declares a round settled only once
+it has heard all its radio neighbours in that round, and its line travels with the
+board of the robot that relayed it, which already held those neighbours' lines; so by
+the time the settled line of every known robot has arrived, every robot of a connected
+team is known.
+"""
+
+from __future__ import annotations
+
+from transport.messages import Entry
+
+
+class Board:
+    __slots__ = ("me", "entries", "_version", "changed")
+
+    def __init__(self, me: int) -> None:
+        self.me = me
+        self._version = 0
+        self.entries: dict[int, Entry] = {}
+        self.changed = True
+        self.entries[me] = Entry(me, 0, 0, 0, False, False, -1, False)
+
+    @property
+    def own(self) -> Entry:
+        return self.entries[self.me]
+
+    def set_own(self, **fields: int | bool) -> None:
+        e = self.own
+        new = {f: getattr(e, f) for f in Entry.__struct_fields__}
+        new.update(fields)
+        if all(new[f] == getattr(e, f) for f in fields):
+            return
+        self._version += 1
+        new["version"] = self._version
+        self.entries[self.me] = Entry(**new)
+        self.changed = True
+
+    def merge(self, lines: list[Entry]) -> None:
+        for e in lines:
+            if e.robot == self.me:
+                continue
+            cur = self.entries.get(e.robot)
+            if cur is None or e.version > cur.version:
+                self.entries[e.robot] = e
+                self.changed = True
+
+    def lines(self) -> list[Entry]:
+        return list(self.entries.values())
+
+    def known(self) -> list[int]:
+        return sorted(self.entries)
+
+    # -- questions --
+    def all_settled(self, epoch: int, rnd: int) -> bool:
+        for e in self.entries.values():
+            if e.epoch > epoch:
+                continue
+            if e.epoch < epoch or e.round < rnd or (e.round == rnd and not e.stable):
+                return False
+        return True
+
+    def wants_more(self, epoch: int, rnd: int) -> bool:
+        """Does any robot want another power iteration after round ``rnd``?"""
+        return any(e.epoch == epoch and (e.round > rnd or (e.round == rnd and e.more))
+                   for e in self.entries.values())
+
+    def all_done(self, epoch: int) -> bool:
+        return all(e.epoch > epoch or (e.epoch == epoch and e.done) for e in self.entries.values())
+
+    def claims(self, epoch: int) -> dict[int, int]:
+        """robot -> claimed role, for robots on formation ``epoch`` that claim one."""
+        return {e.robot: e.role for e in self.entries.values() if e.epoch == epoch and e.role >= 0}
+
+    def population(self, epoch: int) -> int:
+        """Robots known to be on formation ``epoch`` or later (for counting roles)."""
+        return sum(1 for e in self.entries.values() if e.epoch >= epoch)

@@ -1,0 +1,31 @@
+"""What a robot is told before it starts: the mission and its own limits — not N."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    team: str
+    formations: tuple[tuple[str, tuple[tuple[float, float], ...]], ...]   # (name, template points)
+    diameter: float = 0.12          # m
+    v_max: float = 0.2              # m/s, gamma of eq. 10
+    omega_max: float = 3.24         # rad/s
+    tolerance: float = 0.05         # m: task done within this of the point
+    threshold: float = 0.1          # eq. 11 switch threshold
+    k_z: float = 0.5                # eq. 11 forgetting factor
+    confirm: bool = True            # switch also needs word that every known robot is done
+    method: str = "power"           # placement: "power" (eqs. 7-8) or "moments"
+    max_iterations: int = 12        # power iterations at most
+    angle_tolerance: float = 1e-3   # rad
+    k_c: float = 1.0                # eq. 10
+    length_scale: float = 1.0       # m, eq. 10's tanh(e / L)
+    rate: float = 10.0              # Hz of broadcasts while moving
+    agree_rate: float = 20.0        # Hz of broadcasts while agreeing
+    peer_timeout: float = 1.0       # s: a neighbour not heard for this long is not counted
+
+    @property
+    def clearance(self) -> float:
+        """How far a robot without a role keeps from every target point, m."""
+        return 2.5 * self.diameter

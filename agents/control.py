@@ -1,0 +1,123 @@
+"""Driving a unicycle to a point: eqs. 9-10 with potential-field collision avoidance.
+
+Eq. 10 (Carelli, Secchi & Mut): with e the distance to the target and alpha the angle
+between the robot's axis and the direction to the target,
+
+    v = gamma tanh(e) cos(alpha),     omega = k_c alpha + gamma tanh(e) sin(alpha) cos(alpha) / e
+
+with gamma = v_max and k_c > 0; e and alpha go to zero (eq. 9's Lyapunov argument).
+``length_scale`` L generalises tanh(e) to tanh(e / L) (L = 1 m is the paper's law).
+
+Collision avoidance modifies the *target*, as in Section IV-B: robots that lie ahead,
+nearer than the goal and within the influence radius push the target away from them
+and to the right (a vortex component, so that two robots meeting head-on pass each
+other instead of stalling).  A last safety layer stops forward motion when another
+robot is right in front.
+"""
+
+from __future__ import annotations
+
+import math
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+def navigate(x: float, y: float, th: float, gx: float, gy: float, gamma: float, k_c: float,
+             length_scale: float = 1.0) -> tuple[float, float]:
+    """Eq. 10: (v, omega) that drive the robot at (x, y, th) to (gx, gy)."""
+    ex, ey = gx - x, gy - y
+    e = math.hypot(ex, ey)
+    if e < 1e-9:
+        return 0.0, 0.0
+    alpha = wrap(math.atan2(ey, ex) - th)
+    te = gamma * math.tanh(e / length_scale)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return te * ca, k_c * alpha + te * sa * ca / e
+
+
+def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
+          diameter: float, influence: float) -> tuple[float, float]:
+    """The modified target: attraction to the goal plus repulsion from robots in the way."""
+    ex, ey = gx - x, gy - y
+    e = math.hypot(ex, ey)
+    if e < 1e-9:
+        return gx, gy
+    ux, uy = ex / e, ey / e
+    fx, fy = ux, uy
+    hit = False
+    for ox, oy in others:
+        dx, dy = x - ox, y - oy
+        d = math.hypot(dx, dy)
+        if d >= influence or d > e + 0.5 * diameter or d < 1e-9:
+            continue
+        ahead = -(dx * ux + dy * uy) / d       # cos of the angle between goal and obstacle
+        if ahead <= 0.0:
+            continue
+        k = ((influence - d) / max(influence - diameter, 1e-6)) ** 2 * 2.0 * ahead
+        ax, ay = dx / d, dy / d
+        fx += k * (ax + ay)                     # away, plus a quarter turn to the right
+        fy += k * (ay - ax)
+        hit = True
+    if not hit:
+        return gx, gy
+    n = math.hypot(fx, fy)
+    if n < 1e-9:
+        fx, fy, n = uy, -ux, 1.0
+    reach = max(e, diameter)
+    return x + reach * fx / n, y + reach * fy / n
+
+
+def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, float]],
+          diameter: float) -> float:
+    """Scale v down to zero as another robot gets close in the direction of travel."""
+    if v == 0.0:
+        return v
+    hx, hy = math.cos(th), math.sin(th)
+    if v < 0:
+        hx, hy = -hx, -hy
+    scale = 1.0
+    stop, slow = 1.4 * diameter, 2.6 * diameter
+    for ox, oy in others:
+        dx, dy = ox - x, oy - y
+        d = math.hypot(dx, dy)
+        if d >= slow or d < 1e-9:
+            continue
+        if (dx * hx + dy * hy) / d < 0.3:       # not in the front cone (about +-72 deg)
+            continue
+        scale = min(scale, max(0.0, (d - stop) / (slow - stop)))
+    return v * scale
+
+
+def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre: tuple[float, float],
+                 clearance: float, keep: float, iterations: int = 60) -> tuple[float, float]:
+    """Where a robot without a role should stand (Section III, N > M): at least
+    ``clearance`` from every target point (repulsion) and no farther than ``keep`` from
+    the formation's centre (attraction, so that it stays connected)."""
+    px, py = x, y
+    step = 0.25 * clearance
+    for _ in range(iterations):
+        fx = fy = 0.0
+        for tx, ty in targets:
+            dx, dy = px - tx, py - ty
+            d = math.hypot(dx, dy)
+            if d < clearance:
+                if d < 1e-9:
+                    dx, dy, d = px - centre[0] + 1e-6, py - centre[1], max(math.hypot(px - centre[0], py - centre[1]), 1e-6)
+                fx += (clearance - d) / clearance * dx / d
+                fy += (clearance - d) / clearance * dy / d
+        cx, cy = centre[0] - px, centre[1] - py
+        dc = math.hypot(cx, cy)
+        if dc > keep:
+            fx += (dc - keep) / keep * cx / dc
+            fy += (dc - keep) / keep * cy / dc
+        n = math.hypot(fx, fy)
+        if n < 1e-4:
+            break
+        s = min(step, n * clearance)
+        px += s * fx / n
+        py += s * fy / n
+    return px, py

@@ -1,0 +1,563 @@
+"""One robot: an asyncio actor that only moves messages between the bus and its mind.
+
+It knows its own observations and its neighbours' messages, never N or the world's
+state.  Per formation epoch it goes through
+
+    agree   (consensus on centroid and axis, agents/consensus.py + placement.py)
+    move    (claim a role, negotiate, drive there: assignment.py, control.py)
+    ...     (eq. 11 and the board say the formation is complete: next epoch)
+
+and after the last formation it holds its place.  Two tasks: the inbox reader (pose
+observations drive the controller at the camera rate) and the ticker (broadcasts,
+consensus steps, negotiation, eq. 11) at ``rate`` / ``agree_rate``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import math
+from dataclasses import dataclass
+
+from agents import assignment, control, placement
+from agents.board import Board
+from agents.config import RobotConfig
+from agents.consensus import RatioConsensus
+from agents.sequencing import PIEstimator
+from transport import messages as m
+from transport.bus import Bus, Inbox, key, robot_of
+
+WAIT, AGREE, MOVE, FINISHED = "wait", "agree", "move", "finished"
+SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold
+EPS_POS = 2e-5              # m: centroid settled
+EPS_DIR = 2e-5              # rad: power-iteration direction settled
+NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
+
+
+@dataclass
+class Peer:
+    x: float
+    y: float
+    th: float
+    v: float
+    t: float          # sender's clock at sending
+    heard: float      # my clock at receipt
+    epoch: int
+    z: float
+    eta: float
+    seq: int
+
+
+class Robot:
+    def __init__(self, rid: int, cfg: RobotConfig, bus: Bus) -> None:
+        self.id = rid
+        self.cfg = cfg
+        self.bus = bus
+        self.team = cfg.team
+        self.n_formations = len(cfg.formations)
+        self.inbox = Inbox()
+        self._subs = [
+            bus.subscribe(key(self.team, "r2r", None) + "/*", self.inbox, owner=rid),
+            bus.subscribe(key(self.team, "pose", rid), self.inbox),
+            bus.subscribe(key(self.team, "nbrs", rid), self.inbox),
+            bus.subscribe(key(self.team, "control"), self.inbox),
+        ]
+        self._r2r_key = key(self.team, "r2r", rid)
+        self._cmd_key = key(self.team, "cmd", rid)
+        self._report_key = key(self.team, "report", rid)
+        self.pose: tuple[float, float, float] | None = None
+        self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=5)
+        self.nbrs: list[int] | None = None
+        self.peers: dict[int, Peer] = {}
+        self.board = Board(rid)
+        self.seq = 0
+        self.phase = WAIT
+        self.epoch = 0
+        self.v_cmd = 0.0
+        self.stopped = False
+        self.counts: dict[str, int] = {}
+        self._reset_epoch()
+
+    # ------------------------------------------------------------------ epoch state
+    def _reset_epoch(self) -> None:
+        self.snapshot: tuple[float, float] | None = None
+        self.round = 0
+        self.cons: RatioConsensus | None = None
+        self.stash: dict[int, tuple[list[float], float]] = {}
+        self.out_sums: dict[int, tuple[list[float], float]] = {}
+        self.heard_round: set[int] = set()
+        self.mark_est: list[float] | None = None
+        self.mark_ticks = 0
+        self.stable_est: list[float] | None = None
+        self.centre: tuple[float, float] | None = None
+        self.q: tuple[float, float] = placement.Q0
+        self.placement: tuple[float, float, float, float] | None = None
+        self.origin = -1
+        self.targets: list[tuple[float, float]] = []
+        self.role: int | None = None
+        self.assigned = False
+        self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
+        self.nonce = 0
+        self.done = False
+        self.arrived = False
+        self.goal: tuple[float, float] | None = None
+        self.estimator = PIEstimator(1.0, self.cfg.k_z)
+        self.crossed = False
+        self.last_est_t: float | None = None
+
+    @property
+    def template(self) -> list[list[float]]:
+        return [list(p) for p in self.cfg.formations[self.epoch][1]]
+
+    # ------------------------------------------------------------------ actor
+    async def run(self) -> None:
+        ticker = asyncio.create_task(self._tick_loop(), name=f"robot{self.id}-tick")
+        try:
+            async for k, payload in self.inbox:
+                self._dispatch(k, payload)
+                if self.stopped:
+                    break
+        finally:
+            ticker.cancel()
+            try:
+                await ticker
+            except asyncio.CancelledError:
+                pass
+            for s in self._subs:
+                s.close()
+            self.inbox.close()
+            self.inbox.drain()
+
+    def stop(self) -> None:
+        self.stopped = True
+        self.inbox.close()
+
+    def _count(self, what: str) -> None:
+        self.counts[what] = self.counts.get(what, 0) + 1
+
+    def _reject(self, reason: str) -> None:
+        self.bus.counters.reject(reason)
+        self._count("rejected:" + reason)
+
+    def _dispatch(self, k: str, payload: bytes) -> None:
+        try:
+            msg = m.decode(payload)
+        except m.Rejected as exc:
+            self._reject(exc.reason)
+            return
+        now = asyncio.get_running_loop().time()
+        if isinstance(msg, m.ROBOT_TO_ROBOT):
+            if msg.sender != robot_of(k) or msg.sender == self.id:
+                self._reject("wrong-sender")
+                return
+            if msg.team != self.team:
+                self._reject("wrong-team")
+                return
+            if not 0 <= msg.epoch <= self.n_formations:
+                self._reject("bad-epoch")
+                return
+            if isinstance(msg, m.State):
+                self._on_state(msg, now)
+            elif isinstance(msg, m.Negotiate):
+                self._on_negotiate(msg, now)
+            else:
+                self._on_verdict(msg, now)
+        elif isinstance(msg, m.Pose):
+            if msg.robot != self.id:
+                self._reject("wrong-sender")
+                return
+            self._on_pose(msg, now)
+        elif isinstance(msg, m.Neighbours):
+            if msg.robot != self.id:
+                self._reject("wrong-sender")
+                return
+            self.nbrs = sorted({i for i in msg.ids if i != self.id})
+        elif isinstance(msg, m.Control):
+            if msg.kind == "stop":
+                self.stopped = True
+        else:
+            self._reject("unexpected")
+
+    async def _tick_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(0.001 * (self.id % 50))      # spread the robots' ticks
+        while not self.stopped:
+            self._tick(loop.time())
+            rate = self.cfg.agree_rate if self.phase in (WAIT, AGREE) else self.cfg.rate
+            await asyncio.sleep(1.0 / rate)
+
+    # ------------------------------------------------------------------ outputs
+    def report(self, kind: str, **data: int | float | str | bool | None) -> None:
+        now = asyncio.get_running_loop().time()
+        self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))
+
+    def _broadcast(self, now: float) -> None:
+        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
+        self.seq += 1
+        sums = [m.Sums(j, v, w) for j, (v, w) in self.out_sums.items()] if self.phase == AGREE else []
+        msg = m.State(self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, self.round,
+                      sums, list(self.placement) if self.placement else [], self.origin,
+                      self.estimator.z, self.estimator.eta, self.board.lines())
+        self.bus.publish(self._r2r_key, m.encode(msg))
+
+    def _command(self, now: float, v: float, w: float) -> None:
+        self.v_cmd = v
+        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
+
+    # ------------------------------------------------------------------ inputs
+    def _on_pose(self, p: m.Pose, now: float) -> None:
+        self.pose = (p.x, p.y, p.theta)
+        self.recent.append((p.x, p.y))
+        goal = self._current_goal()
+        if goal is None or self.phase in (WAIT, AGREE):
+            self._command(now, 0.0, 0.0)
+            return
+        x, y, th = self.pose
+        e = math.hypot(goal[0] - x, goal[1] - y)
+        tol = self.cfg.tolerance
+        if self.arrived and e > 0.8 * tol:
+            self.arrived = False
+        elif not self.arrived and e < 0.4 * tol:
+            self.arrived = True
+        if self.arrived:
+            self._command(now, 0.0, 0.0)
+            return
+        others = self._others(now)
+        cfg = self.cfg
+        gx, gy = control.avoid(x, y, goal[0], goal[1], others, cfg.diameter, 3.0 * cfg.diameter)
+        v, w = control.navigate(x, y, th, gx, gy, cfg.v_max, cfg.k_c, cfg.length_scale)
+        v = control.guard(v, x, y, th, others, cfg.diameter)
+        self._command(now, v, max(-cfg.omega_max, min(cfg.omega_max, w)))
+
+    def _others(self, now: float) -> list[tuple[float, float]]:
+        out = []
+        for p in self.peers.values():
+            if now - p.heard > self.cfg.peer_timeout:
+                continue
+            age = min(max(now - p.t, 0.0), 0.5)
+            out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
+        return out
+
+    def _current_goal(self) -> tuple[float, float] | None:
+        if self.role is not None and self.targets:
+            return self.targets[self.role]
+        return self.goal
+
+    def _on_state(self, s: m.State, now: float) -> None:
+        p = self.peers.get(s.sender)
+        if p is not None and s.seq <= p.seq:
+            self._count("stale")
+            return
+        self.peers[s.sender] = Peer(s.x, s.y, s.theta, s.v, min(s.t, now), now, s.epoch, s.z, s.eta, s.seq)
+        self.board.merge(s.board)
+        if s.epoch > self.epoch and self.phase != WAIT:
+            self._switch(s.epoch, now, by="follow", via=s.sender)
+        if s.epoch != self.epoch:
+            return
+        if self.phase == AGREE:
+            for sm in s.sums:
+                if sm.to != self.id:
+                    continue
+                if s.round == self.round and self.cons is not None:
+                    if self.cons.receive(s.sender, sm.values, sm.weight):
+                        self.heard_round.add(s.sender)
+                elif s.round == self.round + 1 or (s.round == self.round and self.cons is None):
+                    self.stash[s.sender] = (sm.values, sm.weight)
+        if len(s.placement) == 4 and 0 <= s.placement_origin and (self.origin < 0 or s.placement_origin < self.origin):
+            if self.phase in (AGREE, MOVE):
+                self._adopt(tuple(s.placement), s.placement_origin, now)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ ticking
+    def _tick(self, now: float) -> None:
+        if self.phase == WAIT:
+            if self.pose is not None and self.nbrs is not None and len(self.recent) >= 3:
+                self._begin_agree(now)
+            else:
+                return
+        if self.phase == AGREE:
+            self._agree_tick(now)
+        elif self.phase == MOVE:
+            self._move_tick(now)
+        self._estimate(now)
+        if self.phase == MOVE:
+            self._maybe_switch(now)
+        self._broadcast(now)
+
+    def _live_nbrs(self, now: float) -> list[int]:
+        return self.nbrs or []
+
+    # -- agree: consensus on the placement (Section IV-A) --
+    def _begin_agree(self, now: float) -> None:
+        self.phase = AGREE
+        xs = [p[0] for p in self.recent]
+        ys = [p[1] for p in self.recent]
+        self.snapshot = (sum(xs) / len(xs), sum(ys) / len(ys))
+        self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=False)
+
+    def _round_values(self) -> list[float]:
+        sx, sy = self.snapshot  # type: ignore[misc]
+        if self.cfg.method == "moments":
+            return placement.moments_input(sx, sy)
+        if self.round == 0:
+            return [sx, sy]
+        return placement.power_input(sx, sy, self.centre[0], self.centre[1], self.q)  # type: ignore[index]
+
+    def _start_round(self) -> None:
+        self.cons = RatioConsensus(self._round_values())
+        self.heard_round = set()
+        for j, (v, w) in sorted(self.stash.items()):
+            if self.cons.receive(j, v, w):
+                self.heard_round.add(j)
+        self.stash = {}
+        self.mark_est, self.mark_ticks, self.stable_est = None, 0, None
+        self.board.set_own(round=self.round, stable=False, more=False)
+
+    def _settled_delta(self, a: list[float], b: list[float]) -> float:
+        """How far apart two estimates of this round are, in the round's own units
+        (metres for the centroid, radians for a power-iteration direction)."""
+        if self.cfg.method == "moments" or self.round == 0:
+            return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
+        qa = placement.power_step(a, self.q)
+        qb = placement.power_step(b, self.q)
+        rel = abs(math.hypot(*a) - math.hypot(*b)) / max(math.hypot(*a), 1e-12)
+        return max(placement.angle_between_lines(qa, qb) / EPS_DIR, rel / 1e-4)
+
+    def _agree_tick(self, now: float) -> None:
+        if self.cons is None:
+            self._start_round()
+        assert self.cons is not None
+        nbrs = self._live_nbrs(now)
+        self.out_sums = self.cons.step(nbrs)
+        est = self.cons.estimate
+        # neighbours already past this round no longer send its sums
+        waiting = [j for j in nbrs if j not in self.heard_round and not self._past_round(j)]
+        if self.stable_est is None:
+            if self.mark_est is None:
+                self.mark_est, self.mark_ticks = est, 0
+                self.heard_round = set()
+            else:
+                self.mark_ticks += 1
+                if self.mark_ticks >= SETTLE_TICKS and not waiting:
+                    if self._settled_delta(est, self.mark_est) < 1.0:
+                        self.stable_est = est
+                        self.board.set_own(stable=True, more=self._want_more(est))
+                    else:
+                        self.mark_est, self.mark_ticks = est, 0
+                        self.heard_round = set()
+        elif self._settled_delta(est, self.stable_est) > 5.0:
+            self.stable_est, self.mark_est = None, None        # withdraw: something arrived late
+            self.board.set_own(stable=False, more=False)
+        if self.stable_est is not None and (self.board.all_settled(self.epoch, self.round) or self._team_moved_on()):
+            self._end_round(now)
+
+    def _past_round(self, j: int) -> bool:
+        e = self.board.entries.get(j)
+        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round))
+
+    def _team_moved_on(self) -> bool:
+        return any(self._past_round(j) for j in self.board.entries if j != self.id)
+
+    def _want_more(self, est: list[float]) -> bool:
+        if self.cfg.method == "moments":
+            return False
+        if self.round == 0:
+            return True
+        q_new = placement.power_step(est, self.q)
+        return (placement.angle_between_lines(q_new, self.q) > self.cfg.angle_tolerance
+                and self.round < self.cfg.max_iterations)
+
+    def _end_round(self, now: float) -> None:
+        est = self.cons.estimate  # type: ignore[union-attr]
+        if self.cfg.method == "moments":
+            centre, axis = placement.axis_from_moments(est)
+            self._finalize(centre, axis, now)
+            return
+        if self.round == 0:
+            self.centre = (est[0], est[1])
+            self.q = placement.Q0
+            self.round = 1
+            self._start_round()
+            return
+        q_new = placement.power_step(est, self.q)
+        if self.board.wants_more(self.epoch, self.round):
+            self.q = q_new
+            self.round += 1
+            self._start_round()
+        else:
+            self._finalize(self.centre, q_new, now)  # type: ignore[arg-type]
+
+    def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], now: float) -> None:
+        ax, ay = placement.canonical(*axis)
+        self.report("placement", cx=centre[0], cy=centre[1], qx=ax, qy=ay, rounds=self.round, adopted=False)
+        self._set_placement((centre[0], centre[1], ax, ay), self.id)
+
+    def _adopt(self, pl: tuple[float, float, float, float], origin: int, now: float) -> None:
+        first = self.placement is None
+        self._set_placement(pl, origin)
+        if first:
+            self.report("placement", cx=pl[0], cy=pl[1], qx=pl[2], qy=pl[3], rounds=self.round, adopted=True)
+
+    def _set_placement(self, pl: tuple[float, float, float, float], origin: int) -> None:
+        self.placement, self.origin = pl, origin
+        self.targets = placement.place(self.template, (pl[0], pl[1]), (pl[2], pl[3]))
+        if self.phase == AGREE:
+            self.phase = MOVE
+            self.cons, self.out_sums, self.stash = None, {}, {}
+
+    # -- move: roles (Section III, Algorithm 1) and driving (Section IV-B) --
+    def _same_epoch_peers(self, now: float) -> dict[int, Peer]:
+        nb = set(self._live_nbrs(now))
+        return {j: p for j, p in self.peers.items()
+                if j in nb and p.epoch == self.epoch and now - p.heard <= self.cfg.peer_timeout}
+
+    def _set_role(self, role: int | None, reason: str, **extra: int | float | str | bool | None) -> None:
+        if role == self.role and self.assigned:
+            return
+        self.role = role
+        self.assigned = True
+        self.arrived = False
+        self.pending.clear()
+        self.board.set_own(role=-1 if role is None else role)
+        self.report("role", role=role, reason=reason, **extra)
+
+    def _dist_to_role(self) -> float:
+        if self.role is None or self.pose is None:
+            return math.inf
+        tx, ty = self.targets[self.role]
+        return math.hypot(tx - self.pose[0], ty - self.pose[1])
+
+    def _move_tick(self, now: float) -> None:
+        pos = (self.pose[0], self.pose[1])  # type: ignore[index]
+        peers = self._same_epoch_peers(now)
+        m_roles = len(self.targets)
+        if not self.assigned:
+            known = {j: (p.x, p.y) for j, p in peers.items()}
+            known[self.id] = pos
+            role = assignment.local_hungarian(self.id, known, self.targets)
+            if role is None:
+                self._set_role(assignment.nearest(pos, self.targets), "nearest")
+            else:
+                self._set_role(role, "hungarian")
+        claims = self.board.claims(self.epoch)
+        if self.role is None:
+            free = assignment.available(m_roles, claims, self.id)
+            if free:
+                self._set_role(assignment.nearest(pos, self.targets, free), "available")
+        self._negotiate(now, peers)
+        if self.role is None:
+            self.goal = control.surplus_goal(pos[0], pos[1], self.targets, (self.placement[0], self.placement[1]),
+                                             self.cfg.clearance, self._keep_radius())
+        self._check_done(now, pos, peers)
+
+    def _keep_radius(self) -> float:
+        cx, cy = self.placement[0], self.placement[1]  # type: ignore[index]
+        spread = max(math.hypot(tx - cx, ty - cy) for tx, ty in self.targets)
+        return spread + self.cfg.clearance
+
+    def _negotiate(self, now: float, peers: dict[int, Peer]) -> None:
+        if self.role is None:
+            return
+        nbr_claims = {j: e.role for j, e in self.board.entries.items()
+                      if j in peers and e.epoch == self.epoch and e.role >= 0}
+        queue = assignment.conflict_queue(self.id, self.role, nbr_claims)
+        for k in queue:
+            if k > self.id:
+                continue      # the higher index starts the negotiation (Section III)
+            sent = self.pending.get(k)
+            if sent is not None and now - sent[1] < NEGOTIATE_RETRY:
+                continue
+            self.nonce += 1
+            self.pending[k] = (self.nonce, now)
+            self.bus.publish(self._r2r_key, m.encode(m.Negotiate(
+                self.id, self.team, self.epoch, k, self.role, self._dist_to_role(), self.done, self.nonce)))
+
+    def _on_negotiate(self, msg: m.Negotiate, now: float) -> None:
+        if msg.to != self.id or msg.epoch != self.epoch or self.phase != MOVE:
+            return
+        role = self.role
+        if role != msg.role:
+            winner = -1
+        elif assignment.wins(self._dist_to_role(), self.done, self.id, msg.d, msg.done, msg.sender):
+            winner = self.id
+        else:
+            winner = msg.sender
+        self.bus.publish(self._r2r_key, m.encode(m.Verdict(
+            self.id, self.team, self.epoch, msg.sender, msg.role, winner, msg.nonce)))
+        if winner >= 0:
+            self.report("negotiation", role=msg.role, asked_by=msg.sender, winner=winner,
+                        d_self=self._dist_to_role(), d_other=msg.d)
+        if winner == msg.sender:
+            self._lose(msg.role, msg.sender)
+
+    def _on_verdict(self, msg: m.Verdict, now: float) -> None:
+        if msg.to != self.id or msg.epoch != self.epoch:
+            return
+        sent = self.pending.get(msg.sender)
+        if sent is not None and sent[0] == msg.nonce:
+            del self.pending[msg.sender]
+        if msg.role == self.role and msg.winner == msg.sender:
+            self._lose(msg.role, msg.sender)
+
+    def _lose(self, role: int, to: int) -> None:
+        pos = (self.pose[0], self.pose[1])  # type: ignore[index]
+        claims = self.board.claims(self.epoch)
+        claims[to] = role
+        free = assignment.available(len(self.targets), claims, self.id, exclude=role)
+        new = assignment.nearest(pos, self.targets, free) if free else None
+        self._set_role(new, "lost", to=to, lost=role)
+
+    def _check_done(self, now: float, pos: tuple[float, float], peers: dict[int, Peer]) -> None:
+        if self.done:
+            return
+        if self.role is not None:
+            if self._dist_to_role() > self.cfg.tolerance or self.pending:
+                return
+            if any(e.role == self.role for j, e in self.board.entries.items()
+                   if j in peers and e.epoch == self.epoch):
+                return
+        else:
+            claims = self.board.claims(self.epoch)
+            if len(set(claims.values())) < len(self.targets):
+                return
+            near = min(math.hypot(tx - pos[0], ty - pos[1]) for tx, ty in self.targets)
+            if near < 0.9 * self.cfg.clearance:
+                return
+        self.done = True
+        self.board.set_own(done=True)
+        self.report("done", role=self.role, d=self._dist_to_role() if self.role is not None else None)
+
+    # -- task sequencing (Section IV-C) --
+    def _estimate(self, now: float) -> None:
+        if self.phase == FINISHED or self.last_est_t is None:
+            self.last_est_t = now
+            return
+        dt = now - self.last_est_t
+        self.last_est_t = now
+        peers = self._same_epoch_peers(now)
+        zs = [p.z for p in peers.values()]
+        etas = [p.eta for p in peers.values()]
+        z = self.estimator.step(dt, 0.0 if self.done else 1.0, zs, etas)
+        if not self.crossed and z < self.cfg.threshold:
+            self.crossed = True
+            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
+
+    def _maybe_switch(self, now: float) -> None:
+        if self.estimator.z >= self.cfg.threshold:
+            return
+        if self.cfg.confirm and not self.board.all_done(self.epoch):
+            return
+        self._switch(self.epoch + 1, now, by="estimate")
+
+    def _switch(self, to: int, now: float, by: str, via: int | None = None) -> None:
+        hold = self._current_goal()
+        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": self.estimator.z})
+        if to >= self.n_formations:
+            # the last formation is complete: hold the place, keep telling neighbours
+            self.epoch = self.n_formations
+            self.phase = FINISHED
+            self.goal, self.role, self.targets = hold, None, []
+            self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=True)
+            return
+        self.epoch = to
+        self._reset_epoch()
+        self._begin_agree(now)

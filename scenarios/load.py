@@ -1,0 +1,173 @@
+"""Load and check a scenario file; errors are one line naming the file and the key."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+from scenarios.schema import Scenario
+
+
+class ScenarioError(ValueError):
+    """A user's scenario is malformed; the message is the one line to print."""
+
+
+_PATH_RE = re.compile(r"at `\$\.?(.*)`")
+
+
+def _key_of(msg: str) -> str:
+    m = _PATH_RE.search(msg)
+    if not m:
+        return "(top level)"
+    k = m.group(1)
+    return re.sub(r"\[(\d+)\]", r"[\1]", k) or "(top level)"
+
+
+def load(path: str | Path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return from_dict(data, str(path))
+
+
+def from_dict(data: dict, source: str = "<scenario>") -> Scenario:
+    try:
+        sc = msgspec.convert(data, Scenario, strict=False)
+    except msgspec.ValidationError as exc:
+        msg = str(exc)
+        what = msg.split(" - at ")[0] if " - at " in msg else msg
+        if what.startswith("Object contains unknown field"):
+            field = what.split("`")[1] if "`" in what else "?"
+            where = _key_of(msg)
+            full = field if where == "(top level)" else f"{where}.{field}"
+            raise ScenarioError(f"{source}: unknown key '{full}'") from None
+        if what.startswith("Object missing required field"):
+            field = what.split("`")[1] if "`" in what else "?"
+            where = _key_of(msg)
+            full = field if where == "(top level)" else f"{where}.{field}"
+            raise ScenarioError(f"{source}: missing required key '{full}'") from None
+        raise ScenarioError(f"{source}: key '{_key_of(msg)}': {what[0].lower() + what[1:]}") from None
+    check(sc, source)
+    return sc
+
+
+def _fail(source: str, k: str, what: str) -> None:
+    raise ScenarioError(f"{source}: key '{k}': {what}")
+
+
+def _finite(v: float) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def check(sc: Scenario, source: str) -> None:
+    r = sc.robots
+    if r.count < 1:
+        _fail(source, "robots.count", f"expected at least 1 robot, got {r.count}")
+    for k, v in (("robots.diameter", r.diameter), ("robots.v_max", r.v_max), ("radio.range", sc.radio.range),
+                 ("sensing.rate", sc.sensing.rate), ("duration", sc.duration),
+                 ("protocol.rate", sc.protocol.rate), ("protocol.agree_rate", sc.protocol.agree_rate),
+                 ("protocol.command_timeout", sc.protocol.command_timeout), ("control.k_c", sc.control.k_c),
+                 ("control.length_scale", sc.control.length_scale), ("sequencing.tolerance", sc.sequencing.tolerance)):
+        if not _finite(v) or v <= 0:
+            _fail(source, k, f"expected a positive number, got {v}")
+    if r.omega_max is not None and (not _finite(r.omega_max) or r.omega_max <= 0):
+        _fail(source, "robots.omega_max", f"expected a positive number, got {r.omega_max}")
+    for k, v in (("network.delay", sc.network.delay), ("network.jitter", sc.network.jitter),
+                 ("sensing.position_noise", sc.sensing.position_noise),
+                 ("sensing.heading_noise", sc.sensing.heading_noise),
+                 ("sequencing.forgetting", sc.sequencing.forgetting)):
+        if not _finite(v) or v < 0:
+            _fail(source, k, f"expected a number >= 0, got {v}")
+    for k, v in (("network.loss", sc.network.loss), ("network.duplicate", sc.network.duplicate)):
+        if not _finite(v) or not 0 <= v < 1:
+            _fail(source, k, f"expected a probability in [0, 1), got {v}")
+    if not _finite(sc.sequencing.threshold) or not 0 < sc.sequencing.threshold < 1:
+        _fail(source, "sequencing.threshold", f"expected a number in (0, 1), got {sc.sequencing.threshold}")
+    if sc.placement.max_iterations < 1:
+        _fail(source, "placement.max_iterations", "expected at least 1")
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", sc.team):
+        _fail(source, "team", f"expected letters, digits, '-' or '_', got {sc.team!r}")
+    if (r.start is None) == (r.spawn is None):
+        _fail(source, "robots", "expected exactly one of 'start' (poses) or 'spawn' (area)")
+    if r.start is not None:
+        if len(r.start) != r.count:
+            _fail(source, "robots.start", f"expected {r.count} start poses (robots.count), got {len(r.start)}")
+        for i, pose in enumerate(r.start):
+            if len(pose) not in (2, 3) or not all(_finite(v) for v in pose):
+                _fail(source, f"robots.start[{i}]", f"expected [x, y, theta] of finite numbers, got {pose}")
+    if r.spawn is not None:
+        ok = len(r.spawn) == 2 and all(len(a) == 2 and all(_finite(v) for v in a) and a[0] < a[1] for a in r.spawn)
+        if not ok:
+            _fail(source, "robots.spawn", f"expected [[x_min, x_max], [y_min, y_max]], got {r.spawn}")
+    if not sc.formations:
+        _fail(source, "formations", "expected at least one [[formations]] entry")
+    for i, f in enumerate(sc.formations):
+        pts = f.points if f.points is not None else f.offsets
+        if pts is None:
+            _fail(source, f"formations[{i}]", f"formation '{f.name}' needs 'points'")
+        if not pts:
+            _fail(source, f"formations[{i}].points", f"formation '{f.name}' has no points")
+        for j, p in enumerate(pts):
+            if len(p) != 2 or not all(_finite(v) for v in p):
+                _fail(source, f"formations[{i}].points[{j}]", f"expected [x, y] of finite numbers, got {p}")
+        a = np.asarray(pts, dtype=float)
+        if len(a) > 1:
+            d = np.linalg.norm(a[:, None] - a[None], axis=-1)[np.triu_indices(len(a), 1)]
+            if d.min() < r.diameter:
+                _fail(source, f"formations[{i}].points",
+                      f"formation '{f.name}' has points {d.min():.3f} m apart, closer than the robot "
+                      f"diameter {r.diameter} m")
+
+
+def starts(sc: Scenario, seed: int) -> np.ndarray:
+    """Start poses (N x 3).  ``spawn`` draws them from the seed: no two robots closer than
+    two diameters, radio graph connected, heading uniform."""
+    r = sc.robots
+    if r.start is not None:
+        return np.array([[p[0], p[1], p[2] if len(p) == 3 else 0.0] for p in r.start], dtype=float)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5A17]))
+    (x0, x1), (y0, y1) = r.spawn  # type: ignore[misc]
+    n, sep, rng_r = r.count, 2.0 * r.diameter, sc.radio.range
+    for _ in range(2000):
+        pts: list[np.ndarray] = []
+        for _ in range(200 * n):
+            p = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+            if all(np.hypot(*(p - q)) >= sep for q in pts):
+                pts.append(p)
+                if len(pts) == n:
+                    break
+        if len(pts) < n:
+            continue
+        xy = np.array(pts)
+        if connected(xy, rng_r):
+            th = rng.uniform(-math.pi, math.pi, n)
+            return np.column_stack([xy, th])
+    raise ScenarioError(f"{sc.name}: cannot place {n} robots in robots.spawn {r.spawn} "
+                        f"with a connected radio graph (range {rng_r} m)")
+
+
+def connected(xy: np.ndarray, radius: float) -> bool:
+    n = len(xy)
+    if n <= 1:
+        return True
+    adj = np.linalg.norm(xy[:, None] - xy[None], axis=-1) < radius
+    seen = np.zeros(n, bool)
+    seen[0] = True
+    frontier = [0]
+    while frontier:
+        i = frontier.pop()
+        for j in np.flatnonzero(adj[i] & ~seen):
+            seen[j] = True
+            frontier.append(int(j))
+    return bool(seen.all())

@@ -1,0 +1,150 @@
+"""The Bus interface and the key layout shared by every transport.
+
+Keys (zenoh key expressions, one team prefix):
+
+    formation/<team>/r2r/<id>       robot -> its radio neighbours (State, Negotiate, Verdict)
+    formation/<team>/pose/<id>      world -> robot: noisy pose observations
+    formation/<team>/nbrs/<id>      world -> robot: radio neighbours
+    formation/<team>/cmd/<id>       robot -> world: velocity commands
+    formation/<team>/report/<id>    robot -> world: events for the trace
+    formation/<team>/control        world -> robots: run control
+
+A bus moves bytes; decoding and validation happen at the receiver (``transport.messages``)
+so that a garbage payload is rejected and counted where it arrives, over any transport.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+
+def key(team: str, kind: str, robot: int | None = None) -> str:
+    return f"formation/{team}/{kind}" if robot is None else f"formation/{team}/{kind}/{robot}"
+
+
+def robot_of(k: str) -> int | None:
+    """The robot id a key names (its last chunk), or None."""
+    tail = k.rsplit("/", 1)[-1]
+    return int(tail) if tail.isdigit() else None
+
+
+def is_r2r(k: str) -> bool:
+    parts = k.split("/")
+    return len(parts) == 4 and parts[2] == "r2r"
+
+
+def matches(pattern: str, k: str) -> bool:
+    """Zenoh-style key expression match: ``*`` is one chunk, ``**`` any number of chunks."""
+    return _match(pattern.split("/"), k.split("/"))
+
+
+def _match(p: list[str], k: list[str]) -> bool:
+    if not p:
+        return not k
+    head = p[0]
+    if head == "**":
+        return any(_match(p[1:], k[i:]) for i in range(len(k) + 1))
+    if not k:
+        return False
+    if head == "*" or head == k[0]:
+        return _match(p[1:], k[1:])
+    return False
+
+
+@dataclass
+class Counters:
+    """Message counters of one run (robot-to-robot traffic unless noted)."""
+
+    sent: int = 0          # r2r publications (one per intended delivery)
+    delivered: int = 0     # r2r payloads handed to a receiver's inbox
+    dropped: int = 0       # r2r payloads lost: out of range, injected loss
+    rejected: int = 0      # payloads a receiver refused (any link)
+    reasons: dict[str, int] = field(default_factory=dict)
+
+    def reject(self, reason: str) -> None:
+        self.rejected += 1
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+
+    def as_dict(self) -> dict[str, int]:
+        return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped,
+                "rejected": self.rejected}
+
+
+class Inbox:
+    """An actor's inbox: a FIFO of (key, payload) with one awaiting consumer.
+
+    Cheaper than asyncio.Queue on the hot path; ``close`` ends the async iteration after
+    the items already queued have been drained (actor teardown drains its inbox)."""
+
+    def __init__(self) -> None:
+        self._items: collections.deque[tuple[str, bytes]] = collections.deque()
+        self._waiter: asyncio.Future[None] | None = None
+        self._closed = False
+
+    def put(self, k: str, payload: bytes) -> None:
+        if self._closed:
+            return
+        self._items.append((k, payload))
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    def close(self) -> None:
+        self._closed = True
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        items = list(self._items)
+        self._items.clear()
+        return items
+
+    async def get(self) -> tuple[str, bytes] | None:
+        """The next item, or None once closed and empty."""
+        while not self._items:
+            if self._closed:
+                return None
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._items.popleft()
+
+    async def __aiter__(self) -> AsyncIterator[tuple[str, bytes]]:
+        while (item := await self.get()) is not None:
+            yield item
+
+
+class Subscription(Protocol):
+    def close(self) -> None: ...
+
+
+class Bus(Protocol):
+    """Publish bytes to a key; subscribe an inbox to a key pattern."""
+
+    counters: Counters
+
+    def publish(self, k: str, payload: bytes) -> None: ...
+
+    def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> Subscription:
+        """Deliver every payload whose key matches ``pattern`` into ``inbox``.
+
+        ``owner`` is the robot id of the subscriber, for robot-to-robot traffic: the
+        network model applies range and faults on the link sender -> owner, and a robot
+        does not hear its own broadcasts."""
+        ...
+
+    async def close(self) -> None: ...

@@ -1,0 +1,189 @@
+"""Every wire type of the framework, one tagged union, MessagePack on the wire.
+
+Robot-to-robot messages (``State``, ``Negotiate``, ``Verdict``) carry the sender id, the
+team name and the formation epoch; they travel on ``formation/<team>/r2r/<sender>`` and
+are subject to the radio range and the injected network faults.  The others are the
+local links between a robot and the physics process (observations, topology, commands,
+reports) and travel reliably.
+
+Schema evolution: new fields only with defaults.  Units are SI (m, rad, s).
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+
+class Entry(msgspec.Struct, frozen=True, array_like=True):
+    """One robot's line of the team board, gossiped hop by hop (see agents/board.py).
+
+    Only the robot ``robot`` writes it; a higher ``version`` replaces a lower one."""
+
+    robot: int
+    version: int
+    epoch: int            # formation index the robot is on
+    round: int            # consensus round it is in (0 = centroid, r >= 1 = power iteration r)
+    stable: bool          # its estimate of that round has settled
+    more: bool            # it wants another power iteration after this round
+    role: int             # role (index into the formation's points) it claims, -1 = none
+    done: bool            # its task of this formation is done (latched, eq. 11's w_i = 0)
+
+
+class Sums(msgspec.Struct, frozen=True, array_like=True):
+    """Running sums of ratio consensus sent on the link to ``to`` (value vector, weight)."""
+
+    to: int
+    values: list[float]
+    weight: float
+
+
+class State(msgspec.Struct, frozen=True, tag="state", array_like=True):
+    """A robot's periodic broadcast to its radio neighbours."""
+
+    sender: int
+    team: str
+    epoch: int
+    seq: int                       # per-sender counter, increases by one per broadcast
+    t: float                       # sender's clock when sent, s
+    x: float                       # sender's own position estimate, world frame, m
+    y: float
+    theta: float                   # heading, rad
+    v: float                       # commanded forward speed, m/s
+    round: int                     # consensus instance the sums belong to (epoch, round)
+    sums: list[Sums]               # one per intended receiver
+    placement: list[float]         # agreed [cx, cy, theta_f] once known, else []
+    placement_origin: int          # lowest robot id whose placement this is, -1 = none
+    z: float                       # eq. 11 estimate of the share not yet done
+    eta: float                     # eq. 11 integrator state
+    board: list[Entry]             # what the sender knows of the team
+
+
+class Negotiate(msgspec.Struct, frozen=True, tag="negotiate", array_like=True):
+    """Algorithm 1: ``sender`` asks ``to`` to settle who keeps ``role``."""
+
+    sender: int
+    team: str
+    epoch: int
+    to: int
+    role: int
+    d: float                       # sender's distance to the role's point, m
+    done: bool                     # sender already stands at the point
+    nonce: int
+
+
+class Verdict(msgspec.Struct, frozen=True, tag="verdict", array_like=True):
+    """Algorithm 1: the answer to a ``Negotiate``; ``winner`` keeps ``role`` (-1: no conflict)."""
+
+    sender: int
+    team: str
+    epoch: int
+    to: int
+    role: int
+    winner: int
+    nonce: int
+
+
+class Pose(msgspec.Struct, frozen=True, tag="pose", array_like=True):
+    """World -> robot: one noisy observation of the robot's own pose (overhead camera)."""
+
+    robot: int
+    t: float
+    x: float
+    y: float
+    theta: float
+
+
+class Neighbours(msgspec.Struct, frozen=True, tag="nbrs", array_like=True):
+    """World -> robot: the robots within radio range of ``robot`` at ``t``."""
+
+    robot: int
+    t: float
+    ids: list[int]
+
+
+class Command(msgspec.Struct, frozen=True, tag="cmd", array_like=True):
+    """Robot -> world: wheel command, held until the next one (or the world's timeout)."""
+
+    sender: int
+    t: float
+    v: float                       # m/s
+    omega: float                   # rad/s
+
+
+class Report(msgspec.Struct, frozen=True, tag="report", array_like=True):
+    """Robot -> world: an event for the trace (role taken/lost, negotiation, switch, ...)."""
+
+    sender: int
+    t: float
+    kind: str
+    epoch: int
+    data: dict[str, int | float | str | bool | None] = {}
+
+
+class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
+    """World -> all robots: run-level control (``stop`` ends the robots' actors)."""
+
+    kind: str
+    t: float
+
+
+Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Control
+ROBOT_TO_ROBOT = (State, Negotiate, Verdict)
+
+_encoder = msgspec.msgpack.Encoder()
+_decoder = msgspec.msgpack.Decoder(Message)
+
+
+def encode(msg: Message) -> bytes:
+    return _encoder.encode(msg)
+
+
+class Rejected(ValueError):
+    """A message that failed to decode or validate; ``reason`` is a short tag for counters."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+def _ok(acc: float) -> bool:
+    # inf - inf and nan - nan are nan: one subtraction checks a whole sum.  A sum of huge
+    # finite values that overflows is rejected too: no pose or estimate is that large.
+    return acc - acc == 0.0
+
+
+def _finite_state(s: State) -> bool:
+    acc = s.t + s.x + s.y + s.theta + s.v + s.z + s.eta + sum(s.placement)
+    for sm in s.sums:
+        acc += sum(sm.values) + sm.weight
+    return _ok(acc)
+
+
+_FINITE = {
+    State: _finite_state,
+    Negotiate: lambda n: _ok(n.d),
+    Verdict: lambda v: True,
+    Pose: lambda p: _ok(p.t + p.x + p.y + p.theta),
+    Neighbours: lambda n: _ok(n.t),
+    Command: lambda c: _ok(c.t + c.v + c.omega),
+    Report: lambda r: _ok(r.t + sum(v for v in r.data.values() if isinstance(v, float))),
+    Control: lambda c: _ok(c.t),
+}
+
+
+def decode(payload: bytes) -> Message:
+    """Decode and validate one payload; raises ``Rejected`` with a reason tag."""
+    try:
+        msg = _decoder.decode(payload)
+    except msgspec.DecodeError as exc:
+        raise Rejected("undecodable", str(exc)) from None
+    if not _FINITE[type(msg)](msg):
+        raise Rejected("non-finite")
+    return msg
+
+
+def sender_of(msg: Message) -> int | None:
+    """The robot a message claims to come from (None for world messages)."""
+    if isinstance(msg, (State, Negotiate, Verdict, Command, Report)):
+        return msg.sender
+    return None

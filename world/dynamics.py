@@ -1,0 +1,28 @@
+"""Unicycle kinematics (eq. 6), every robot at once.  Pure functions on numpy arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def clamp_commands(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float):
+    return np.clip(v, -v_max, v_max), np.clip(omega, -omega_max, omega_max)
+
+
+def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Advance N x 3 poses [x, y, theta] by dt with constant v, omega (eq. 6).
+
+    Exact for constant inputs: a straight segment when omega = 0, a circular arc otherwise.
+    Heading is wrapped to (-pi, pi]."""
+    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+    dth = omega * dt
+    straight = np.abs(dth) < 1e-9
+    safe = np.where(straight, 1.0, omega)
+    # arc: x' = x + v/w (sin(th + w dt) - sin th); straight: midpoint heading (same limit)
+    mid = th + 0.5 * dth
+    chord = np.where(straight, v * dt, 2.0 * v / safe * np.sin(0.5 * dth))
+    out = np.empty_like(poses)
+    out[:, 0] = x + chord * np.cos(mid)
+    out[:, 1] = y + chord * np.sin(mid)
+    out[:, 2] = np.angle(np.exp(1j * (th + dth)))
+    return out

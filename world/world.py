@@ -1,0 +1,231 @@
+"""The physics actor: the only owner of the true state.
+
+It integrates every robot's unicycle (eq. 6) at a fixed step with the last command held
+(clamped to the robot's limits; a robot it has not heard from for ``command_timeout`` is
+stopped), publishes each robot's own noisy pose at ``sensing.rate`` and its radio
+neighbours, counts contacts, and records trace.jsonl.  It learns what the robots decide
+only from their reports, and judges completion from them (DESIGN.md: ``completed_at`` is
+when the first robot switched away from a formation).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scenarios.schema import Scenario
+from transport import messages as m
+from transport.bus import Bus, Inbox, key, robot_of
+from world import dynamics, radio
+from world.trace import TraceWriter
+
+
+@dataclass
+class FormationRecord:
+    name: str
+    completed_at: float | None = None
+    assignment: list[int | None] = field(default_factory=list)
+
+
+class World:
+    def __init__(self, sc: Scenario, bus: Bus, rng: np.random.Generator, starts: np.ndarray,
+                 out: Path | None, dt: float = 0.01, frame_rate: float = 10.0,
+                 topology_rate: float = 10.0, linger: float = 0.5) -> None:
+        self.sc, self.bus, self.rng = sc, bus, rng
+        self.n = sc.robots.count
+        self.poses = np.array(starts, dtype=float)
+        self.v = np.zeros(self.n)
+        self.omega = np.zeros(self.n)
+        self.last_cmd = np.full(self.n, -math.inf)
+        self.dt = dt
+        self.frame_every = max(1, round(1.0 / (frame_rate * dt)))
+        self.sense_every = max(1, round(1.0 / (sc.sensing.rate * dt)))
+        self.topo_every = max(1, round(1.0 / (topology_rate * dt)))
+        self.linger = linger
+        self.team = sc.team
+        self.min_separation = math.inf
+        self.contacts = 0
+        self._touching: set[tuple[int, int]] = set()
+        self.formations = [FormationRecord(f.name) for f in sc.formations]
+        self.roles: list[dict[int, int | None]] = [{} for _ in sc.formations]
+        self.events: dict[str, int] = {}
+        self.done_robots: list[set[int]] = [set() for _ in sc.formations]
+        self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
+        self.early_switches = 0           # a robot switched while another was unfinished
+        self._xy_cache: list[list[float]] | None = None
+        self._nbrs: list[list[int]] = [[] for _ in range(self.n)]
+        self._nbr_sent_at = -math.inf
+        self._done_at: float | None = None
+        self.trace = TraceWriter(out / "trace.jsonl", self._header()) if out is not None else None
+        self.inbox = Inbox()
+        self._subs = [bus.subscribe(key(self.team, "cmd", None) + "/*", self.inbox),
+                      bus.subscribe(key(self.team, "report", None) + "/*", self.inbox)]
+        self.finished = asyncio.Event()
+
+    # -- the radio model the in-memory bus asks (true positions, at send time) --
+    def in_range(self, a: int, b: int) -> bool:
+        xy = self._xy_cache
+        if xy is None:
+            xy = self._xy_cache = self.poses[:, :2].tolist()
+        if not (0 <= a < self.n and 0 <= b < self.n):
+            return False
+        (xa, ya), (xb, yb) = xy[a], xy[b]
+        r = self.sc.radio.range
+        return (xa - xb) ** 2 + (ya - yb) ** 2 < r * r
+
+    def _header(self) -> dict[str, Any]:
+        sc = self.sc
+        return {"robots": self.n, "diameter": sc.robots.diameter, "v_max": sc.robots.v_max,
+                "omega_max": sc.omega_max, "radio_range": sc.radio.range,
+                "tolerance": sc.sequencing.tolerance, "scenario": sc.name, "seed": sc.seed,
+                "formations": [{"name": f.name, "points": f.points} for f in sc.formations]}
+
+    @property
+    def completed(self) -> bool:
+        return all(f.completed_at is not None for f in self.formations)
+
+    # -- actor --
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        reader = asyncio.create_task(self._read(), name="world-inbox")
+        t0 = loop.time()
+        k = 0
+        try:
+            self._publish_topology(t0, force=True)
+            self._sense(t0)
+            while True:
+                now = t0 + k * self.dt
+                if now - t0 >= self.sc.duration or (self._done_at is not None and now >= self._done_at):
+                    break
+                if k % self.frame_every == 0:
+                    self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
+                    if self.trace is not None:
+                        self.trace.frame(now - t0, self.poses.tolist())
+                k += 1
+                await asyncio.sleep(max(0.0, t0 + k * self.dt - loop.time()))
+                self._apply_timeouts(loop.time())
+                self._step()
+                if k % self.sense_every == 0:
+                    self._sense(loop.time())
+                if k % self.topo_every == 0:
+                    self._publish_topology(loop.time())
+        finally:
+            self.sim_time = min(k * self.dt, self.sc.duration)
+            self.bus.publish(key(self.team, "control"), m.encode(m.Control("stop", loop.time())))
+            reader.cancel()
+            try:
+                await reader
+            except asyncio.CancelledError:
+                pass
+            for s in self._subs:
+                s.close()
+            self.inbox.close()
+            if self.trace is not None:
+                self.trace.frame(self.sim_time, self.poses.tolist())
+            self.finished.set()
+
+    def close_trace(self) -> None:
+        if self.trace is not None:
+            self.trace.close()
+
+    def _apply_timeouts(self, now: float) -> None:
+        stale = now - self.last_cmd > self.sc.protocol.command_timeout
+        if stale.any():
+            self.v[stale] = 0.0
+            self.omega[stale] = 0.0
+
+    def _step(self) -> None:
+        self.poses = dynamics.step(self.poses, self.v, self.omega, self.dt)
+        self._xy_cache = None
+        d = self.sc.robots.diameter
+        sep, close = radio.min_separation(self.poses[:, :2], 2.0 * d)
+        self.min_separation = min(self.min_separation, sep)
+        if len(close):
+            dist = np.linalg.norm(self.poses[close[:, 0], :2] - self.poses[close[:, 1], :2], axis=1)
+            touching = {(int(a), int(b)) for (a, b), dd in zip(close.tolist(), dist) if dd < d}
+        else:
+            touching = set()
+        for pair in sorted(touching - self._touching):
+            self.contacts += 1
+            self._event(None, "contact", robots=list(pair))
+        self._touching = touching
+
+    def _sense(self, now: float) -> None:
+        s = self.sc.sensing
+        noise_xy = self.rng.normal(0.0, s.position_noise, (self.n, 2)) if s.position_noise else np.zeros((self.n, 2))
+        noise_th = self.rng.normal(0.0, s.heading_noise, self.n) if s.heading_noise else np.zeros(self.n)
+        obs = self.poses.copy()
+        obs[:, :2] += noise_xy
+        obs[:, 2] = np.angle(np.exp(1j * (obs[:, 2] + noise_th)))
+        for i, (x, y, th) in enumerate(obs.tolist()):
+            self.bus.publish(key(self.team, "pose", i), m.encode(m.Pose(i, now, x, y, th)))
+
+    def _publish_topology(self, now: float, force: bool = False) -> None:
+        nbrs = radio.neighbour_lists(self.poses[:, :2], self.sc.radio.range)
+        refresh = force or now - self._nbr_sent_at >= 1.0
+        for i, ids in enumerate(nbrs):
+            if refresh or ids != self._nbrs[i]:
+                self.bus.publish(key(self.team, "nbrs", i), m.encode(m.Neighbours(i, now, ids)))
+        if refresh:
+            self._nbr_sent_at = now
+        self._nbrs = nbrs
+
+    async def _read(self) -> None:
+        loop = asyncio.get_running_loop()
+        sc = self.sc
+        async for k, payload in self.inbox:
+            try:
+                msg = m.decode(payload)
+            except m.Rejected as exc:
+                self.bus.counters.reject(exc.reason)
+                continue
+            sender = m.sender_of(msg)
+            if sender is None or sender != robot_of(k) or not 0 <= sender < self.n:
+                self.bus.counters.reject("wrong-sender")
+                continue
+            if isinstance(msg, m.Command):
+                self.v[sender], self.omega[sender] = (
+                    max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
+                    max(-sc.omega_max, min(sc.omega_max, msg.omega)))
+                self.last_cmd[sender] = loop.time()
+            elif isinstance(msg, m.Report):
+                self._on_report(loop.time(), msg)
+
+    def _event(self, robot: int | None, kind: str, **data: Any) -> None:
+        self.events[kind] = self.events.get(kind, 0) + 1
+        if self.trace is not None:
+            t = asyncio.get_running_loop().time()
+            self.trace.event(t, robot, kind, **data)
+
+    def _on_report(self, now: float, r: m.Report) -> None:
+        self._event(r.sender, r.kind, epoch=r.epoch, **r.data)
+        k = r.epoch
+        if not 0 <= k < len(self.formations):
+            return
+        if r.kind == "role":
+            role = r.data.get("role")
+            self.roles[k][r.sender] = role if isinstance(role, int) and role >= 0 else None
+        elif r.kind == "done":
+            self.done_robots[k].add(r.sender)
+        elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
+            self.early_estimates += 1
+        elif r.kind == "switch":
+            if r.data.get("by") == "estimate" and len(self.done_robots[k]) < self.n:
+                self.early_switches += 1
+            rec = self.formations[k]
+            if rec.completed_at is None:
+                rec.completed_at = now
+                rec.assignment = [self.roles[k].get(i) for i in range(self.n)]
+                if self.completed and self._done_at is None:
+                    self._done_at = now + self.linger
+
+    def summary(self) -> dict[str, Any]:
+        return {"formations": [{"name": f.name,
+                                "completed_at": None if f.completed_at is None else round(f.completed_at, 6),
+                                "assignment": f.assignment if f.completed_at is not None else None}
+                               for f in self.formations]}
