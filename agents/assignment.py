@@ -41,11 +41,11 @@ def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
 def nearest(pos: tuple[float, float], targets: list[tuple[float, float]],
             allowed: list[int] | None = None) -> int | None:
     """Index of the nearest target among ``allowed`` (all if None); ties to the lower index."""
-    cands = range(len(targets)) if allowed is None else allowed
+    cands = range(len(targets)) if allowed is None else sorted(allowed)
     best, best_d = None, math.inf
     for k in cands:
         d = (targets[k][0] - pos[0]) ** 2 + (targets[k][1] - pos[1]) ** 2
-        if d < best_d - 1e-15:
+        if d < best_d:
             best, best_d = k, d
     return best
 
@@ -63,8 +63,9 @@ def wins(d_a: float, done_a: bool, id_a: int, d_b: float, done_b: bool, id_b: in
     go to the lower id."""
     if done_a != done_b:
         return done_a
-    if abs(d_a - d_b) > 1e-6:
-        return d_a < d_b
+    qa, qb = round(d_a * 1e6), round(d_b * 1e6)     # 1 um steps: a total order, ties to ids
+    if qa != qb:
+        return qa < qb
     return id_a < id_b
 
 

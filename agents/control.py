@@ -96,7 +96,11 @@ def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre:
                  clearance: float, keep: float, iterations: int = 60) -> tuple[float, float]:
     """Where a robot without a role should stand (Section III, N > M): at least
     ``clearance`` from every target point (repulsion) and no farther than ``keep`` from
-    the formation's centre (attraction, so that it stays connected)."""
+    the formation's centre (attraction, so that it stays connected).
+
+    The forces are followed downhill from the robot's position; where they cancel short
+    of the clearance (a robot inside a ring of targets), the nearest clear point on the
+    circles of radius ``clearance`` around the targets is taken instead."""
     px, py = x, y
     step = 0.25 * clearance
     for _ in range(iterations):
@@ -105,8 +109,13 @@ def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre:
             dx, dy = px - tx, py - ty
             d = math.hypot(dx, dy)
             if d < clearance:
-                if d < 1e-9:
-                    dx, dy, d = px - centre[0] + 1e-6, py - centre[1], max(math.hypot(px - centre[0], py - centre[1]), 1e-6)
+                if d < 1e-9:          # on the point itself: push away from the centre
+                    dx, dy = tx - centre[0], ty - centre[1]
+                    n = math.hypot(dx, dy)
+                    dx, dy, d = (dx / n, dy / n, 0.0) if n > 1e-9 else (1.0, 0.0, 0.0)
+                    fx += dx
+                    fy += dy
+                    continue
                 fx += (clearance - d) / clearance * dx / d
                 fy += (clearance - d) / clearance * dy / d
         cx, cy = centre[0] - px, centre[1] - py
@@ -120,4 +129,20 @@ def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre:
         s = min(step, n * clearance)
         px += s * fx / n
         py += s * fy / n
-    return px, py
+    if _clear(px, py, targets, clearance * 0.999):
+        return px, py
+    best, best_d = (px, py), math.inf
+    for tx, ty in targets:
+        for k in range(24):
+            a = k * TWO_PI / 24
+            qx, qy = tx + 1.02 * clearance * math.cos(a), ty + 1.02 * clearance * math.sin(a)
+            if not _clear(qx, qy, targets, clearance) or math.hypot(qx - centre[0], qy - centre[1]) > keep + clearance:
+                continue
+            d = math.hypot(qx - x, qy - y)
+            if d < best_d:
+                best, best_d = (qx, qy), d
+    return best
+
+
+def _clear(px: float, py: float, targets: list[tuple[float, float]], clearance: float) -> bool:
+    return all(math.hypot(px - tx, py - ty) >= clearance for tx, ty in targets)

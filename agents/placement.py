@@ -11,7 +11,7 @@ centroid lies on the robots' centroid (Section IV-A).
 
 A principal axis is a line, not a direction: q and -q both answer.  Every robot must
 break the tie the same way, so axes are brought to a canonical sign.  A template whose
-second moments are isotropic (a circle, an X) has no axis; its reference direction is
+second moments are isotropic (a circle, an X; within 0.1 %) has no axis; its reference direction is
 then the direction of its first point that is not at the centroid — any fixed rule will
 do, as long as every robot applies the same one.
 """
@@ -88,7 +88,7 @@ def template_frame(points: list[list[float]]) -> tuple[tuple[float, float], tupl
     y = p - c
     cov = y.T @ y / len(p)
     w = np.linalg.eigvalsh(cov)
-    if len(p) >= 2 and w[1] - w[0] > 1e-9 * max(w[1], 1e-12):
+    if len(p) >= 2 and w[1] - w[0] > 1e-3 * max(w[1], 1e-12):
         return (float(c[0]), float(c[1])), principal_axis_of(cov)
     for d in y:
         if math.hypot(d[0], d[1]) > 1e-9:
@@ -96,7 +96,8 @@ def template_frame(points: list[list[float]]) -> tuple[tuple[float, float], tupl
     return (float(c[0]), float(c[1])), Q0
 
 
-def place(points: list[list[float]], centre: tuple[float, float], axis: tuple[float, float]) -> list[tuple[float, float]]:
+def place(points: list[list[float]], centre: tuple[float, float],
+          axis: tuple[float, float]) -> list[tuple[float, float]]:
     """The template's points in the world: template axis turned onto ``axis`` (canonical
     sign), template centroid on ``centre``."""
     (tcx, tcy), (tax, tay) = template_frame(points)

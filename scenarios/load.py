@@ -43,7 +43,7 @@ def load(path: str | Path) -> Scenario:
 
 def from_dict(data: dict, source: str = "<scenario>") -> Scenario:
     try:
-        sc = msgspec.convert(data, Scenario, strict=False)
+        sc = msgspec.convert(data, Scenario, strict=True)
     except msgspec.ValidationError as exc:
         msg = str(exc)
         what = msg.split(" - at ")[0] if " - at " in msg else msg

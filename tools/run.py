@@ -37,16 +37,19 @@ class Progress:
     """One line on stderr, rewritten about once a wall second."""
 
     def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled and sys.stderr.isatty() or enabled == "always"
-        self._last = 0.0
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self._last = -1e9
 
     def show(self, text: str, final: bool = False) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if final or now - self._last > 1.0:
+        # on a terminal: rewrite one line each wall second; in a log: a line each 10 s
+        if final or now - self._last > (1.0 if self.tty else 10.0):
             self._last = now
-            sys.stderr.write("\r" + text.ljust(70) + ("\n" if final else ""))
+            end = "\n" if final or not self.tty else ""
+            sys.stderr.write(("\r" if self.tty else "") + text.ljust(70 if self.tty else 0) + end)
             sys.stderr.flush()
 
 

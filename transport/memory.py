@@ -53,6 +53,7 @@ class MemoryBus:
         self._subs: list[_Sub] = []
         self._route_cache: dict[str, list[_Sub]] = {}
         self._closed = False
+        self._link_due: dict[tuple[int | None, int], float] = {}   # (sender, subscription) -> last deadline
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
         sub = _Sub(self, pattern, inbox, owner)
@@ -104,10 +105,19 @@ class MemoryBus:
                 c.delivered += 1
                 if d <= 0.0:
                     s.inbox.put(k, payload)
-                else:
-                    if loop is None:
-                        loop = asyncio.get_running_loop()
-                    loop.call_later(d, s.inbox.put, k, payload)
+                    continue
+                if loop is None:
+                    loop = asyncio.get_running_loop()
+                due = loop.time() + d
+                if not net.jitter:
+                    # a constant delay keeps each link FIFO: equal deadlines would fire in
+                    # heap order, so nudge each one just past the link's previous one
+                    link = (sender, id(s))
+                    last = self._link_due.get(link)
+                    if last is not None and due <= last:
+                        due = last + 1e-9
+                    self._link_due[link] = due
+                loop.call_at(due, s.inbox.put, k, payload)
 
     async def close(self) -> None:
         self._closed = True

@@ -66,6 +66,7 @@ class World:
         self._subs = [bus.subscribe(key(self.team, "cmd", None) + "/*", self.inbox),
                       bus.subscribe(key(self.team, "report", None) + "/*", self.inbox)]
         self.finished = asyncio.Event()
+        self.t0 = 0.0             # loop time at which the run's clock starts
 
     # -- the radio model the in-memory bus asks (true positions, at send time) --
     def in_range(self, a: int, b: int) -> bool:
@@ -93,7 +94,7 @@ class World:
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         reader = asyncio.create_task(self._read(), name="world-inbox")
-        t0 = loop.time()
+        t0 = self.t0 = loop.time()
         k = 0
         try:
             self._publish_topology(t0, force=True)
@@ -199,7 +200,7 @@ class World:
     def _event(self, robot: int | None, kind: str, **data: Any) -> None:
         self.events[kind] = self.events.get(kind, 0) + 1
         if self.trace is not None:
-            t = asyncio.get_running_loop().time()
+            t = asyncio.get_running_loop().time() - self.t0
             self.trace.event(t, robot, kind, **data)
 
     def _on_report(self, now: float, r: m.Report) -> None:
@@ -219,7 +220,7 @@ class World:
                 self.early_switches += 1
             rec = self.formations[k]
             if rec.completed_at is None:
-                rec.completed_at = now
+                rec.completed_at = now - self.t0
                 rec.assignment = [self.roles[k].get(i) for i in range(self.n)]
                 if self.completed and self._done_at is None:
                     self._done_at = now + self.linger

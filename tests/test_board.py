@@ -1,0 +1,161 @@
+"""The team board (agents/board.py): versioned lines, gossip merge, team-wide questions."""
+
+from __future__ import annotations
+
+import itertools
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.board import Board
+from transport.messages import Entry
+
+
+def line(robot: int, version: int, epoch: int = 0, rnd: int = 0, stable: bool = False, more: bool = False,
+         role: int = -1, done: bool = False) -> Entry:
+    return Entry(robot, version, epoch, rnd, stable, more, role, done)
+
+
+def board_with(me: int, *lines: Entry) -> Board:
+    b = Board(me)
+    b.merge(list(lines))
+    return b
+
+
+def test_new_board_knows_only_itself() -> None:
+    b = Board(3)
+    assert b.known() == [3]
+    assert b.own == line(3, 0)
+    assert b.changed
+
+
+def test_set_own_bumps_version_only_on_change() -> None:
+    b = Board(1)
+    b.set_own(epoch=0, round=1)
+    assert b.own.version == 1 and b.own.round == 1
+    b.changed = False
+    b.set_own(round=1)                      # nothing new
+    assert b.own.version == 1
+    assert not b.changed
+    b.set_own(stable=True, role=2)
+    assert b.own.version == 2
+    assert (b.own.stable, b.own.role, b.own.round) == (True, 2, 1)
+    assert b.changed
+
+
+def test_higher_version_replaces_lower() -> None:
+    b = Board(0)
+    b.merge([line(1, 3, role=2)])
+    b.changed = False
+    b.merge([line(1, 2, role=5)])           # older: ignored
+    assert b.entries[1].role == 2
+    assert not b.changed
+    b.merge([line(1, 3, role=7)])           # same version: not news either
+    assert b.entries[1].role == 2
+    b.merge([line(1, 4, role=0)])
+    assert b.entries[1] == line(1, 4, role=0)
+    assert b.changed
+
+
+def test_own_line_is_never_overwritten_by_others() -> None:
+    b = Board(0)
+    b.set_own(role=1)
+    mine = b.own
+    b.merge([line(0, 99, role=4, done=True)])     # a stale or forged copy of my line
+    assert b.own == mine
+
+
+def test_lines_travel_hop_by_hop() -> None:
+    a, b, c = Board(0), Board(1), Board(2)
+    a.set_own(role=0)
+    b.merge(a.lines())
+    c.merge(b.lines())
+    assert c.known() == [0, 1, 2]
+    assert c.entries[0] == a.own
+
+
+def test_all_settled() -> None:
+    b = board_with(0, line(1, 1, epoch=2, rnd=3, stable=True), line(2, 1, epoch=2, rnd=4))
+    b.set_own(epoch=2, round=3, stable=True)
+    assert b.all_settled(2, 3)              # robot 2 is already past round 3
+    assert not b.all_settled(2, 4)          # robot 2 is in round 4 but not stable there
+    b.merge([line(2, 2, epoch=2, rnd=4, stable=True)])
+    assert not b.all_settled(2, 4)          # 0 and 1 are still in round 3
+    b.merge([line(3, 1, epoch=1, rnd=9, stable=True)])
+    assert not b.all_settled(2, 3)          # robot 3 is behind, on an earlier formation
+    b.merge([line(3, 2, epoch=3)])
+    assert b.all_settled(2, 3)              # ... and now ahead on a later one
+
+
+def test_wants_more() -> None:
+    b = board_with(0, line(1, 1, epoch=1, rnd=2, stable=True, more=False))
+    b.set_own(epoch=1, round=2, stable=True)
+    assert not b.wants_more(1, 2)
+    b.merge([line(2, 1, epoch=1, rnd=2, stable=True, more=True)])
+    assert b.wants_more(1, 2)
+    assert not b.wants_more(1, 3)
+    assert not b.wants_more(0, 2)           # flags of another formation do not count
+    c = board_with(0, line(1, 1, epoch=1, rnd=3))
+    c.set_own(epoch=1, round=2)
+    assert c.wants_more(1, 2)               # somebody already started the next iteration
+
+
+def test_all_done() -> None:
+    b = board_with(0, line(1, 1, epoch=1, done=True), line(2, 1, epoch=2))
+    b.set_own(epoch=1, done=False)
+    assert not b.all_done(1)
+    b.set_own(done=True)
+    assert b.all_done(1)                    # robot 2 has moved on: it was done with 1
+    b.merge([line(3, 1, epoch=0, done=True)])
+    assert not b.all_done(1)                # robot 3 is still on formation 0
+
+
+def test_claims_and_population() -> None:
+    b = board_with(0, line(1, 1, epoch=1, role=2), line(2, 1, epoch=1, role=-1),
+                   line(3, 1, epoch=0, role=1), line(4, 1, epoch=2, role=0))
+    b.set_own(epoch=1, role=0)
+    assert b.claims(1) == {0: 0, 1: 2}
+    assert b.claims(0) == {3: 1}
+    assert b.population(1) == 4             # 0, 1, 2 and 4 (ahead); not 3
+    assert b.population(3) == 0
+
+
+# -- merge order independence --
+
+fields = st.tuples(st.integers(0, 3), st.integers(0, 4), st.booleans(), st.booleans(),
+                   st.integers(-1, 5), st.booleans())
+
+
+@st.composite
+def histories(draw):
+    """Every version each robot ever wrote (only the owner writes its line, so one robot
+    and version always carry the same content), and the robot whose board it is."""
+    robots = draw(st.integers(2, 6))
+    out: list[Entry] = []
+    for r in range(robots):
+        for v in range(1, draw(st.integers(1, 5)) + 1):
+            out.append(Entry(r, v, *draw(fields)))
+    return draw(st.integers(0, robots - 1)), out
+
+
+@settings(max_examples=150, deadline=None)
+@given(histories(), st.data())
+def test_merge_order_does_not_matter(case, data) -> None:
+    me, lines = case
+    boards = []
+    for _ in range(3):
+        # any interleaving, with repeats, in batches of any size, as gossip delivers them
+        order = data.draw(st.permutations(lines + data.draw(st.lists(st.sampled_from(lines), max_size=8))))
+        cuts = sorted(data.draw(st.lists(st.integers(0, len(order)), max_size=4)))
+        b = Board(me)
+        for lo, hi in itertools.pairwise([0, *cuts, len(order)]):
+            b.merge(order[lo:hi])
+        boards.append(b)
+    latest = {}
+    for e in lines:
+        if e.robot != me and (e.robot not in latest or e.version > latest[e.robot].version):
+            latest[e.robot] = e
+    for b in boards:
+        assert b.own == line(me, 0)
+        assert {r: e for r, e in b.entries.items() if r != me} == latest
+        assert b.known() == boards[0].known()

@@ -1,0 +1,199 @@
+"""Driving (agents/control.py): eq. 10 on a simulated unicycle, the potential-field target
+of Section IV-B, the safety guard and where a robot without a role stands."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agents import control, placement
+from world import dynamics
+
+V_MAX = 0.2
+K_C = 1.0
+OMEGA_MAX = K_C * math.pi + V_MAX / 2      # the scenario default (Section IV-B)
+DT = 0.01
+D = 0.12                                   # robot diameter, m
+CLEARANCE = 2.5 * D                        # RobotConfig.clearance
+
+X = [(0.0, 0.0), (0.35, 0.35), (-0.35, 0.35), (-0.35, -0.35), (0.35, -0.35)]
+TRIANGLE = [(0.0, 0.0), (0.45, 0.0), (0.9, 0.0), (0.675, 0.3897), (0.45, 0.7794), (0.225, 0.3897)]
+
+
+def drive(poses: np.ndarray, goals: np.ndarray, seconds: float,
+          length_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """Close the loop: eq. 10, clamped to the robot's limits, integrated by the world's
+    unicycle step.  Returns final poses, first time each robot came within 1 cm, and the
+    largest |v| eq. 10 asked for."""
+    k = len(poses)
+    reached = np.full(k, np.inf)
+    v_peak = 0.0
+    for n in range(int(round(seconds / DT))):
+        v, w = np.empty(k), np.empty(k)
+        for i in range(k):
+            v[i], w[i] = control.navigate(*poses[i], *goals[i], V_MAX, K_C, length_scale)
+        v_peak = max(v_peak, float(np.abs(v).max()))
+        v, w = dynamics.clamp_commands(v, w, V_MAX, OMEGA_MAX)
+        poses = dynamics.step(poses, v, w, DT)
+        e = np.hypot(*(poses[:, :2] - goals).T)
+        reached = np.where((e < 0.01) & np.isinf(reached), (n + 1) * DT, reached)
+    return poses, reached, v_peak
+
+
+def test_navigate_reaches_goal_from_random_poses() -> None:
+    rng = np.random.default_rng(7)
+    k = 24
+    poses = np.column_stack([rng.uniform(-1.5, 1.5, (k, 2)), rng.uniform(-math.pi, math.pi, k)])
+    goals = rng.uniform(-1.5, 1.5, (k, 2))
+    final, reached, v_peak = drive(poses, goals, seconds=60.0)
+    assert np.isfinite(reached).all(), f"not within 1 cm after 60 s: {np.flatnonzero(~np.isfinite(reached))}"
+    assert np.hypot(*(final[:, :2] - goals).T).max() < 0.01       # and it stays there
+    assert v_peak <= V_MAX + 1e-12
+
+
+def test_navigate_reaches_goal_behind_the_robot() -> None:
+    # goal straight behind: alpha = pi, the law must still turn the robot and get there
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2]])
+    goals = np.array([[-1.0, 0.0], [0.0, -0.5]])
+    _, reached, _ = drive(poses, goals, seconds=40.0)
+    assert np.isfinite(reached).all()
+
+
+def test_navigate_at_goal_stops() -> None:
+    assert control.navigate(1.0, 2.0, 0.3, 1.0, 2.0, V_MAX, K_C) == (0.0, 0.0)
+
+
+def test_navigate_drives_straight_at_a_goal_ahead() -> None:
+    v, w = control.navigate(0.0, 0.0, 0.0, 2.0, 0.0, V_MAX, K_C)
+    assert v == pytest.approx(V_MAX * math.tanh(2.0))
+    assert w == pytest.approx(0.0)
+    v, w = control.navigate(0.0, 0.0, 0.0, 0.0, 1.0, V_MAX, K_C)    # goal to the left: turn left
+    assert w > 0
+    assert v == pytest.approx(0.0, abs=1e-12)
+
+
+coord = st.floats(-5.0, 5.0, allow_nan=False)
+
+
+@given(x=coord, y=coord, th=st.floats(-math.pi, math.pi), gx=coord, gy=coord,
+       gamma=st.floats(0.01, 1.0), scale=st.floats(0.05, 2.0))
+def test_navigate_speed_never_exceeds_gamma(x: float, y: float, th: float, gx: float, gy: float,
+                                            gamma: float, scale: float) -> None:
+    v, w = control.navigate(x, y, th, gx, gy, gamma, K_C, scale)
+    assert abs(v) <= gamma * (1 + 1e-12)
+    assert math.isfinite(w)
+
+
+def test_avoid_leaves_goal_alone_when_the_way_is_clear() -> None:
+    goal = (1.0, 0.0)
+    cases = [
+        [],                                   # nobody around
+        [(-0.2, 0.0)],                        # right behind
+        [(0.0, 0.3)],                         # beside (not ahead)
+        [(0.5, 1.0)],                         # ahead but outside the influence radius
+        [(1.3, 0.0)],                         # beyond the goal
+    ]
+    for others in cases:
+        assert control.avoid(0.0, 0.0, *goal, others, D, 3 * D) == goal, others
+
+
+def direction(x: float, y: float, p: tuple[float, float]) -> tuple[float, float]:
+    n = math.hypot(p[0] - x, p[1] - y)
+    return (p[0] - x) / n, (p[1] - y) / n
+
+
+@pytest.mark.parametrize("obstacle", [(0.25, 0.0), (0.2, 0.03), (0.3, -0.05)])
+def test_avoid_bends_the_goal_away_from_a_robot_in_the_way(obstacle: tuple[float, float]) -> None:
+    goal = (1.0, 0.0)
+    new = control.avoid(0.0, 0.0, *goal, [obstacle], D, 3 * D)
+    assert new != goal
+    u_old, u_new = direction(0.0, 0.0, goal), direction(0.0, 0.0, new)
+    u_obs = direction(0.0, 0.0, obstacle)
+    bend = math.acos(max(-1.0, min(1.0, u_old[0] * u_new[0] + u_old[1] * u_new[1])))
+    assert bend > math.radians(5)
+    # the new heading points less at the obstacle than the straight one did
+    assert u_new[0] * u_obs[0] + u_new[1] * u_obs[1] < u_old[0] * u_obs[0] + u_old[1] * u_obs[1]
+    # and the target is not pulled in: still at least the goal's distance away
+    assert math.hypot(*new) == pytest.approx(1.0)
+
+
+def test_avoid_head_on_robots_swerve_to_opposite_sides() -> None:
+    """Two robots meeting head-on: the vortex term turns each to the same hand, so they
+    pass each other instead of stalling face to face."""
+    a = control.avoid(0.0, 0.0, 1.0, 0.0, [(0.3, 0.0)], D, 3 * D)
+    b = control.avoid(0.3, 0.0, -0.7, 0.0, [(0.0, 0.0)], D, 3 * D)
+    assert a[1] != 0.0 and b[1] != 0.0
+    assert (a[1] > 0) != (b[1] > 0)
+
+
+def test_guard_stops_for_a_robot_right_in_front() -> None:
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [(1.2 * D, 0.0)], D) == 0.0
+    assert control.guard(0.2, 0.0, 0.0, math.pi / 2, [(0.0, 1.3 * D)], D) == 0.0
+    # reversing: "in front" is behind the robot
+    assert control.guard(-0.2, 0.0, 0.0, 0.0, [(-1.2 * D, 0.0)], D) == 0.0
+
+
+def test_guard_ignores_robots_behind_beside_or_far() -> None:
+    for other in [(-1.2 * D, 0.0), (0.0, 1.2 * D), (0.0, -1.2 * D), (3 * D, 0.0)]:
+        assert control.guard(0.2, 0.0, 0.0, 0.0, [other], D) == 0.2, other
+    assert control.guard(-0.2, 0.0, 0.0, 0.0, [(1.2 * D, 0.0)], D) == -0.2
+    assert control.guard(0.0, 0.0, 0.0, 0.0, [(1.2 * D, 0.0)], D) == 0.0
+
+
+def test_guard_slows_down_gradually() -> None:
+    speeds = [control.guard(0.2, 0.0, 0.0, 0.0, [(d * D, 0.0)], D) for d in (1.5, 1.8, 2.1, 2.4, 2.7)]
+    assert speeds == sorted(speeds)
+    assert 0.0 < speeds[0] < speeds[-2] < 0.2 == speeds[-1]
+
+
+def keep_radius(targets: list[tuple[float, float]], centre: tuple[float, float]) -> float:
+    """As the robot computes it: the formation's spread plus the clearance."""
+    return max(math.dist(t, centre) for t in targets) + CLEARANCE
+
+
+def clearance_of(p: tuple[float, float], targets: list[tuple[float, float]]) -> float:
+    return min(math.dist(p, t) for t in targets)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_surplus_goal_keeps_clear_of_the_x_formation(seed: int) -> None:
+    """The paper's case: six robots, five points of the X, one robot left over."""
+    rng = np.random.default_rng(seed)
+    for _ in range(25):
+        centre = tuple(rng.uniform(-2, 2, 2).tolist())
+        targets = placement.place([list(p) for p in X], centre, tuple(rng.normal(size=2)))
+        keep = keep_radius(targets, centre)
+        starts = [targets[int(rng.integers(len(targets)))],                 # on a point
+                  tuple((np.array(centre) + rng.normal(0, 0.4, 2)).tolist()),
+                  tuple((np.array(centre) + rng.normal(0, 2.0, 2)).tolist())]
+        for s in starts:
+            g = control.surplus_goal(*s, targets, centre, CLEARANCE, keep)
+            assert clearance_of(g, targets) >= CLEARANCE - 1e-3, (s, g)
+            assert math.dist(g, centre) <= keep + 1e-3 or math.dist(g, centre) < math.dist(s, centre)
+
+
+def test_surplus_goal_stays_put_when_already_clear() -> None:
+    targets = list(X)
+    start, centre = (0.0, 0.6), (0.0, 0.0)
+    assert control.surplus_goal(*start, targets, centre, CLEARANCE, keep_radius(targets, centre)) == start
+
+
+def test_surplus_goal_pulls_a_far_robot_back_towards_the_formation() -> None:
+    targets = list(X)
+    keep = keep_radius(targets, (0.0, 0.0))
+    g = control.surplus_goal(3.0, 0.0, targets, (0.0, 0.0), CLEARANCE, keep)
+    assert math.dist(g, (0.0, 0.0)) < 3.0
+    assert clearance_of(g, targets) >= CLEARANCE - 1e-3
+
+
+def test_surplus_goal_escapes_from_inside_the_triangle() -> None:
+    centre = tuple(np.mean(TRIANGLE, axis=0).tolist())
+    targets = list(TRIANGLE)
+    keep = keep_radius(targets, centre)
+    for start in [(0.46, 0.25), (0.2, 0.1), centre]:
+        g = control.surplus_goal(*start, targets, centre, CLEARANCE, keep)
+        assert clearance_of(g, targets) >= CLEARANCE - 1e-3, (start, g)

@@ -1,0 +1,140 @@
+"""Wire types (transport/messages.py): round trips, strict decoding, finite numbers."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import pytest
+
+from transport import messages as m
+
+
+def state(**over) -> m.State:
+    fields = dict(sender=3, team="team", epoch=1, seq=17, t=12.5, x=0.4, y=-1.25, theta=0.3, v=0.15, round=2,
+                  sums=[m.Sums(to=1, values=[0.5, -0.25], weight=0.75), m.Sums(to=4, values=[], weight=1.0)],
+                  placement=[1.0, 2.0, 0.5, 1.0], placement_origin=0, z=0.6, eta=-0.1,
+                  board=[m.Entry(3, 5, 1, 2, True, False, 4, False),
+                         m.Entry(1, 2, 1, 2, False, True, -1, True)])
+    fields.update(over)
+    return m.State(**fields)
+
+
+def pose(**over) -> m.Pose:
+    fields = dict(robot=2, t=1.0, x=0.5, y=0.25, theta=-3.0)
+    fields.update(over)
+    return m.Pose(**fields)
+
+
+EXAMPLES = [
+    state(),
+    m.Negotiate(sender=5, team="team", epoch=2, to=1, role=3, d=0.42, done=False, nonce=9),
+    m.Verdict(sender=1, team="team", epoch=2, to=5, role=3, winner=1, nonce=9),
+    pose(),
+    m.Neighbours(robot=0, t=3.5, ids=[1, 2, 5]),
+    m.Command(sender=4, t=2.0, v=-0.2, omega=1.5),
+    m.Report(sender=4, t=2.0, kind="role", epoch=0, data={"role": 2, "by": "hungarian", "d": 0.1,
+                                                           "ok": True, "none": None}),
+    m.Report(sender=4, t=2.0, kind="switch", epoch=1),
+    m.Control(kind="stop", t=100.0),
+]
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda x: type(x).__name__)
+def test_round_trip(msg: m.Message) -> None:
+    out = m.decode(m.encode(msg))
+    assert type(out) is type(msg)
+    assert out == msg
+
+
+def test_tags_tell_the_types_apart() -> None:
+    # same field layout would otherwise be ambiguous: the tag decides
+    c = m.Command(sender=1, t=0.0, v=0.0, omega=0.0)
+    assert isinstance(m.decode(m.encode(c)), m.Command)
+    assert msgspec.msgpack.decode(m.encode(c))[0] == "cmd"
+
+
+def test_sender_of() -> None:
+    assert m.sender_of(state()) == 3
+    assert m.sender_of(EXAMPLES[1]) == 5
+    assert m.sender_of(pose()) is None
+    assert m.sender_of(m.Control(kind="stop", t=0.0)) is None
+
+
+def test_messages_are_frozen() -> None:
+    s = state()
+    with pytest.raises(AttributeError):
+        s.x = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("payload", [
+    b"",
+    b"\xc1",                                          # never-used msgpack byte
+    b"garbage, not msgpack at all",
+    m.encode(state())[:-5],                           # truncated
+    m.encode(pose())[:3],
+    msgspec.msgpack.encode(["nope", 1, 2, 3]),        # unknown tag
+    msgspec.msgpack.encode({"x": 1.0}),               # not a tagged array
+    msgspec.msgpack.encode(["pose", 2, 1.0, "a", 0.0, 0.0]),   # wrong type
+    msgspec.msgpack.encode(["pose", 2, 1.0]),         # missing fields
+    msgspec.msgpack.encode(42),
+    m.encode(pose()) + b"\x00",                      # trailing bytes
+], ids=["empty", "reserved-byte", "text", "truncated-state", "truncated-pose", "unknown-tag",
+        "map", "wrong-type", "missing-fields", "int", "trailing"])
+def test_undecodable_payloads_are_rejected(payload: bytes) -> None:
+    with pytest.raises(m.Rejected) as exc:
+        m.decode(payload)
+    assert exc.value.reason == "undecodable"
+    assert isinstance(exc.value, ValueError)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("build", [
+    lambda b: state(x=b),
+    lambda b: state(theta=b),
+    lambda b: state(z=b),
+    lambda b: state(eta=b),
+    lambda b: state(t=b),
+    lambda b: state(placement=[0.0, b, 0.0, 1.0]),
+    lambda b: state(sums=[m.Sums(to=1, values=[1.0, b], weight=1.0)]),
+    lambda b: state(sums=[m.Sums(to=1, values=[1.0, 1.0], weight=b)]),
+    lambda b: pose(x=b),
+    lambda b: pose(y=b),
+    lambda b: pose(theta=b),
+    lambda b: pose(t=b),
+], ids=["state.x", "state.theta", "state.z", "state.eta", "state.t", "state.placement", "state.sums.values",
+        "state.sums.weight", "pose.x", "pose.y", "pose.theta", "pose.t"])
+def test_non_finite_numbers_are_rejected(build, bad: float) -> None:
+    payload = m.encode(build(bad))        # the encoder writes them; the receiver must refuse them
+    with pytest.raises(m.Rejected) as exc:
+        m.decode(payload)
+    assert exc.value.reason == "non-finite"
+
+
+def test_opposite_infinities_do_not_cancel() -> None:
+    with pytest.raises(m.Rejected, match="non-finite"):
+        m.decode(m.encode(state(x=math.inf, y=-math.inf)))
+
+
+@pytest.mark.parametrize("msg", [
+    m.Negotiate(sender=5, team="team", epoch=2, to=1, role=3, d=math.nan, done=False, nonce=9),
+    m.Command(sender=4, t=2.0, v=math.inf, omega=0.0),
+    m.Neighbours(robot=0, t=math.nan, ids=[]),
+    m.Report(sender=4, t=2.0, kind="x", epoch=0, data={"d": math.inf}),
+    m.Control(kind="stop", t=math.nan),
+], ids=lambda x: type(x).__name__)
+def test_other_messages_reject_non_finite_numbers_too(msg: m.Message) -> None:
+    with pytest.raises(m.Rejected, match="non-finite"):
+        m.decode(m.encode(msg))
+
+
+def test_large_but_finite_values_pass() -> None:
+    s = state(x=1e6, y=-1e6, t=1e5)
+    assert m.decode(m.encode(s)) == s
+
+
+def test_new_fields_with_defaults_decode_old_payloads() -> None:
+    """Schema evolution: a Report written without ``data`` decodes with the default."""
+    old = msgspec.msgpack.encode(["report", 1, 0.5, "switch", 2])
+    r = m.decode(old)
+    assert isinstance(r, m.Report) and r.data == {}

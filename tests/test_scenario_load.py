@@ -1,0 +1,231 @@
+"""Scenario files (scenarios/load.py): the shipped scenario, one-line errors for malformed
+input (also through the CLI), and seeded start poses."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios.load import ScenarioError, connected, load, starts
+from scenarios.schema import Scenario
+from tools.cli import main
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+PAPER = SCENARIOS / "paper_switching.toml"
+
+BASE = """\
+name = "small"
+seed = 3
+
+[robots]
+count = 3
+diameter = 0.12
+start = [[0.0, 0.0, 0.0], [0.5, 0.0, 1.0], [1.0, 0.0]]
+
+[radio]
+range = 1.2
+
+[sequencing]
+confirm = true
+
+[[formations]]
+name = "line"
+points = [[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]
+"""
+START = "start = [[0.0, 0.0, 0.0], [0.5, 0.0, 1.0], [1.0, 0.0]]"
+
+
+def test_paper_scenario_loads() -> None:
+    sc = load(PAPER)
+    assert sc.name == "paper-switching"
+    assert sc.seed == 1
+    assert sc.robots.count == 6
+    assert sc.robots.diameter == 0.12
+    assert sc.robots.spawn == [[0.5, 2.5], [-1.0, 1.0]]
+    assert sc.radio.range == 1.2
+    assert sc.network.delay == 0.02
+    assert [f.name for f in sc.formations] == ["triangle", "X", "circle"]
+    assert [len(f.points) for f in sc.formations] == [6, 5, 6]
+    assert sc.sequencing.threshold == 0.1
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("**/*.toml")), ids=lambda p: p.name)
+def test_every_shipped_scenario_loads(path: Path) -> None:
+    sc = load(path)
+    assert len(starts(sc, sc.seed)) == sc.robots.count
+
+
+def test_defaults_fill_in(tmp_path: Path) -> None:
+    sc = load_text(BASE, tmp_path)
+    assert sc.duration == 600.0
+    assert sc.network.loss == 0.0
+    assert sc.sensing.rate == 25.0
+    assert sc.robots.v_max == 0.2
+    assert sc.omega_max == pytest.approx(math.pi + 0.1)
+
+
+def test_an_integer_where_a_float_is_expected_is_fine(tmp_path: Path) -> None:
+    assert load_text(BASE.replace("range = 1.2", "range = 2"), tmp_path).radio.range == 2.0
+
+
+def load_text(text: str, tmp: Path) -> Scenario:
+    p = tmp / "s.toml"
+    p.write_text(text)
+    return load(p)
+
+
+MALFORMED = {
+    "unknown-top-level-key": (BASE.replace('seed = 3', 'seed = 3\ncolour = "red"'), "colour"),
+    "unknown-nested-key": (BASE.replace("count = 3", "count = 3\nwheels = 2"), "robots.wheels"),
+    "unknown-formation-key": (BASE + 'colour = "red"\n', "formations[0].colour"),
+    "unknown-section": (BASE + "[lighting]\nlux = 3\n", "lighting"),
+    "wrong-type-int": (BASE.replace("count = 3", 'count = "three"'), "robots.count"),
+    "wrong-type-float": (BASE.replace("range = 1.2", 'range = [1.2]'), "radio.range"),
+    "float-for-int": (BASE.replace("count = 3", "count = 3.5"), "robots.count"),
+    "fewer-start-poses": (BASE.replace("count = 3", "count = 4"), "robots.start"),
+    "bad-start-pose": (BASE.replace("[1.0, 0.0]]", "[1.0]]"), "robots.start[2]"),
+    "start-and-spawn": (BASE.replace("count = 3", "count = 3\nspawn = [[0, 1], [0, 1]]"), "robots"),
+    "formation-no-points": (BASE.replace("points = [[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "points = []"),
+                            "formations[0].points"),
+    "formation-missing-points": (BASE.replace("points = [[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", ""),
+                                 "formations[0]"),
+    "points-too-close": (BASE.replace("[0.3, 0.0], [0.6, 0.0]", "[0.05, 0.0], [0.6, 0.0]"),
+                         "formations[0].points"),
+    "no-formations": (BASE.split("[[formations]]")[0], "formations"),
+    "negative-radio-range": (BASE.replace("range = 1.2", "range = -1.2"), "radio.range"),
+    "nan-radio-range": (BASE.replace("range = 1.2", "range = nan"), "radio.range"),
+    "loss-out-of-range": (BASE + "[network]\nloss = 1.0\n", "network.loss"),
+    "missing-name": (BASE.replace('name = "small"\n', "", 1), "name"),
+    "missing-count": (BASE.replace("count = 3\n", ""), "robots.count"),
+    "missing-formation-name": (BASE.replace('name = "line"\n', ""), "formations[0].name"),
+    "zero-robots": (BASE.replace("count = 3", "count = 0"), "robots.count"),
+    "threshold-one": (BASE.replace("confirm = true", "threshold = 1.0"), "sequencing.threshold"),
+}
+
+
+@pytest.mark.parametrize("text, key", MALFORMED.values(), ids=MALFORMED.keys())
+def test_malformed_scenarios_name_the_file_and_key(tmp_path: Path, text: str, key: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert str(path) in msg
+    assert f"'{key}'" in msg
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("range = 1.2", 'range = "1.5"', "radio.range"),
+    ("count = 3", 'count = "3"', "robots.count"),
+    ("confirm = true", 'confirm = "true"', "sequencing.confirm"),
+    ("confirm = true", "confirm = 1", "sequencing.confirm"),
+], ids=["str-for-float", "str-for-int", "str-for-bool", "int-for-bool"])
+def test_strings_are_not_numbers(tmp_path: Path, old: str, new: str, key: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE.replace(old, new))
+    with pytest.raises(ScenarioError, match=f"'{key}'"):
+        load(path)
+
+
+def test_invalid_toml(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE.replace("count = 3", "count = = 3"))
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    msg = str(exc.value)
+    assert str(path) in msg and "TOML" in msg and "line 5" in msg
+    assert "\n" not in msg
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    path = tmp_path / "nope.toml"
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    assert str(path) in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+CLI_CASES = {
+    "unknown-key": BASE.replace("count = 3", "count = 3\nwheels = 2"),
+    "wrong-type": BASE.replace("count = 3", 'count = "three"'),
+    "fewer-start-poses": BASE.replace("count = 3", "count = 4"),
+    "formation-no-points": BASE.replace("points = [[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "points = []"),
+    "negative-radio-range": BASE.replace("range = 1.2", "range = -1.2"),
+    "missing-name": BASE.replace('name = "small"\n', "", 1),
+    "invalid-toml": "name = \n",
+}
+
+
+@pytest.mark.parametrize("text", CLI_CASES.values(), ids=CLI_CASES.keys())
+def test_cli_bad_scenario_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                text: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    code = main(["run", str(path), "--out", str(tmp_path / "o")])
+    out, err = capsys.readouterr()
+    assert code == 2
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert str(path) in lines[0]
+    assert "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_missing_file_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")])
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and "missing.toml" in err
+    assert "Traceback" not in err
+
+
+# -- start poses --
+
+def test_explicit_start_poses(tmp_path: Path) -> None:
+    sc = load_text(BASE, tmp_path)
+    s = starts(sc, 0)
+    assert s.shape == (3, 3)
+    assert s.tolist() == [[0.0, 0.0, 0.0], [0.5, 0.0, 1.0], [1.0, 0.0, 0.0]]   # theta defaults to 0
+    assert (starts(sc, 5) == s).all()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_spawn_is_seeded_separated_and_connected(seed: int) -> None:
+    sc = load(PAPER)
+    s = starts(sc, seed)
+    assert s.shape == (6, 3)
+    assert np.array_equal(s, starts(sc, seed))                     # deterministic per seed
+    assert not np.array_equal(s, starts(sc, seed + 100))
+    (x0, x1), (y0, y1) = sc.robots.spawn
+    assert ((x0 <= s[:, 0]) & (s[:, 0] <= x1) & (y0 <= s[:, 1]) & (s[:, 1] <= y1)).all()
+    assert ((-math.pi <= s[:, 2]) & (s[:, 2] <= math.pi)).all()
+    d = np.linalg.norm(s[:, None, :2] - s[None, :, :2], axis=-1)[np.triu_indices(6, 1)]
+    assert d.min() >= 2 * sc.robots.diameter
+    assert connected(s[:, :2], sc.radio.range)
+
+
+def test_spawn_many_robots_in_a_crowded_area(tmp_path: Path) -> None:
+    text = BASE.replace(START, "spawn = [[0, 1.5], [0, 1.5]]")
+    sc = load_text(text.replace("count = 3", "count = 12"), tmp_path)
+    s = starts(sc, 1)
+    d = np.linalg.norm(s[:, None, :2] - s[None, :, :2], axis=-1)[np.triu_indices(12, 1)]
+    assert d.min() >= 0.24
+    assert connected(s[:, :2], 1.2)
+
+
+def test_spawn_that_cannot_be_connected_is_a_scenario_error(tmp_path: Path) -> None:
+    text = BASE.replace(START, "spawn = [[0, 100], [0, 100]]")
+    sc = load_text(text.replace("range = 1.2", "range = 0.3").replace("count = 3", "count = 8"), tmp_path)
+    with pytest.raises(ScenarioError, match="robots.spawn"):
+        starts(sc, 0)
+
+
+def test_connected() -> None:
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    assert connected(xy, 1.1)
+    assert not connected(xy, 0.9)
+    assert connected(xy[:1], 0.1)
