@@ -8,11 +8,11 @@ between the robot's axis and the direction to the target,
 with gamma = v_max and k_c > 0; e and alpha go to zero (eq. 9's Lyapunov argument).
 ``length_scale`` L generalises tanh(e) to tanh(e / L) (L = 1 m is the paper's law).
 
-Collision avoidance modifies the *target*, as in Section IV-B: robots that lie ahead,
-nearer than the goal and within the influence radius push the target away from them
-and to the right (a vortex component, so that two robots meeting head-on pass each
-other instead of stalling).  A last safety layer stops forward motion when another
-robot is right in front.
+Collision avoidance modifies the *target*, as in Section IV-B: robots that lie in the
+way, nearer than the goal, repel it (attractive/repulsive potentials, Velagic et al.),
+evaluated over a few candidate headings so that the robot finds the free side instead
+of stalling in the potential's local minimum between two robots.  A last safety layer
+stops forward motion when another robot is right in front.
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 
 TWO_PI = 2.0 * math.pi
+GUARD_STOP = 1.25     # diameters: no forward motion towards a robot this close in front
+GUARD_SLOW = 2.2      # diameters: slow down from here
 
 
 def wrap(a: float) -> float:
@@ -39,36 +41,52 @@ def navigate(x: float, y: float, th: float, gx: float, gy: float, gamma: float, 
     return te * ca, k_c * alpha + te * sa * ca / e
 
 
+def _seg_dist(px: float, py: float, dx: float, dy: float, length: float, ox: float, oy: float) -> float:
+    """Distance from (ox, oy) to the segment from (px, py) along unit (dx, dy)."""
+    t = (ox - px) * dx + (oy - py) * dy
+    t = 0.0 if t < 0.0 else (length if t > length else t)
+    return math.hypot(px + t * dx - ox, py + t * dy - oy)
+
+
+_OFFSETS = [0.0] + [s * k * math.pi / 12 for k in range(1, 13) for s in (-1.0, 1.0)][:-1]
+
+
 def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
           diameter: float, influence: float) -> tuple[float, float]:
-    """The modified target: attraction to the goal plus repulsion from robots in the way."""
+    """The modified target: attraction to the goal plus repulsion from robots in the way.
+
+    Only robots nearer than the goal count (a neighbour standing beside the goal must not
+    push the robot off it).  If one of them comes within ``influence`` of the straight
+    look-ahead segment, candidate headings around the goal direction are scored by
+    progress (cos of the turn) minus the repulsive potential (1/d - 1/rho0)^2 summed along
+    each heading's segment, and the target is moved onto the best heading at the goal's
+    distance.  Candidates are tried right-first, so two robots meeting head-on both turn
+    to their right and pass."""
     ex, ey = gx - x, gy - y
     e = math.hypot(ex, ey)
     if e < 1e-9:
         return gx, gy
     ux, uy = ex / e, ey / e
-    fx, fy = ux, uy
-    hit = False
-    for ox, oy in others:
-        dx, dy = x - ox, y - oy
-        d = math.hypot(dx, dy)
-        if d >= influence or d > e + 0.5 * diameter or d < 1e-9:
-            continue
-        ahead = -(dx * ux + dy * uy) / d       # cos of the angle between goal and obstacle
-        if ahead <= 0.0:
-            continue
-        k = ((influence - d) / max(influence - diameter, 1e-6)) ** 2 * 2.0 * ahead
-        ax, ay = dx / d, dy / d
-        fx += k * (ax + ay)                     # away, plus a quarter turn to the right
-        fy += k * (ay - ax)
-        hit = True
-    if not hit:
+    look = min(e, 2.0 * influence)
+    near = [(ox, oy) for ox, oy in others
+            if math.hypot(ox - x, oy - y) < min(e + 0.5 * diameter, look + influence)]
+    if not near or all(_seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy in near):
         return gx, gy
-    n = math.hypot(fx, fy)
-    if n < 1e-9:
-        fx, fy, n = uy, -ux, 1.0
-    reach = max(e, diameter)
-    return x + reach * fx / n, y + reach * fy / n
+    theta_g = math.atan2(uy, ux)
+    best, best_score = (ux, uy), -math.inf
+    floor = 0.5 * diameter
+    for off in _OFFSETS:
+        dx, dy = math.cos(theta_g + off), math.sin(theta_g + off)
+        score = math.cos(off)
+        for ox, oy in near:
+            d = _seg_dist(x, y, dx, dy, look, ox, oy)
+            if d < influence:
+                d = max(d - floor, 1e-3)
+                rep = 1.0 / d - 1.0 / (influence - floor)
+                score -= 0.02 * rep * rep
+        if score > best_score + 1e-12:
+            best, best_score = (dx, dy), score
+    return x + e * best[0], y + e * best[1]
 
 
 def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, float]],
@@ -80,13 +98,13 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
     if v < 0:
         hx, hy = -hx, -hy
     scale = 1.0
-    stop, slow = 1.4 * diameter, 2.6 * diameter
+    stop, slow = GUARD_STOP * diameter, GUARD_SLOW * diameter
     for ox, oy in others:
         dx, dy = ox - x, oy - y
         d = math.hypot(dx, dy)
         if d >= slow or d < 1e-9:
             continue
-        if (dx * hx + dy * hy) / d < 0.3:       # not in the front cone (about +-72 deg)
+        if (dx * hx + dy * hy) / d < 0.6:       # not in the front cone (about +-53 deg)
             continue
         scale = min(scale, max(0.0, (d - stop) / (slow - stop)))
     return v * scale

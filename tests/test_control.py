@@ -131,10 +131,11 @@ def test_avoid_head_on_robots_swerve_to_opposite_sides() -> None:
 
 
 def test_guard_stops_for_a_robot_right_in_front() -> None:
-    assert control.guard(0.2, 0.0, 0.0, 0.0, [(1.2 * D, 0.0)], D) == 0.0
-    assert control.guard(0.2, 0.0, 0.0, math.pi / 2, [(0.0, 1.3 * D)], D) == 0.0
+    near = 0.97 * control.GUARD_STOP * D
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [(near, 0.0)], D) == 0.0
+    assert control.guard(0.2, 0.0, 0.0, math.pi / 2, [(0.0, near)], D) == 0.0
     # reversing: "in front" is behind the robot
-    assert control.guard(-0.2, 0.0, 0.0, 0.0, [(-1.2 * D, 0.0)], D) == 0.0
+    assert control.guard(-0.2, 0.0, 0.0, 0.0, [(-near, 0.0)], D) == 0.0
 
 
 def test_guard_ignores_robots_behind_beside_or_far() -> None:
@@ -145,7 +146,9 @@ def test_guard_ignores_robots_behind_beside_or_far() -> None:
 
 
 def test_guard_slows_down_gradually() -> None:
-    speeds = [control.guard(0.2, 0.0, 0.0, 0.0, [(d * D, 0.0)], D) for d in (1.5, 1.8, 2.1, 2.4, 2.7)]
+    lo, hi = control.GUARD_STOP, control.GUARD_SLOW
+    steps = [lo + f * (hi - lo) for f in (0.1, 0.3, 0.5, 0.8)] + [hi * 1.1]
+    speeds = [control.guard(0.2, 0.0, 0.0, 0.0, [(d * D, 0.0)], D) for d in steps]
     assert speeds == sorted(speeds)
     assert 0.0 < speeds[0] < speeds[-2] < 0.2 == speeds[-1]
 
