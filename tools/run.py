@@ -53,7 +53,8 @@ class Progress:
             sys.stderr.flush()
 
 
-async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress) -> dict[str, Any]:
+async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
+               chaos: Any = None) -> dict[str, Any]:
     ss = np.random.SeedSequence(seed)
     world_ss, net_ss = ss.spawn(2)
     net = sc.network
@@ -75,10 +76,15 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress) ->
             await asyncio.sleep(1.0)
 
     watcher = asyncio.create_task(watch())
+    # tests inject hostile traffic through this hook; it runs beside the robots
+    extra = [asyncio.create_task(chaos(bus))] if chaos is not None else []
     try:
         await world_task
     finally:
         watcher.cancel()
+        for t in extra:
+            t.cancel()
+        await asyncio.gather(*extra, return_exceptions=True)
         for r in robots:
             r.stop()
         await asyncio.gather(*tasks, return_exceptions=True)
@@ -92,12 +98,13 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress) ->
     return {"world": world, "bus": bus, "robots": robots}
 
 
-def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress: bool = False) -> dict[str, Any]:
+def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress: bool = False,
+        chaos: Any = None) -> dict[str, Any]:
     """Run a scenario in-process on the virtual clock; write and return summary.json."""
     seed = sc.seed if seed is None else seed
     prog = Progress(progress)
     wall0 = time.perf_counter()
-    res = vtime.run(_run(sc, seed, out, prog))
+    res = vtime.run(_run(sc, seed, out, prog, chaos))
     wall = time.perf_counter() - wall0
     world: World = res["world"]
     bus: MemoryBus = res["bus"]

@@ -1,0 +1,167 @@
+"""Whole runs: the robots, the world and the bus together, judged from the run's files."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios.load import from_dict, load
+from tools.cli import main as cli
+from tools.run import run
+
+ROOT = Path(__file__).resolve().parents[1]
+VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
+
+
+def verify(run_dir: Path) -> str:
+    """The independent check (shared/tools/verify_run.py); skip where it is not beside us."""
+    if not VERIFY.is_file():
+        pytest.skip(f"independent checker not found at {VERIFY}")
+    res = subprocess.run([sys.executable, str(VERIFY), str(run_dir)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return res.stdout.strip().splitlines()[-1]
+
+
+def read_trace(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "trace.jsonl").read_text().splitlines()]
+
+
+def test_paper_scenario_completes_and_verifies(tmp_path: Path) -> None:
+    sc = load(ROOT / "scenarios" / "paper_switching.toml")
+    s = run(sc, seed=1, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    assert [f["name"] for f in s["formations"]] == ["triangle", "X", "circle"]
+    x = s["formations"][1]["assignment"]
+    assert x.count(None) == 1 and sorted(r for r in x if r is not None) == [0, 1, 2, 3, 4]
+    assert s["premature"]["switched_early"] == 0
+    assert verify(tmp_path).startswith("ok")
+    # the trace says how it happened: every robot agreed on one placement per formation
+    events = [r for r in read_trace(tmp_path) if r["type"] == "event"]
+    for k in range(3):
+        places = {(round(e["cx"], 9), round(e["cy"], 9), round(e["qx"], 9), round(e["qy"], 9))
+                  for e in events if e["kind"] == "placement" and e["epoch"] == k}
+        assert len(places) >= 1
+        spread = np.ptp(np.array(list(places)), axis=0) if len(places) > 1 else np.zeros(4)
+        assert spread.max() < 1e-3, places
+
+
+def test_same_seed_gives_byte_identical_trace(tmp_path: Path) -> None:
+    sc = load(ROOT / "scenarios" / "paper_switching.toml")
+    run(sc, seed=3, out=tmp_path / "a")
+    run(sc, seed=3, out=tmp_path / "b")
+    assert (tmp_path / "a" / "trace.jsonl").read_bytes() == (tmp_path / "b" / "trace.jsonl").read_bytes()
+    other = run(sc, seed=4, out=tmp_path / "c")
+    assert other["completed"]
+    assert (tmp_path / "a" / "trace.jsonl").read_bytes() != (tmp_path / "c" / "trace.jsonl").read_bytes()
+
+
+def _generated(seed: int) -> dict:
+    """A scenario nobody tuned for: 3-12 robots, random shapes, N > M, N = M and N < M."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 13))
+    forms = []
+    for f in range(2):
+        m = int(max(2, n + rng.choice([0, -1, -2, 1])))
+        s = float(rng.uniform(0.3, 0.42))
+        kind = ["ring", "grid", "random"][int(rng.integers(3))]
+        if kind == "ring":
+            r = s / (2 * math.sin(math.pi / m))
+            pts = [[r * math.cos(2 * math.pi * k / m), r * math.sin(2 * math.pi * k / m)] for k in range(m)]
+        elif kind == "grid":
+            c = math.ceil(math.sqrt(m))
+            pts = [[(k % c) * s, (k // c) * s] for k in range(m)]
+        else:
+            pts = []
+            while len(pts) < m:
+                p = rng.uniform(0, s * math.sqrt(m) * 1.5, 2)
+                if all(math.dist(p, q) >= s for q in pts):
+                    pts.append([float(p[0]), float(p[1])])
+        forms.append({"name": f"{kind}{m}", "points": pts})
+    side = 0.35 * math.sqrt(n) + 0.6
+    return {"name": f"generated-{seed}", "robots": {"count": n, "spawn": [[0.0, side], [0.0, side]]},
+            "network": {"delay": 0.03, "jitter": 0.01, "loss": 0.05},
+            "sensing": {"position_noise": 0.003, "heading_noise": 0.01}, "formations": forms}
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_generated_scenarios_complete(tmp_path: Path, seed: int) -> None:
+    sc = from_dict(_generated(seed))
+    s = run(sc, seed=seed, out=tmp_path)
+    assert s["completed"], s
+    assert s["collisions"] == 0
+    assert verify(tmp_path).startswith("ok")
+
+
+def test_scenario_files_all_run(tmp_path: Path) -> None:
+    """Every shipped scenario loads and runs (briefly) without error."""
+    files = sorted((ROOT / "scenarios").rglob("*.toml"))
+    assert files
+    for f in files:
+        sc = load(f)
+        short = from_dict({**_as_dict(f), "duration": 5.0})
+        s = run(short, seed=sc.seed, out=tmp_path / f.stem)
+        assert s["sim_time"] == pytest.approx(5.0)
+        assert (tmp_path / f.stem / "trace.jsonl").stat().st_size > 0
+
+
+def _as_dict(path: Path) -> dict:
+    import tomllib
+
+    return tomllib.loads(path.read_text())
+
+
+def test_cli_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    paper = ROOT / "scenarios" / "paper_switching.toml"
+    # a run that cannot finish in time: exit 1, summary still written, completed false
+    short = tmp_path / "short.toml"
+    short.write_text(paper.read_text().replace("duration = 600.0", "duration = 8.0"))
+    assert cli(["run", str(short), "--out", str(tmp_path / "s"), "--quiet"]) == 1
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert summary["completed"] is False and summary["sim_time"] == pytest.approx(8.0)
+    assert summary["formations"][0]["completed_at"] is None
+    capsys.readouterr()
+    # bad flags and bad values: exit 2, one line
+    for argv in (["run", str(paper)], ["run", str(paper), "--out", str(tmp_path / "x"), "--transport", "carrier"],
+                 ["run", str(paper), "--out", str(tmp_path / "x"), "--seed", "-3"], ["fly"]):
+        assert cli(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in err[0], (argv, err)
+
+
+def test_garbage_and_forged_messages_are_rejected_and_the_run_completes(tmp_path: Path) -> None:
+    """Hostile payloads on the radio keys: counted as rejected, the team still finishes."""
+    import asyncio
+
+    from transport import messages as m
+    from transport.bus import key
+
+    sc = load(ROOT / "scenarios" / "paper_switching.toml")
+    rng = np.random.default_rng(0)
+
+    async def chaos(bus) -> None:
+        good = m.encode(m.Pose(0, 0.0, 1.0, 1.0, 0.0))
+        forged = m.encode(m.Negotiate(2, sc.team, 0, 1, 0, 0.0, True, 1))   # claims to be robot 2
+        wrong_team = m.encode(m.Verdict(3, "other", 0, 1, 0, 3, 1))
+        nan_state = good.replace(b"\xcb?\xf0\x00\x00\x00\x00\x00\x00", b"\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00")
+        for i in range(200):
+            await asyncio.sleep(0.05)
+            junk = rng.bytes(int(rng.integers(0, 40)))
+            bus.publish(key(sc.team, "r2r", 5), junk)
+            bus.publish(key(sc.team, "r2r", 4), forged)
+            bus.publish(key(sc.team, "r2r", 3), wrong_team)
+            bus.publish(key(sc.team, "pose", i % 6), nan_state)
+
+    s = run(sc, seed=2, out=tmp_path, chaos=chaos)
+    assert s["completed"] and s["collisions"] == 0
+    reasons = s["rejected_reasons"]
+    assert reasons.get("undecodable", 0) > 0
+    assert reasons.get("wrong-sender", 0) > 0
+    assert reasons.get("wrong-team", 0) > 0
+    assert reasons.get("non-finite", 0) > 0
+    assert verify(tmp_path).startswith("ok")
