@@ -20,8 +20,12 @@ class _VirtualSelector(selectors.DefaultSelector):
         self.loop: VirtualClockLoop | None = None
 
     def select(self, timeout: float | None = None):  # type: ignore[override]
+        if timeout == 0:
+            # callbacks are ready: run them first.  Nothing else can be pending here but
+            # the loop's own self-pipe, which is polled before every jump of the clock.
+            return []
         events = super().select(0)
-        if events or timeout == 0:
+        if events:
             return events
         loop = self.loop
         assert loop is not None
