@@ -66,7 +66,7 @@ def _generated(seed: int) -> dict:
     rng = np.random.default_rng(seed)
     n = int(rng.integers(3, 13))
     forms = []
-    for f in range(2):
+    for _ in range(2):
         m = int(max(2, n + rng.choice([0, -1, -2, 1])))
         s = float(rng.uniform(0.3, 0.42))
         kind = ["ring", "grid", "random"][int(rng.integers(3))]
