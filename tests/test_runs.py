@@ -165,3 +165,18 @@ def test_garbage_and_forged_messages_are_rejected_and_the_run_completes(tmp_path
     assert reasons.get("wrong-team", 0) > 0
     assert reasons.get("non-finite", 0) > 0
     assert verify(tmp_path).startswith("ok")
+
+
+def test_trace_is_identical_across_processes(tmp_path: Path) -> None:
+    """Reproducible from the command line too: another process, another hash seed."""
+    src = (ROOT / "scenarios" / "paper_switching.toml").read_text().replace("duration = 600.0", "duration = 20.0")
+    (tmp_path / "s.toml").write_text(src)
+    outs = []
+    for hashseed in ("1", "987"):
+        out = tmp_path / f"run{hashseed}"
+        env = {**__import__("os").environ, "PYTHONHASHSEED": hashseed}
+        res = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(tmp_path / "s.toml"), "--out", str(out),
+                              "--quiet", "--seed", "5"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+        assert res.returncode in (0, 1), res.stderr
+        outs.append((out / "trace.jsonl").read_bytes())
+    assert outs[0] == outs[1]
