@@ -25,11 +25,12 @@ from transport.messages import Entry
 
 
 class Board:
-    __slots__ = ("me", "entries", "_version", "changed")
+    __slots__ = ("me", "entries", "_version", "changed", "gone")
 
     def __init__(self, me: int) -> None:
         self.me = me
         self._version = 0
+        self.gone: set[int] = set()
         self.entries: dict[int, Entry] = {}
         self.changed = True
         self.entries[me] = Entry(me, 0, 0, 0, False, False, -1, False)
@@ -51,12 +52,23 @@ class Board:
 
     def merge(self, lines: list[Entry]) -> None:
         for e in lines:
-            if e.robot == self.me:
+            if e.robot == self.me or e.robot in self.gone:
                 continue
             cur = self.entries.get(e.robot)
             if cur is None or e.version > cur.version:
                 self.entries[e.robot] = e
                 self.changed = True
+
+    def forget(self, robot: int) -> None:
+        """A robot is known to be gone (its process died): stop counting it."""
+        if robot != self.me:
+            self.gone.add(robot)
+            self.entries.pop(robot, None)
+            self.changed = True
+
+    def readmit(self, robot: int) -> None:
+        """A gone robot is back (a new process): take its lines again, any version."""
+        self.gone.discard(robot)
 
     def lines(self) -> list[Entry]:
         return list(self.entries.values())

@@ -76,6 +76,10 @@ class Robot:
         self.v_cmd = 0.0
         self.stopped = False
         self.counts: dict[str, int] = {}
+        # over zenoh every robot hears what the network delivers: drop radio messages
+        # from robots that the world's topology says are out of range (transport/zenoh.py)
+        self.filter_range = bool(getattr(bus, "filters_range", False))
+        self._nbr_set: frozenset[int] = frozenset()
         self._reset_epoch()
 
     # ------------------------------------------------------------------ epoch state
@@ -123,6 +127,8 @@ class Robot:
                 await ticker
             except asyncio.CancelledError:
                 pass
+            if self.filter_range:      # one process per robot: tell the world our counters
+                self.report("stats", **self.bus.counters.as_dict())
             for s in self._subs:
                 s.close()
             self.inbox.close()
@@ -131,6 +137,22 @@ class Robot:
     def stop(self) -> None:
         self.stopped = True
         self.inbox.close()
+
+    def peer_down(self, rid: int) -> None:
+        """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours)."""
+        if rid == self.id or rid in self.board.gone:
+            return
+        self.board.forget(rid)
+        self.peers.pop(rid, None)
+        if self.nbrs is not None:
+            self.nbrs = [j for j in self.nbrs if j != rid]
+            self._nbr_set = frozenset(self.nbrs)
+        self.report("peer_down", peer=rid)
+
+    def peer_up(self, rid: int) -> None:
+        if rid in self.board.gone:
+            self.board.readmit(rid)
+            self.report("peer_up", peer=rid)
 
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
@@ -156,6 +178,11 @@ class Robot:
             if not 0 <= msg.epoch <= self.n_formations:
                 self._reject("bad-epoch")
                 return
+            if self.filter_range:
+                if msg.sender not in self._nbr_set:
+                    self.bus.counters.dropped += 1
+                    return
+                self.bus.counters.delivered += 1
             if isinstance(msg, m.State):
                 self._on_state(msg, now)
             elif isinstance(msg, m.Negotiate):
@@ -171,7 +198,8 @@ class Robot:
             if msg.robot != self.id:
                 self._reject("wrong-sender")
                 return
-            self.nbrs = sorted({i for i in msg.ids if i != self.id})
+            self.nbrs = sorted({i for i in msg.ids if i != self.id and i not in self.board.gone})
+            self._nbr_set = frozenset(self.nbrs)
         elif isinstance(msg, m.Control):
             if msg.kind == "stop":
                 self.stopped = True

@@ -1,6 +1,8 @@
 """The ``formation`` command.
 
-    formation run SCENARIO.toml --out DIR [--seed N] [--transport memory|zenoh]
+    formation run SCENARIO.toml --out DIR [--seed N] [--transport memory|zenoh] [--speed K]
+    formation world SCENARIO.toml --listen tcp/0.0.0.0:7447 --out DIR [--speed K]
+    formation agent SCENARIO.toml --id I --connect tcp/HOST:7447 [--speed K]
     formation plot RUN_DIR [--out FILE.png]
 
 Exit codes: 0 every formation completed, 1 the run ended without completing, 2 bad input
@@ -46,18 +48,84 @@ def cmd_run(args: argparse.Namespace) -> int:
     sc = load(args.scenario)
     if args.seed is not None and args.seed < 0:
         raise UsageError("formation run: --seed must be >= 0")
-    if args.transport == "zenoh":
-        raise UsageError("formation run: --transport zenoh is not available in this version "
-                         "(use --transport memory)")
-    from tools.run import run
-
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"formation run: --out {out} exists and is not a folder")
+    if args.transport == "zenoh":
+        from tools.deploy import spawn_run
+
+        _check_speed(args.speed)
+        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait)
+        summary_path = out / "summary.json"
+        if not summary_path.is_file():
+            raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
+        summary = json.loads(summary_path.read_text())
+        if not args.quiet:
+            _print_table(summary)
+        return code if code in (0, 1, 2) else 1
+    from tools.run import run
+
     summary = run(sc, seed=args.seed, out=out, progress=True)
     if not args.quiet:
         _print_table(summary)
     return 0 if summary["completed"] else 1
+
+
+def _check_speed(speed: float) -> None:
+    if not speed > 0 or speed > 1000:
+        raise UsageError(f"formation: --speed must be in (0, 1000], got {speed:g}")
+
+
+def _zenoh_options(args: argparse.Namespace):
+    from transport.zenoh import ZenohOptions
+
+    if args.config is not None and not Path(args.config).is_file():
+        raise UsageError(f"formation: --config {args.config}: no such file")
+    return ZenohOptions(mode=args.mode, connect=args.connect or [], listen=args.listen or [], config=args.config,
+                        multicast=args.multicast, lease_ms=args.lease)
+
+
+def _deploy(fn, *fargs) -> int:
+    from tools.deploy import DeployError
+    from transport.zenoh import ZenohError
+
+    try:
+        return fn(*fargs)
+    except DeployError as exc:
+        print(str(exc), file=sys.stderr)
+        return exc.code
+    except ZenohError as exc:
+        print(f"formation: {exc}", file=sys.stderr)
+        return 2
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from scenarios.load import load
+    from tools.deploy import world_main
+
+    sc = load(args.scenario)
+    _check_speed(args.speed)
+    seed = sc.seed if args.seed is None else args.seed
+    return _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from scenarios.load import load
+    from tools.deploy import agent_main
+
+    sc = load(args.scenario)
+    _check_speed(args.speed)
+    return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait)
+
+
+def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
+    """The transport flags of zenoh's own tools, shared by every process command."""
+    p.add_argument("--mode", choices=["peer", "client", "router"], default="peer", help="zenoh session mode")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to, e.g. tcp/10.0.0.5:7447")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    p.add_argument("--config", metavar="FILE.json5", default=None, help="a full zenoh configuration (router, TLS, ACL)")
+    p.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")
+    p.add_argument("--lease", type=int, default=None, metavar="MS", help="zenoh transport lease in ms")
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -80,7 +148,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=None, help="overrides the scenario's seed")
     r.add_argument("--transport", choices=["memory", "zenoh"], default="memory")
     r.add_argument("--quiet", action="store_true", help="no table on stdout")
+    r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
+    r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
     r.set_defaults(func=cmd_run)
+    w = sub.add_parser("world", help="the physics process of a multi-process run (zenoh)")
+    w.add_argument("scenario")
+    w.add_argument("--out", required=True)
+    w.add_argument("--seed", type=int, default=None)
+    w.add_argument("--speed", type=float, default=1.0)
+    w.add_argument("--wait", type=float, default=60.0, help="seconds to wait for every robot to come up")
+    add_zenoh_flags(w)
+    w.set_defaults(func=cmd_world)
+    a = sub.add_parser("agent", help="one robot of a multi-process run (zenoh)")
+    a.add_argument("scenario")
+    a.add_argument("--id", type=int, required=True, help="robot id, 0..count-1")
+    a.add_argument("--speed", type=float, default=1.0)
+    a.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the world")
+    add_zenoh_flags(a)
+    a.set_defaults(func=cmd_agent)
     pl = sub.add_parser("plot", help="draw a run like the paper's Fig. 3")
     pl.add_argument("run", help="run folder")
     pl.add_argument("--out", default=None, help="PNG file (default RUN/snapshots.png)")

@@ -98,6 +98,23 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
     return {"world": world, "bus": bus, "robots": robots}
 
 
+def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: float,
+                  messages: dict[str, int], reasons: dict[str, int]) -> dict[str, Any]:
+    """summary.json (DESIGN.md, "Running"), the same for every transport."""
+    return {
+        "scenario": sc.name, "seed": seed, "transport": transport, "completed": world.completed,
+        "sim_time": round(world.sim_time, 6), "wall_time": round(wall, 3),
+        "speedup": round(world.sim_time / wall, 1) if wall > 0 else None,
+        "min_separation": round(world.min_separation, 6) if np.isfinite(world.min_separation) else None,
+        "collisions": world.contacts,
+        "messages": messages,
+        "rejected_reasons": dict(sorted(reasons.items())),
+        "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
+        "faults": world.events.get("fault", 0),
+        **world.summary(),
+    }
+
+
 def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress: bool = False,
         chaos: Any = None) -> dict[str, Any]:
     """Run a scenario in-process on the virtual clock; write and return summary.json."""
@@ -108,17 +125,7 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
     wall = time.perf_counter() - wall0
     world: World = res["world"]
     bus: MemoryBus = res["bus"]
-    summary = {
-        "scenario": sc.name, "seed": seed, "transport": "memory", "completed": world.completed,
-        "sim_time": round(world.sim_time, 6), "wall_time": round(wall, 3),
-        "speedup": round(world.sim_time / wall, 1) if wall > 0 else None,
-        "min_separation": round(world.min_separation, 6) if np.isfinite(world.min_separation) else None,
-        "collisions": world.contacts,
-        "messages": bus.counters.as_dict(),
-        "rejected_reasons": dict(sorted(bus.counters.reasons.items())),
-        "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
-        **world.summary(),
-    }
+    summary = build_summary(sc, seed, "memory", world, wall, bus.counters.as_dict(), bus.counters.reasons)
     prog.show(f"{sc.name} seed {seed}: {'completed' if world.completed else 'NOT completed'} "
               f"at t = {world.sim_time:.1f} s in {wall:.1f} s wall", final=True)
     if out is not None:

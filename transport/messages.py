@@ -120,6 +120,15 @@ class Report(msgspec.Struct, frozen=True, tag="report", array_like=True):
     data: dict[str, int | float | str | bool | None] = {}
 
 
+class Hello(msgspec.Struct, frozen=True, tag="hello", array_like=True):
+    """Robot process -> world, periodically: I am up, with this clock speed."""
+
+    sender: int
+    t: float
+    speed: float                   # the process's clock runs this many times real time
+    pid: int
+
+
 class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
     """World -> all robots: run-level control (``stop`` ends the robots' actors)."""
 
@@ -127,7 +136,7 @@ class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
     t: float
 
 
-Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Control
+Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Hello | Control
 ROBOT_TO_ROBOT = (State, Negotiate, Verdict)
 
 _encoder = msgspec.msgpack.Encoder()
@@ -167,6 +176,7 @@ _FINITE = {
     Neighbours: lambda n: _ok(n.t),
     Command: lambda c: _ok(c.t + c.v + c.omega),
     Report: lambda r: _ok(r.t + sum(v for v in r.data.values() if isinstance(v, float))),
+    Hello: lambda h: _ok(h.t + h.speed),
     Control: lambda c: _ok(c.t),
 }
 
@@ -184,6 +194,6 @@ def decode(payload: bytes) -> Message:
 
 def sender_of(msg: Message) -> int | None:
     """The robot a message claims to come from (None for world messages)."""
-    if isinstance(msg, (State, Negotiate, Verdict, Command, Report)):
+    if isinstance(msg, (State, Negotiate, Verdict, Command, Report, Hello)):
         return msg.sender
     return None

@@ -67,6 +67,13 @@ class World:
                       bus.subscribe(key(self.team, "report", None) + "/*", self.inbox)]
         self.finished = asyncio.Event()
         self.t0 = 0.0             # loop time at which the run's clock starts
+        self._stopping = False
+        self.ended = False        # the clock has stopped (robots leaving now is no fault)
+        self.stopped_early = False
+        self.alive = [True] * self.n
+        self.stats: dict[int, dict[str, int]] = {}     # per-process counters (multi-process runs)
+        self.expect_stats = False
+        self._stats_in = asyncio.Event()
 
     # -- the radio model the in-memory bus asks (true positions, at send time) --
     def in_range(self, a: int, b: int) -> bool:
@@ -103,6 +110,9 @@ class World:
                 now = t0 + k * self.dt
                 if now - t0 >= self.sc.duration or (self._done_at is not None and now >= self._done_at):
                     break
+                if self._stopping:
+                    self.stopped_early = True
+                    break
                 if k % self.frame_every == 0:
                     self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
                     if self.trace is not None:
@@ -116,8 +126,15 @@ class World:
                 if k % self.topo_every == 0:
                     self._publish_topology(loop.time())
         finally:
+            self.ended = True
             self.sim_time = min(k * self.dt, self.sc.duration)
             self.bus.publish(key(self.team, "control"), m.encode(m.Control("stop", loop.time())))
+            if self.expect_stats and not reader.done():
+                # each robot process answers the stop with its counters; wait a moment
+                try:
+                    await asyncio.wait_for(self._stats_in.wait(), timeout=2.0 * getattr(loop, "speed", 1.0))
+                except (asyncio.TimeoutError, asyncio.CancelledError):
+                    pass
             reader.cancel()
             try:
                 await reader
@@ -129,6 +146,19 @@ class World:
             if self.trace is not None:
                 self.trace.frame(self.sim_time, self.poses.tolist())
             self.finished.set()
+
+    def stop(self) -> None:
+        """End the run at the next step (a signal, a fault the run cannot survive)."""
+        self._stopping = True
+
+    def fault(self, robot: int | None, kind: str, **data: Any) -> None:
+        """Record something that happened to the run (a process died, came back, ...)."""
+        if robot is not None and 0 <= robot < self.n:
+            self.alive[robot] = kind != "robot_down"
+            if kind == "robot_down":      # a dead robot holds no role
+                for roles in self.roles:
+                    roles[robot] = None
+        self._event(robot, "fault", fault=kind, **data)
 
     def close_trace(self) -> None:
         if self.trace is not None:
@@ -204,11 +234,16 @@ class World:
             self.trace.event(t, robot, kind, **data)
 
     def _on_report(self, now: float, r: m.Report) -> None:
+        if r.kind == "stats":
+            self.stats[r.sender] = {k: int(v) for k, v in r.data.items() if isinstance(v, int)}
+            if all(i in self.stats for i in range(self.n) if self.alive[i]):
+                self._stats_in.set()
+            return
         self._event(r.sender, r.kind, epoch=r.epoch, **r.data)
         k = r.epoch
         if not 0 <= k < len(self.formations):
             return
-        if r.kind == "role":
+        if r.kind == "role" and self.alive[r.sender]:
             role = r.data.get("role")
             self.roles[k][r.sender] = role if isinstance(role, int) and role >= 0 else None
         elif r.kind == "done":
@@ -221,7 +256,7 @@ class World:
             rec = self.formations[k]
             if rec.completed_at is None:
                 rec.completed_at = now - self.t0
-                rec.assignment = [self.roles[k].get(i) for i in range(self.n)]
+                rec.assignment = [self.roles[k].get(i) if self.alive[i] else None for i in range(self.n)]
                 if self.completed and self._done_at is None:
                     self._done_at = now + self.linger
 

@@ -1,0 +1,270 @@
+"""Multi-process runs over Zenoh: the world process, one agent process per robot, and the
+launcher behind ``formation run --transport zenoh``.
+
+    formation world SCENARIO --listen tcp/0.0.0.0:7447 --out DIR [--speed K]
+    formation agent SCENARIO --id 3 --connect tcp/10.0.0.5:7447 [--speed K]
+
+The robot and world code is the in-process code; only the bus (transport/zenoh.py) and
+the clock (transport/clock.py, wall time x K) differ.  The world waits, bounded, until
+every robot of the scenario is up (liveliness token + hello at the same speed) before it
+starts the clock; robot processes that die or come back are fault events in the trace.
+SIGINT/SIGTERM end any process within a second, and the world still writes summary.json.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.robot import Robot
+from scenarios.load import starts
+from scenarios.schema import Scenario
+from tools.run import build_summary, robot_config
+from transport import clock
+from transport import messages as m
+from transport.bus import Inbox, key, robot_of
+from transport.zenoh import ZenohBus, ZenohOptions
+from world.trace import write_summary
+from world.world import World
+
+
+class DeployError(Exception):
+    """A user-facing failure of a multi-process run (one line, exit code given)."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def _signals(loop: asyncio.AbstractEventLoop, on_signal) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, on_signal)
+        except (NotImplementedError, RuntimeError):
+            pass
+
+
+# ---------------------------------------------------------------------------- world
+async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,
+                 log=print) -> dict[str, Any]:
+    loop = asyncio.get_running_loop()
+    bus = ZenohBus.open(opts, loop)
+    world: World | None = None
+    interrupted = asyncio.Event()
+    _signals(loop, interrupted.set)
+    n = sc.robots.count
+    alive: dict[int, bool] = {}
+    hello: dict[int, m.Hello] = {}
+    changed = asyncio.Event()
+
+    def on_alive(k: str, up: bool) -> None:
+        rid = robot_of(k)
+        if rid is None or not 0 <= rid < n:
+            return
+        was = alive.get(rid)
+        alive[rid] = up
+        changed.set()
+        if world is not None and was != up and not world.ended:
+            world.fault(rid, "robot_up" if up else "robot_down", source="liveliness")
+
+    inbox = Inbox()
+    hello_sub = bus.subscribe(key(sc.team, "hello") + "/*", inbox)
+    bus.watch(key(sc.team, "alive") + "/*", on_alive)
+
+    async def read_hello() -> None:
+        async for k, payload in inbox:
+            try:
+                msg = m.decode(payload)
+            except m.Rejected as exc:
+                bus.counters.reject(exc.reason)
+                continue
+            if isinstance(msg, m.Hello) and msg.sender == robot_of(k) and 0 <= msg.sender < n:
+                hello[msg.sender] = msg
+                changed.set()
+
+    reader = asyncio.create_task(read_hello())
+    wall0 = time.perf_counter()
+    try:
+        # -- wait until every robot is up, bounded --
+        deadline = time.perf_counter() + wait
+        last_note = 0.0
+        while True:
+            up = sorted(i for i in range(n) if alive.get(i) and i in hello)
+            wrong = [(i, h.speed) for i, h in sorted(hello.items()) if abs(h.speed - speed) > 1e-9]
+            if wrong:
+                i, s = wrong[0]
+                raise DeployError(f"formation world: robot {i} runs at --speed {s:g}, the world at --speed {speed:g}; "
+                                  "start every process with the same --speed", code=2)
+            if len(up) == n:
+                break
+            if interrupted.is_set():
+                raise DeployError("formation world: interrupted while waiting for robots", code=1)
+            if time.perf_counter() > deadline:
+                missing = [i for i in range(n) if i not in up]
+                raise DeployError(f"formation world: robots {missing} did not come up within {wait:g} s "
+                                  f"(listening on {opts.listen or opts.connect})", code=1)
+            if time.perf_counter() - last_note > 5.0:
+                last_note = time.perf_counter()
+                log(f"formation world: waiting for robots, {len(up)}/{n} up", file=sys.stderr)
+            changed.clear()
+            try:
+                await asyncio.wait_for(changed.wait(), timeout=0.5 * speed)
+            except asyncio.TimeoutError:
+                pass
+        hello_sub.close()
+        log(f"formation world: all {n} robots up, starting the clock", file=sys.stderr)
+        bus.publish(key(sc.team, "control"), m.encode(m.Control("start", loop.time())))
+        ss = np.random.SeedSequence(seed)
+        world_ss, _ = ss.spawn(2)
+        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out)
+        world.expect_stats = True
+        stopper = asyncio.create_task(interrupted.wait())
+        runner = asyncio.create_task(world.run())
+        await asyncio.wait({runner, stopper}, return_when=asyncio.FIRST_COMPLETED)
+        if not runner.done():
+            world.stop()
+            await runner
+        stopper.cancel()
+        wall = time.perf_counter() - wall0
+        # as the in-memory bus counts them: one "sent" per intended receiver (every other
+        # robot of the team), delivered/dropped/rejected as the receivers counted them
+        msgs = {"sent": 0, "delivered": 0, "dropped": 0, "rejected": bus.counters.rejected}
+        publications = 0
+        for st in world.stats.values():
+            publications += st.get("sent", 0)
+            for k2 in ("delivered", "dropped", "rejected"):
+                msgs[k2] += st.get(k2, 0)
+        msgs["sent"] = publications * (n - 1)
+        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons)
+        summary["speed"] = speed
+        summary["publications"] = publications
+        summary["stats_from"] = sorted(world.stats)
+        summary["interrupted"] = world.stopped_early
+        write_summary(out / "summary.json", summary)
+        return summary
+    except DeployError:
+        if world is None:
+            # nothing ran: still leave a summary behind so that tools see what happened
+            write_summary(out / "summary.json", {"scenario": sc.name, "seed": seed, "transport": "zenoh",
+                                                 "completed": False, "sim_time": 0.0,
+                                                 "wall_time": round(time.perf_counter() - wall0, 3),
+                                                 "formations": [{"name": f.name, "completed_at": None,
+                                                                 "assignment": None} for f in sc.formations]})
+        raise
+    finally:
+        reader.cancel()
+        await asyncio.gather(reader, return_exceptions=True)
+        if world is not None:
+            world.close_trace()
+        await bus.close()
+
+
+def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    summary = clock.run(_world(sc, seed, opts, out, speed, wait), speed=speed)
+    return 0 if summary["completed"] else 1
+
+
+# ---------------------------------------------------------------------------- agent
+async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float) -> int:
+    loop = asyncio.get_running_loop()
+    bus = ZenohBus.open(opts, loop)
+    robot = Robot(rid, robot_config(sc), bus)
+    _signals(loop, robot.stop)
+    try:
+        bus.declare_token(key(sc.team, "alive", rid))
+        bus.watch(key(sc.team, "alive") + "/*", lambda k, up: _on_peer(robot, k, up))
+        hello_key = key(sc.team, "hello", rid)
+
+        async def announce() -> None:
+            while True:
+                bus.publish(hello_key, m.encode(m.Hello(rid, loop.time(), speed, os.getpid())))
+                await asyncio.sleep(0.5 * speed)
+
+        ann = asyncio.create_task(announce())
+        task = asyncio.create_task(robot.run())
+        t_end = time.perf_counter() + wait
+        while robot.pose is None and not task.done():
+            if time.perf_counter() > t_end:
+                robot.stop()
+                await task
+                raise DeployError(f"formation agent {rid}: no world within {wait:g} s "
+                                  f"(connect {opts.connect or 'none'}, listen {opts.listen or 'none'})")
+            await asyncio.sleep(0.1 * speed)
+        await task
+        ann.cancel()
+        await asyncio.gather(ann, return_exceptions=True)
+        return 0
+    finally:
+        await bus.close()
+
+
+def _on_peer(robot: Robot, k: str, up: bool) -> None:
+    rid = robot_of(k)
+    if rid is None or rid == robot.id:
+        return
+    (robot.peer_up if up else robot.peer_down)(rid)
+
+
+def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float) -> int:
+    if not 0 <= rid < sc.robots.count:
+        raise DeployError(f"formation agent: --id {rid} is not a robot of {sc.name} (0..{sc.robots.count - 1})",
+                          code=2)
+    return clock.run(_agent(sc, rid, opts, speed, wait), speed=speed)
+
+
+# ---------------------------------------------------------------------------- launcher
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: float = 60.0,
+              extra_world: list[str] | None = None, quiet: bool = True) -> int:
+    """World + one process per robot on this host, over zenoh on loopback; returns the
+    world's exit code.  Every child is killed on the way out, whatever happens."""
+    from scenarios.load import load
+
+    sc = load(scenario)
+    port = free_port()
+    hub = f"tcp/127.0.0.1:{port}"
+    py = [sys.executable, "-m", "tools.cli"]
+    common = ["--speed", str(speed), "--wait", str(wait)]
+    seed_args = ["--seed", str(seed)] if seed is not None else []
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    children: list[subprocess.Popen] = []
+    out.mkdir(parents=True, exist_ok=True)
+    logs = open(out / "processes.log", "w")
+    try:
+        world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(out)] + common
+                                 + seed_args + (extra_world or []), env=env, stdout=logs, stderr=subprocess.STDOUT)
+        children.append(world)
+        for i in range(sc.robots.count):
+            children.append(subprocess.Popen(
+                py + ["agent", str(scenario), "--id", str(i), "--connect", hub, "--listen", "tcp/127.0.0.1:0"]
+                + common, env=env, stdout=logs, stderr=subprocess.STDOUT))
+        return world.wait()
+    finally:
+        for c in children:
+            if c.poll() is None:
+                c.terminate()
+        t_end = time.monotonic() + 3.0
+        for c in children:
+            try:
+                c.wait(timeout=max(0.1, t_end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait()
+        logs.close()
