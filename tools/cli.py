@@ -121,7 +121,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
     """The transport flags of zenoh's own tools, shared by every process command."""
     p.add_argument("--mode", choices=["peer", "client", "router"], default="peer", help="zenoh session mode")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to, e.g. tcp/10.0.0.5:7447")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/10.0.0.5:7447")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
     p.add_argument("--config", metavar="FILE.json5", default=None, help="a full zenoh configuration (router, TLS, ACL)")
     p.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")

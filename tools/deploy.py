@@ -118,7 +118,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
             changed.clear()
             try:
                 await asyncio.wait_for(changed.wait(), timeout=0.5 * speed)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
         hello_sub.close()
         log(f"formation world: all {n} robots up, starting the clock", file=sys.stderr)

@@ -133,7 +133,7 @@ class World:
                 # each robot process answers the stop with its counters; wait a moment
                 try:
                     await asyncio.wait_for(self._stats_in.wait(), timeout=2.0 * getattr(loop, "speed", 1.0))
-                except (asyncio.TimeoutError, asyncio.CancelledError):
+                except (TimeoutError, asyncio.CancelledError):
                     pass
             reader.cancel()
             try:
