@@ -488,6 +488,9 @@ class Robot:
         nbr_claims = {j: e.role for j, e in self.board.entries.items()
                       if j in peers and e.epoch == self.epoch and e.role >= 0}
         queue = assignment.conflict_queue(self.id, self.role, nbr_claims)
+        # a request whose conflict is gone is settled, whether or not its verdict arrived
+        for k in [k for k in self.pending if k not in queue]:
+            del self.pending[k]
         for k in queue:
             if k > self.id:
                 continue      # the higher index starts the negotiation (Section III)
