@@ -192,6 +192,7 @@ async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait:
 
         ann = asyncio.create_task(announce())
         task = asyncio.create_task(robot.run())
+        print(f"formation agent {rid}: up, waiting for the world", file=sys.stderr, flush=True)
         t_end = time.perf_counter() + wait
         while robot.pose is None and not task.done():
             if time.perf_counter() > t_end:

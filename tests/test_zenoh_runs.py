@@ -1,0 +1,194 @@
+"""Robots and world as separate OS processes over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tools.deploy import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
+PY = [sys.executable, "-m", "tools.cli"]
+
+SMALL = """
+name = "small"
+seed = 1
+duration = {duration}
+[robots]
+count = 4
+start = [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0], [0.7, 0.5, -1.0]]
+[sensing]
+position_noise = 0.002
+[[formations]]
+name = "triangle"
+points = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.35]]
+[[formations]]
+name = "pair"
+points = [[0.0, 0.0], [0.35, 0.0]]
+"""
+
+
+@pytest.fixture
+def scenario(tmp_path: Path) -> Path:
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL.format(duration=120.0))
+    return p
+
+
+class Cluster:
+    """World + agents as child processes; every one is killed at teardown."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.hub = f"tcp/127.0.0.1:{free_port()}"
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "w")
+        p = subprocess.Popen(PY + argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def world(self, scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
+        return self.start("world", ["world", str(scenario), "--listen", self.hub, "--out", str(out), *extra])
+
+    def agent(self, scenario: Path, i: int, *extra: str) -> subprocess.Popen:
+        return self.start(f"agent{i}", ["agent", str(scenario), "--id", str(i), "--connect", self.hub,
+                                        "--listen", "tcp/127.0.0.1:0", *extra])
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text()
+
+    def stop(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
+
+
+@pytest.fixture
+def cluster(tmp_path: Path):
+    c = Cluster(tmp_path)
+    try:
+        yield c
+    finally:
+        c.stop()
+
+
+def _verify(run: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(VERIFY), str(run)], capture_output=True, text=True, timeout=120)
+
+
+def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -> None:
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", str(scenario), "--out", str(out), "--transport", "zenoh", "--speed", "4",
+                               "--wait", "60"], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stdout + res.stderr + (out / "processes.log").read_text()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
+    assert s["stats_from"] == [0, 1, 2, 3]          # every robot process reported its counters
+    assert s["messages"]["delivered"] > 0 and s["messages"]["rejected"] == 0
+    if VERIFY.is_file():
+        v = _verify(out)
+        assert v.returncode == 0, v.stdout
+
+
+def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, "--speed", "4", "--wait", "60")
+    agents = [cluster.agent(scenario, i, "--speed", "4", "--wait", "60") for i in range(4)]
+    # wait until the clock runs (the world says so), then a little more, then kill robot 3
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    time.sleep(1.5)
+    agents[3].send_signal(signal.SIGKILL)
+    assert world.wait(timeout=180) in (0, 1)
+    s = json.loads((out / "summary.json").read_text())
+    events = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"event"' in line]
+    downs = [e for e in events if e["kind"] == "fault" and e.get("fault") == "robot_down"]
+    assert [e["robot"] for e in downs] == [3]
+    told = {e["robot"] for e in events if e["kind"] == "peer_down" and e["peer"] == 3}
+    assert told == {0, 1, 2}                          # the others learnt it through liveliness
+    # three robots can fill both formations: they do, and the dead robot holds no role
+    assert s["completed"], s
+    for f in s["formations"]:
+        assert f["assignment"][3] is None
+        roles = [r for r in f["assignment"] if r is not None]
+        assert len(roles) == len(set(roles))
+
+
+def test_sigterm_ends_the_world_and_it_still_writes_the_summary(tmp_path: Path, scenario: Path,
+                                                                cluster: Cluster) -> None:
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, "--wait", "60")
+    agents = [cluster.agent(scenario, i, "--wait", "60") for i in range(4)]
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    time.sleep(1.0)
+    world.send_signal(signal.SIGTERM)
+    assert world.wait(timeout=30) == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] is False and s["interrupted"] is True
+    # the robots hear "stop" and leave on their own
+    for a in agents:
+        assert a.wait(timeout=30) == 0
+
+
+def test_sigint_ends_an_agent(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    agent = cluster.agent(scenario, 0, "--wait", "60")
+    t_end = time.monotonic() + 60
+    while "waiting for the world" not in cluster.log("agent0"):
+        assert time.monotonic() < t_end and agent.poll() is None, cluster.log("agent0")
+        time.sleep(0.1)
+    agent.send_signal(signal.SIGINT)
+    assert agent.wait(timeout=30) == 0
+
+
+def test_world_without_robots_gives_up_with_a_clear_line(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, "--wait", "2")
+    assert world.wait(timeout=60) == 1
+    last = cluster.log("world").strip().splitlines()[-1]
+    assert "did not come up within 2 s" in last and "Traceback" not in cluster.log("world")
+    assert json.loads((out / "summary.json").read_text())["completed"] is False
+
+
+def test_agent_with_unreachable_world_gives_up(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    agent = cluster.agent(scenario, 1, "--wait", "2")
+    assert agent.wait(timeout=60) == 1
+    log = cluster.log("agent1")
+    assert "no world within 2 s" in log and "Traceback" not in log
+
+
+def test_world_refuses_robots_at_another_speed(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    world = cluster.world(scenario, tmp_path / "run", "--speed", "2", "--wait", "60")
+    cluster.agent(scenario, 0, "--speed", "3", "--wait", "60")
+    assert world.wait(timeout=60) == 2
+    assert "runs at --speed 3" in cluster.log("world")
+
+
+def test_bad_process_flags_are_one_line(tmp_path: Path, scenario: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli import main
+
+    for argv in (["agent", str(scenario), "--id", "9", "--connect", "tcp/127.0.0.1:1"],
+                 ["world", str(scenario), "--out", str(tmp_path / "o"), "--config", str(tmp_path / "none.json5")],
+                 ["world", str(scenario), "--out", str(tmp_path / "o"), "--speed", "0"],
+                 ["agent", str(scenario), "--id", "1", "--connect", "nonsense-endpoint", "--wait", "1"]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in err[0], (argv, err)
