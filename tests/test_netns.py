@@ -205,12 +205,12 @@ def hosts() -> Iterator[Hosts]:
 
 
 @pytest.fixture
-def children(tmp_path: Path) -> Iterator[Children]:
+def children(tmp_path: Path, hosts: Hosts) -> Iterator[Children]:
     c = Children(tmp_path)
     try:
         yield c
     finally:
-        c.close()          # runs before `hosts` is torn down: no process outlives its namespace
+        c.close()          # before `hosts` is torn down (it depends on it): no child outlives its namespace
 
 
 def test_run_across_network_namespaces(tmp_path: Path, hosts: Hosts, children: Children) -> None:
@@ -231,7 +231,7 @@ def test_run_across_network_namespaces(tmp_path: Path, hosts: Hosts, children: C
         pytest.fail(f"the world did not finish within {TIMEOUT:g} s\n{children.logs_text()}")
     wall = time.monotonic() - t0
     assert code == 0, f"world exited {code}\n{children.logs_text()}"
-    assert "all 3 robots up" in children.log("world"), children.logs_text()
+    assert f"all {N_ROBOTS} robots up" in children.log("world"), children.logs_text()
 
     # the agents end by themselves once the world has stopped them
     for i in range(N_ROBOTS):
