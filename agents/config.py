@@ -17,13 +17,18 @@ class RobotConfig:
     k_z: float = 0.5                # eq. 11 forgetting factor
     confirm: bool = True            # switch also needs word that every known robot is done
     method: str = "power"           # placement: "power" (eqs. 7-8) or "moments"
-    max_iterations: int = 12        # power iterations at most
+    max_iterations: int = 30        # power iterations at most
     angle_tolerance: float = 1e-3   # rad
     k_c: float = 1.0                # eq. 10
     length_scale: float = 1.0       # m, eq. 10's tanh(e / L)
     rate: float = 10.0              # Hz of broadcasts while moving
     agree_rate: float = 20.0        # Hz of broadcasts while agreeing
     peer_timeout: float = 1.0       # s: a neighbour not heard for this long is not counted
+    proximity: float = 0.5          # m: range of the proximity sensor (0: none); radio-reported
+                                    # robots within it are left to the sensor
+    command_refresh: float = 0.2    # s: an unchanged command is repeated this often (world timeout 0.5 s)
+    stale_after: float = 4.0        # s: a robot whose board line has not advanced for this long
+                                    # (it beats once a second) is no longer waited for
 
     @property
     def clearance(self) -> float:

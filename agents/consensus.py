@@ -30,6 +30,8 @@ class RatioConsensus:
     @property
     def estimate(self) -> list[float]:
         w = self.weight
+        if not w > 1e-300:       # all mass gone (cannot happen while a node keeps its share)
+            return [0.0] * len(self.value)
         return [v / w for v in self.value]
 
     def step(self, out: list[int]) -> dict[int, tuple[list[float], float]]:

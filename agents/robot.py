@@ -32,6 +32,11 @@ SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) 
 EPS_POS = 2e-5              # m: centroid settled
 EPS_DIR = 2e-5              # rad: power-iteration direction settled
 NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
+SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
+
+
+_KIND_OF_KEY: dict[str, tuple[type, ...]] = {
+    "r2r": m.ROBOT_TO_ROBOT, "pose": (m.Pose,), "nbrs": (m.Neighbours,), "control": (m.Control,)}
 
 
 @dataclass
@@ -49,8 +54,9 @@ class Peer:
 
 
 class Robot:
-    def __init__(self, rid: int, cfg: RobotConfig, bus: Bus) -> None:
+    def __init__(self, rid: int, cfg: RobotConfig, bus: Bus, incarnation: int = 0) -> None:
         self.id = rid
+        self.incarnation = incarnation
         self.cfg = cfg
         self.bus = bus
         self.team = cfg.team
@@ -69,11 +75,16 @@ class Robot:
         self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=5)
         self.nbrs: list[int] | None = None
         self.peers: dict[int, Peer] = {}
-        self.board = Board(rid)
-        self.seq = 0
+        self.board = Board(rid, incarnation, stale_after=cfg.stale_after)
+        self.seq = incarnation << 24          # a restarted robot's broadcasts beat its old ones
+        self._beat_at = -math.inf
         self.phase = WAIT
         self.epoch = 0
         self.v_cmd = 0.0
+        self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
+        self._last_cmd: tuple[float, float] | None = None
+        self._last_cmd_t = -math.inf
+        self.agree_since = 0.0
         self.stopped = False
         self.counts: dict[str, int] = {}
         # over zenoh every robot hears what the network delivers: drop radio messages
@@ -95,6 +106,7 @@ class Robot:
         self.stable_est: list[float] | None = None
         self.centre: tuple[float, float] | None = None
         self.q: tuple[float, float] = placement.Q0
+        self.last_step: float | None = None
         self.placement: tuple[float, float, float, float] | None = None
         self.origin = -1
         self.targets: list[tuple[float, float]] = []
@@ -168,6 +180,10 @@ class Robot:
             self._reject(exc.reason)
             return
         now = asyncio.get_running_loop().time()
+        # each key carries one kind of message: a "stop" or a pose on a radio key is forged
+        if not isinstance(msg, _KIND_OF_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ())):
+            self._reject("wrong-key")
+            return
         if isinstance(msg, m.ROBOT_TO_ROBOT):
             if msg.sender != robot_of(k) or msg.sender == self.id:
                 self._reject("wrong-sender")
@@ -230,11 +246,17 @@ class Robot:
 
     def _command(self, now: float, v: float, w: float) -> None:
         self.v_cmd = v
+        # the world holds the last command: repeat an unchanged one only to stay under
+        # its timeout (a robot standing still does not need 25 commands a second)
+        if (v, w) == self._last_cmd and now - self._last_cmd_t < self.cfg.command_refresh:
+            return
+        self._last_cmd, self._last_cmd_t = (v, w), now
         self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
 
     # ------------------------------------------------------------------ inputs
     def _on_pose(self, p: m.Pose, now: float) -> None:
         self.pose = (p.x, p.y, p.theta)
+        self.nearby = [(q[0], q[1]) for q in p.nearby if len(q) == 2]
         self.recent.append((p.x, p.y))
         goal = self._current_goal()
         if goal is None or self.phase in (WAIT, AGREE):
@@ -258,12 +280,28 @@ class Robot:
         self._command(now, v, max(-cfg.omega_max, min(cfg.omega_max, w)))
 
     def _others(self, now: float) -> list[tuple[float, float]]:
-        out = []
-        for p in self.peers.values():
-            if now - p.heard > self.cfg.peer_timeout:
+        """Where the other robots are, as far as I know: neighbours from their latest
+        broadcast (extrapolated a little), and robots presumed dead — silent, and their
+        board line stale — where they fell silent: the world stops a robot it no longer
+        hears, so its body stays there, an obstacle nobody else will report."""
+        out = list(self.nearby)
+        live = None
+        x, y = self.pose[0], self.pose[1]  # type: ignore[index]
+        near = 0.9 * self.cfg.proximity
+        for j, p in self.peers.items():
+            if now - p.heard <= self.cfg.peer_timeout:
+                age = min(max(now - p.t, 0.0), 0.5)
+                q = (p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th))
+            else:
+                if live is None:
+                    live = {e.robot for e in self.board.live()}
+                if j in live:
+                    continue
+                q = (p.x, p.y)
+            # the proximity sensor already reports robots this close: do not count them twice
+            if self.nearby and math.hypot(q[0] - x, q[1] - y) < near:
                 continue
-            age = min(max(now - p.t, 0.0), 0.5)
-            out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
+            out.append(q)
         return out
 
     def _current_goal(self) -> tuple[float, float] | None:
@@ -297,6 +335,10 @@ class Robot:
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
+        self.board.tick(now)
+        if now - self._beat_at >= 1.0:
+            self._beat_at = now
+            self.board.heartbeat()
         if self.phase == WAIT:
             if self.pose is not None and self.nbrs is not None and len(self.recent) >= 3:
                 self._begin_agree(now)
@@ -312,11 +354,21 @@ class Robot:
         self._broadcast(now)
 
     def _live_nbrs(self, now: float) -> list[int]:
-        return self.nbrs or []
+        """Radio neighbours worth sending consensus mass to: in range per the world, and
+        heard lately (or not yet expected to be).  Mass split towards a crashed robot
+        would drain away round after round."""
+        grace = now - self.agree_since < SILENT_AFTER
+        out = []
+        for j in self.nbrs or []:
+            p = self.peers.get(j)
+            if (p is None and grace) or (p is not None and now - p.heard < SILENT_AFTER):
+                out.append(j)
+        return out
 
     # -- agree: consensus on the placement (Section IV-A) --
     def _begin_agree(self, now: float) -> None:
         self.phase = AGREE
+        self.agree_since = now
         xs = [p[0] for p in self.recent]
         ys = [p[1] for p in self.recent]
         self.snapshot = (sum(xs) / len(xs), sum(ys) / len(ys))
@@ -332,6 +384,7 @@ class Robot:
 
     def _start_round(self) -> None:
         self.cons = RatioConsensus(self._round_values())
+        self.out_sums = {}          # the last round's sums must not go out labelled with this one
         self.heard_round = set()
         for j, (v, w) in sorted(self.stash.items()):
             if self.cons.receive(j, v, w):
@@ -375,7 +428,8 @@ class Robot:
         elif self._settled_delta(est, self.stable_est) > 5.0:
             self.stable_est, self.mark_est = None, None        # withdraw: something arrived late
             self.board.set_own(stable=False, more=False)
-        if self.stable_est is not None and (self.board.all_settled(self.epoch, self.round) or self._team_moved_on()):
+        if self.stable_est is not None and (self.board.all_settled(self.epoch, self.round) or self._team_moved_on()) \
+                and self.board.quorum():
             self._end_round(now)
 
     def _past_round(self, j: int) -> bool:
@@ -386,13 +440,22 @@ class Robot:
         return any(self._past_round(j) for j in self.board.entries if j != self.id)
 
     def _want_more(self, est: list[float]) -> bool:
+        """Another power iteration?  The power method contracts the angle error by about
+        r = lambda2 / lambda1 per iteration; with r estimated from the last two steps the
+        error left is about step * r / (1 - r).  Iterate until that is under tolerance."""
         if self.cfg.method == "moments":
             return False
         if self.round == 0:
             return True
-        q_new = placement.power_step(est, self.q)
-        return (placement.angle_between_lines(q_new, self.q) > self.cfg.angle_tolerance
-                and self.round < self.cfg.max_iterations)
+        step = placement.angle_between_lines(placement.power_step(est, self.q), self.q)
+        prev = self.last_step
+        self.last_step = step
+        if self.round >= self.cfg.max_iterations:
+            return False
+        if prev is None or prev <= 0.0:
+            return step > self.cfg.angle_tolerance
+        r = min(step / prev, 0.999)
+        return step * r / (1.0 - r) > self.cfg.angle_tolerance
 
     def _end_round(self, now: float) -> None:
         est = self.cons.estimate  # type: ignore[union-attr]
@@ -445,7 +508,12 @@ class Robot:
         self.assigned = True
         self.arrived = False
         self.pending.clear()
-        self.board.set_own(role=-1 if role is None else role)
+        # a done robot keeps its role (Algorithm 1 here), so this only happens to a
+        # surplus robot taking over the role of a robot that is gone: it is not done
+        if self.done:
+            self.done = False
+            self.report("undone", role=role)
+        self.board.set_own(role=-1 if role is None else role, done=False)
         self.report("role", role=role, reason=reason, **extra)
 
     def _dist_to_role(self) -> float:
@@ -575,7 +643,7 @@ class Robot:
     def _maybe_switch(self, now: float) -> None:
         if self.estimator.z >= self.cfg.threshold:
             return
-        if self.cfg.confirm and not self.board.all_done(self.epoch):
+        if self.cfg.confirm and not (self.board.all_done(self.epoch) and self.board.quorum()):
             return
         self._switch(self.epoch + 1, now, by="estimate")
 

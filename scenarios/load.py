@@ -10,7 +10,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from scenarios.schema import Scenario
+from scenarios.schema import PathSpec, Scenario
 
 
 class ScenarioError(ValueError):
@@ -86,6 +86,7 @@ def check(sc: Scenario, source: str) -> None:
     for k, v in (("network.delay", sc.network.delay), ("network.jitter", sc.network.jitter),
                  ("sensing.position_noise", sc.sensing.position_noise),
                  ("sensing.heading_noise", sc.sensing.heading_noise),
+                 ("sensing.proximity", sc.sensing.proximity),
                  ("sequencing.forgetting", sc.sequencing.forgetting)):
         if not _finite(v) or v < 0:
             _fail(source, k, f"expected a number >= 0, got {v}")
@@ -112,7 +113,12 @@ def check(sc: Scenario, source: str) -> None:
             _fail(source, "robots.spawn", f"expected [[x_min, x_max], [y_min, y_max]], got {r.spawn}")
     if not sc.formations:
         _fail(source, "formations", "expected at least one [[formations]] entry")
-    for i, f in enumerate(sc.formations):
+    _check_faults(sc, source)
+    if sc.path is not None:
+        _check_path(sc, source)
+    for i, f in enumerate(sc.formations if sc.path is None else []):
+        if f.points is None and f.offsets is not None:
+            _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' has offsets: they need a [path] section")
         pts = f.points if f.points is not None else f.offsets
         if pts is None:
             _fail(source, f"formations[{i}]", f"formation '{f.name}' needs 'points'")
@@ -128,6 +134,114 @@ def check(sc: Scenario, source: str) -> None:
                 _fail(source, f"formations[{i}].points",
                       f"formation '{f.name}' has points {d.min():.3f} m apart, closer than the robot "
                       f"diameter {r.diameter} m")
+
+
+def _check_faults(sc: Scenario, source: str) -> None:
+    n = sc.robots.count
+    for i, f in enumerate(sc.faults):
+        k = f"faults[{i}]"
+        if not _finite(f.at) or f.at < 0:
+            _fail(source, f"{k}.at", f"expected a time >= 0, got {f.at}")
+        if f.kind in ("crash", "restart"):
+            if f.robot is None or not 0 <= f.robot < n:
+                _fail(source, f"{k}.robot", f"expected a robot id in 0..{n - 1}, got {f.robot}")
+            if f.groups is not None or f.until is not None:
+                _fail(source, k, f"a {f.kind} takes 'at' and 'robot' only")
+        else:
+            if f.until is None or not _finite(f.until) or f.until <= f.at:
+                _fail(source, f"{k}.until", f"expected a time after 'at' ({f.at}), got {f.until}")
+            g = f.groups or []
+            ids = [r for grp in g for r in grp]
+            if len(g) < 2 or any(not grp for grp in g) or len(set(ids)) != len(ids) \
+                    or any(not 0 <= r < n for r in ids):
+                _fail(source, f"{k}.groups", f"expected two or more disjoint, non-empty lists of robot ids "
+                                             f"in 0..{n - 1}, got {g}")
+            if f.robot is not None:
+                _fail(source, f"{k}.robot", "a partition takes 'groups', not 'robot'")
+    crashed: set[int] = set()
+    for i, f in sorted(enumerate(sc.faults), key=lambda x: x[1].at):
+        if f.kind == "crash":
+            if f.robot in crashed:
+                _fail(source, f"faults[{i}]", f"robot {f.robot} crashes twice without a restart")
+            crashed.add(f.robot)  # type: ignore[arg-type]
+        elif f.kind == "restart":
+            if f.robot not in crashed:
+                _fail(source, f"faults[{i}]", f"robot {f.robot} restarts without having crashed")
+            crashed.discard(f.robot)  # type: ignore[arg-type]
+
+
+def build_path(spec: PathSpec):
+    """The reference path of a [path] section (agents/path.py); ValueError if degenerate."""
+    from agents.path import Path as RefPath
+
+    if spec.kind == "waypoints":
+        return RefPath.through(spec.waypoints or [])
+    if spec.kind == "sine":
+        return RefPath.sine(spec.amplitude, spec.wavelength, spec.length, spec.origin, spec.heading)
+    return RefPath.figure8(spec.size, spec.laps, spec.origin, spec.heading)
+
+
+def _check_path(sc: Scenario, source: str) -> None:
+    """[path] and the path-frame formations (DESIGN.md, "Path following")."""
+    p, r = sc.path, sc.robots
+    assert p is not None
+    if p.kind == "waypoints":
+        w = p.waypoints
+        if w is None or len(w) < 2:
+            _fail(source, "path.waypoints", "expected at least two [x, y] waypoints")
+        for j, q in enumerate(w):  # type: ignore[arg-type]
+            if len(q) != 2 or not all(_finite(v) for v in q):
+                _fail(source, f"path.waypoints[{j}]", f"expected [x, y] of finite numbers, got {q}")
+    elif p.waypoints is not None:
+        _fail(source, "path.waypoints", f"a '{p.kind}' path takes no waypoints")
+    if len(p.origin) != 2 or not all(_finite(v) for v in p.origin):
+        _fail(source, "path.origin", f"expected [x, y] of finite numbers, got {p.origin}")
+    positive = [("path.speed", p.speed), ("path.heading_tolerance", p.heading_tolerance),
+                *((f"path.k{i}", getattr(p, f"k{i}")) for i in range(1, 7))]
+    if p.kind == "sine":
+        positive += [("path.wavelength", p.wavelength), ("path.length", p.length)]
+    if p.kind == "figure8":
+        positive += [("path.size", p.size), ("path.laps", p.laps)]
+    for k, v in positive:
+        if not _finite(v) or v <= 0:
+            _fail(source, k, f"expected a positive number, got {v}")
+    for k, v in (("path.transition", p.transition), ("path.hold", p.hold), ("path.amplitude", abs(p.amplitude)),
+                 ("path.heading", abs(p.heading))):
+        if not _finite(v) or v < 0:
+            _fail(source, k, f"expected a number >= 0, got {v}")
+    if p.speed >= r.v_max:
+        _fail(source, "path.speed", f"expected less than robots.v_max ({r.v_max}), got {p.speed}")
+    if p.schedule is not None:
+        s = p.schedule
+        if len(s) != len(sc.formations) or not all(_finite(v) for v in s) or s[0] <= 0 \
+                or any(b <= a for a, b in zip(s, s[1:])):
+            _fail(source, "path.schedule", f"expected {len(sc.formations)} increasing times > 0 "
+                                           f"(one per formation), got {s}")
+    try:
+        ref = build_path(p)
+    except ValueError as exc:
+        _fail(source, "path", str(exc))
+    kmax = ref.max_curvature()
+    for i, f in enumerate(sc.formations):
+        if f.points is not None or f.offsets is None:
+            _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' of a path scenario needs 'offsets' "
+                                                      "(per role [along, lateral], m) and no 'points'")
+        offs = f.offsets
+        if len(offs) != r.count:
+            _fail(source, f"formations[{i}].offsets", f"expected one offset per robot ({r.count}), got {len(offs)}")
+        for j, q in enumerate(offs):
+            if len(q) != 2 or not all(_finite(v) for v in q):
+                _fail(source, f"formations[{i}].offsets[{j}]", f"expected [along, lateral] of finite numbers, got {q}")
+        a = np.asarray(offs, dtype=float)
+        if len(a) > 1:
+            d = np.linalg.norm(a[:, None] - a[None], axis=-1)[np.triu_indices(len(a), 1)]
+            if d.min() < r.diameter:
+                _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' has offsets {d.min():.3f} m apart, "
+                                                          f"closer than the robot diameter {r.diameter} m")
+        lat = float(np.abs(a[:, 1]).max())
+        if lat * kmax >= 0.9:
+            _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' reaches {lat:.2f} m sideways, too far "
+                                                      f"for the path's sharpest bend (radius {1 / kmax:.2f} m)")
 
 
 def starts(sc: Scenario, seed: int) -> np.ndarray:

@@ -42,6 +42,7 @@ class Sensing(_Strict, kw_only=True):
     rate: float = 25.0                # Hz
     position_noise: float = 0.0       # m, std
     heading_noise: float = 0.0        # rad, std
+    proximity: float = 0.5            # m: a robot senses other robots this close (0: no sensor)
 
 
 class Sequencing(_Strict, kw_only=True):
@@ -53,7 +54,7 @@ class Sequencing(_Strict, kw_only=True):
 
 class Placement(_Strict, kw_only=True):
     method: Literal["power", "moments"] = "power"   # eqs. 7-8, or consensus on second moments
-    max_iterations: int = 12          # power iterations at most
+    max_iterations: int = 30          # power iterations at most
     angle_tolerance: float = 1e-3     # rad: stop iterating once q moves less than this
 
 
@@ -71,7 +72,43 @@ class Protocol(_Strict, kw_only=True):
 class Formation(_Strict, kw_only=True):
     name: str
     points: list[list[float]] | None = None    # template, m, any origin/orientation
-    offsets: list[list[float]] | None = None   # path frame (Section V), reserved
+    offsets: list[list[float]] | None = None   # path frame (Section V): per role [along, lateral (left +)], m
+
+
+class PathSpec(_Strict, kw_only=True):
+    """[path]: coordinated path following (Section V, DESIGN.md "Path following")."""
+
+    kind: Literal["waypoints", "sine", "figure8"] = "waypoints"
+    waypoints: list[list[float]] | None = None     # waypoints: a C² cubic spline through them, m
+    amplitude: float = 0.5            # sine: m
+    wavelength: float = 4.0           # sine: m
+    length: float = 10.0              # sine: extent along its axis, m
+    size: float = 1.5                 # figure8: half-width, m
+    laps: float = 1.0                 # figure8: turns
+    origin: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0])   # sine / figure8: start, m
+    heading: float = 0.0              # sine / figure8: direction of the axis, rad
+    speed: float = 0.1                # v_d, m/s along the path
+    k1: float = 200.0                 # eqs. 13-17 (agents/pathfollow.py)
+    k2: float = 0.5
+    k3: float = 1.0
+    k4: float = 2.0
+    k5: float = 3.0
+    k6: float = 1.0
+    transition: float = 10.0          # s: a switch moves the offsets over this long
+    hold: float = 20.0                # s: errors within tolerance this long = a robot's task done
+    heading_tolerance: float = 0.1    # rad: heading error counted as settled
+    schedule: list[float] | None = None   # s after the start at which each formation is complete
+                                          # (instead of eq. 11 + the board)
+
+
+class Fault(_Strict, kw_only=True):
+    """Something that happens to the run (issue: stress scenarios)."""
+
+    at: float                                      # s of sim time
+    kind: Literal["partition", "crash", "restart"]
+    until: float | None = None                     # partition: healed at this time
+    robot: int | None = None                       # crash / restart: which robot
+    groups: list[list[int]] | None = None          # partition: links between groups are cut
 
 
 class Scenario(_Strict, kw_only=True):
@@ -88,6 +125,8 @@ class Scenario(_Strict, kw_only=True):
     control: Control = msgspec.field(default_factory=Control)
     protocol: Protocol = msgspec.field(default_factory=Protocol)
     formations: list[Formation]
+    faults: list[Fault] = msgspec.field(default_factory=list)
+    path: PathSpec | None = None      # present: a path-following scenario (offsets, not points)
 
     @property
     def omega_max(self) -> float:

@@ -51,11 +51,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"formation run: --out {out} exists and is not a folder")
+    key = _team_key(args)
     if args.transport == "zenoh":
         from tools.deploy import spawn_run
 
         _check_speed(args.speed)
-        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait)
+        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file)
         summary_path = out / "summary.json"
         if not summary_path.is_file():
             raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
@@ -65,7 +66,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return code if code in (0, 1, 2) else 1
     from tools.run import run
 
-    summary = run(sc, seed=args.seed, out=out, progress=True)
+    summary = run(sc, seed=args.seed, out=out, progress=True, key=key)
     if not args.quiet:
         _print_table(summary)
     return 0 if summary["completed"] else 1
@@ -74,6 +75,22 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _check_speed(speed: float) -> None:
     if not speed > 0 or speed > 1000:
         raise UsageError(f"formation: --speed must be in (0, 1000], got {speed:g}")
+
+
+def _team_key(args: argparse.Namespace) -> bytes | None:
+    """--key-file, else $FORMATION_TEAM_KEY / $FORMATION_TEAM_KEY_FILE (transport/auth.py)."""
+    from transport.auth import TeamKeyError, load_team_key
+
+    try:
+        return load_team_key(args.key_file)
+    except TeamKeyError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def add_key_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--key-file", metavar="PATH", default=None,
+                   help="team key (hex or text, >= 16 bytes): sign and check every message; "
+                        "default $FORMATION_TEAM_KEY or $FORMATION_TEAM_KEY_FILE")
 
 
 def _zenoh_options(args: argparse.Namespace):
@@ -106,7 +123,8 @@ def cmd_world(args: argparse.Namespace) -> int:
     sc = load(args.scenario)
     _check_speed(args.speed)
     seed = sc.seed if args.seed is None else args.seed
-    return _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait)
+    return _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait,
+                   _team_key(args))
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -115,7 +133,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
     sc = load(args.scenario)
     _check_speed(args.speed)
-    return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait)
+    return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait, _team_key(args))
 
 
 def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
@@ -127,6 +145,22 @@ def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.json5", default=None, help="a full zenoh configuration (router, TLS, ACL)")
     p.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")
     p.add_argument("--lease", type=int, default=None, metavar="MS", help="zenoh transport lease in ms")
+
+
+def cmd_stress(args: argparse.Namespace) -> int:
+    from tools.stress import parse_seeds, stress, table
+
+    try:
+        seeds = parse_seeds(args.seeds)
+        if args.jobs is not None and args.jobs < 1:
+            raise ValueError("--jobs must be at least 1")
+        report = stress(args.scenarios, seeds, Path(args.out), jobs=args.jobs)
+    except ValueError as exc:
+        raise UsageError(f"formation stress: {exc}") from None
+    print(table(report["scenarios"]))
+    print(f"{len(report['runs'])} runs ({len(seeds)} seeds, each also fault-free) in {report['wall_time']} s "
+          f"on {report['jobs']} workers; results in {Path(args.out) / 'results.json'}")
+    return 0 if all(r["errors"] == 0 for r in report["scenarios"]) else 1
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -151,6 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no table on stdout")
     r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
     r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
+    add_key_flag(r)
     r.set_defaults(func=cmd_run)
     w = sub.add_parser("world", help="the physics process of a multi-process run (zenoh)")
     w.add_argument("scenario")
@@ -159,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--speed", type=float, default=1.0)
     w.add_argument("--wait", type=float, default=60.0, help="seconds to wait for every robot to come up")
     add_zenoh_flags(w)
+    add_key_flag(w)
     w.set_defaults(func=cmd_world)
     a = sub.add_parser("agent", help="one robot of a multi-process run (zenoh)")
     a.add_argument("scenario")
@@ -166,7 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--speed", type=float, default=1.0)
     a.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the world")
     add_zenoh_flags(a)
+    add_key_flag(a)
     a.set_defaults(func=cmd_agent)
+    st = sub.add_parser("stress", help="run scenarios x seeds (and their fault-free twins), tabulate")
+    st.add_argument("scenarios", nargs="+", help="scenario files or folders of them")
+    st.add_argument("--seeds", default="1-20", help="e.g. 1-20 or 1,4,9 (default 1-20)")
+    st.add_argument("--out", required=True, help="folder for every run, results.json and stress.png")
+    st.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core, at most 2)")
+    st.set_defaults(func=cmd_stress)
     pl = sub.add_parser("plot", help="draw a run like the paper's Fig. 3")
     pl.add_argument("run", help="run folder")
     pl.add_argument("--out", default=None, help="PNG file (default RUN/snapshots.png)")

@@ -28,9 +28,10 @@ import numpy as np
 from agents.robot import Robot
 from scenarios.load import starts
 from scenarios.schema import Scenario
-from tools.run import build_summary, robot_config
+from tools.run import build_summary, robot_factory
 from transport import clock
 from transport import messages as m
+from transport.auth import mac_hint, secure
 from transport.bus import Inbox, key, robot_of
 from transport.zenoh import ZenohBus, ZenohOptions
 from world.trace import write_summary
@@ -55,9 +56,9 @@ def _signals(loop: asyncio.AbstractEventLoop, on_signal) -> None:
 
 # ---------------------------------------------------------------------------- world
 async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,
-                 log=print) -> dict[str, Any]:
+                 log=print, team_key: bytes | None = None) -> dict[str, Any]:
     loop = asyncio.get_running_loop()
-    bus = ZenohBus.open(opts, loop)
+    bus = secure(ZenohBus.open(opts, loop), team_key)    # all links signed (transport/auth.py)
     world: World | None = None
     interrupted = asyncio.Event()
     _signals(loop, interrupted.set)
@@ -111,7 +112,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
             if time.perf_counter() > deadline:
                 missing = [i for i in range(n) if i not in up]
                 raise DeployError(f"formation world: robots {missing} did not come up within {wait:g} s "
-                                  f"(listening on {opts.listen or opts.connect})", code=1)
+                                  f"(listening on {opts.listen or opts.connect}){mac_hint(bus.counters)}", code=1)
             if time.perf_counter() - last_note > 5.0:
                 last_note = time.perf_counter()
                 log(f"formation world: waiting for robots, {len(up)}/{n} up", file=sys.stderr)
@@ -168,17 +169,19 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         await bus.close()
 
 
-def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float) -> int:
+def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,
+               team_key: bytes | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
-    summary = clock.run(_world(sc, seed, opts, out, speed, wait), speed=speed)
+    summary = clock.run(_world(sc, seed, opts, out, speed, wait, team_key=team_key), speed=speed)
     return 0 if summary["completed"] else 1
 
 
 # ---------------------------------------------------------------------------- agent
-async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float) -> int:
+async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float,
+                 team_key: bytes | None = None) -> int:
     loop = asyncio.get_running_loop()
-    bus = ZenohBus.open(opts, loop)
-    robot = Robot(rid, robot_config(sc), bus)
+    bus = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
+    robot = robot_factory(sc)(rid, bus)    # Robot, or PathRobot for a [path] scenario
     _signals(loop, robot.stop)
     try:
         bus.declare_token(key(sc.team, "alive", rid))
@@ -199,7 +202,8 @@ async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait:
                 robot.stop()
                 await task
                 raise DeployError(f"formation agent {rid}: no world within {wait:g} s "
-                                  f"(connect {opts.connect or 'none'}, listen {opts.listen or 'none'})")
+                                  f"(connect {opts.connect or 'none'}, listen {opts.listen or 'none'})"
+                                  f"{mac_hint(bus.counters)}")
             await asyncio.sleep(0.1 * speed)
         await task
         ann.cancel()
@@ -216,11 +220,12 @@ def _on_peer(robot: Robot, k: str, up: bool) -> None:
     (robot.peer_up if up else robot.peer_down)(rid)
 
 
-def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float) -> int:
+def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float,
+               team_key: bytes | None = None) -> int:
     if not 0 <= rid < sc.robots.count:
         raise DeployError(f"formation agent: --id {rid} is not a robot of {sc.name} (0..{sc.robots.count - 1})",
                           code=2)
-    return clock.run(_agent(sc, rid, opts, speed, wait), speed=speed)
+    return clock.run(_agent(sc, rid, opts, speed, wait, team_key=team_key), speed=speed)
 
 
 # ---------------------------------------------------------------------------- launcher
@@ -231,9 +236,10 @@ def free_port() -> int:
 
 
 def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: float = 60.0,
-              extra_world: list[str] | None = None, quiet: bool = True) -> int:
+              extra_world: list[str] | None = None, quiet: bool = True, key_file: str | None = None) -> int:
     """World + one process per robot on this host, over zenoh on loopback; returns the
-    world's exit code.  Every child is killed on the way out, whatever happens."""
+    world's exit code.  Every child is killed on the way out, whatever happens.
+    ``key_file`` is handed to every child (a key from the environment is inherited)."""
     from scenarios.load import load
 
     sc = load(scenario)
@@ -241,6 +247,8 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
     hub = f"tcp/127.0.0.1:{port}"
     py = [sys.executable, "-m", "tools.cli"]
     common = ["--speed", str(speed), "--wait", str(wait)]
+    if key_file is not None:
+        common += ["--key-file", str(Path(key_file).resolve())]
     seed_args = ["--seed", str(seed)] if seed is not None else []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     root = str(Path(__file__).resolve().parents[1])

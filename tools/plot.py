@@ -116,6 +116,10 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     out = run_dir / "snapshots.png" if out is None else Path(out)
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace(run_dir / "trace.jsonl")
+    if "path" in tr.header:     # path following (Section V): Fig. 5-style figures, tools/plot_path.py
+        from tools.plot_path import plot_path_run
+
+        return plot_path_run(run_dir, out, tr)[0]
     n, diam = tr.poses.shape[1], float(tr.header.get("diameter", 0.12))
     pans = panels_of(summary)
     idx = [max(0, int(np.searchsorted(tr.times, p.t, side="right")) - 1) for p in pans]

@@ -5,16 +5,20 @@ from __future__ import annotations
 import asyncio
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agents.config import RobotConfig
+from agents.path_robot import PathConfig, PathRobot
+from agents.pathfollow import Gains
 from agents.robot import Robot
-from scenarios.load import starts
+from scenarios.load import build_path, starts
 from scenarios.schema import Scenario
 from transport import vtime
+from transport.auth import load_team_key, secure
 from transport.memory import MemoryBus, NetworkModel
 from world.trace import write_summary
 from world.world import World
@@ -30,7 +34,33 @@ def robot_config(sc: Scenario) -> RobotConfig:
         k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm,
         method=sc.placement.method, max_iterations=sc.placement.max_iterations,
         angle_tolerance=sc.placement.angle_tolerance, k_c=sc.control.k_c,
-        length_scale=sc.control.length_scale, rate=sc.protocol.rate, agree_rate=sc.protocol.agree_rate)
+        length_scale=sc.control.length_scale, rate=sc.protocol.rate, agree_rate=sc.protocol.agree_rate,
+        proximity=sc.sensing.proximity)
+
+
+def path_config(sc: Scenario) -> PathConfig:
+    """What a path-following robot (agents/path_robot.py) is told: [path] and the offsets."""
+    p = sc.path
+    assert p is not None
+    return PathConfig(
+        team=sc.team, path=build_path(p),
+        formations=tuple((f.name, tuple((float(q[0]), float(q[1])) for q in (f.offsets or [])))
+                         for f in sc.formations),
+        speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6), transition=p.transition, hold=p.hold,
+        schedule=tuple(p.schedule) if p.schedule is not None else None, tolerance=sc.sequencing.tolerance,
+        heading_tolerance=p.heading_tolerance, diameter=sc.robots.diameter, v_max=sc.robots.v_max,
+        omega_max=sc.omega_max, threshold=sc.sequencing.threshold, k_z=sc.sequencing.forgetting,
+        confirm=sc.sequencing.confirm, rate=sc.protocol.rate)
+
+
+def robot_factory(sc: Scenario) -> Callable[..., Robot | PathRobot]:
+    """``make(rid, bus, incarnation=0)``: the scenario's robot actor — agents/robot.py, or
+    agents/path_robot.py when the scenario has a [path].  Used by every transport."""
+    if sc.path is None:
+        rcfg = robot_config(sc)
+        return lambda rid, bus, incarnation=0: Robot(rid, rcfg, bus, incarnation=incarnation)
+    pcfg = path_config(sc)     # one path for all the robots of a process
+    return lambda rid, bus, incarnation=0: PathRobot(rid, pcfg, bus, incarnation=incarnation)
 
 
 class Progress:
@@ -54,16 +84,20 @@ class Progress:
 
 
 async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
-               chaos: Any = None) -> dict[str, Any]:
+               chaos: Any = None, holder: dict[str, Any] | None = None,
+               key: bytes | None = None) -> dict[str, Any]:
     ss = np.random.SeedSequence(seed)
     world_ss, net_ss = ss.spawn(2)
     net = sc.network
     bus = MemoryBus(NetworkModel(net.delay, net.jitter, net.loss, net.duplicate),
                     seed=int(net_ss.generate_state(1)[0]))
+    bus = secure(bus, key)    # team key: every payload signed and checked (transport/auth.py)
     world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out)
     bus.in_range = world.in_range
-    cfg = robot_config(sc)
-    robots = [Robot(i, cfg, bus) for i in range(sc.robots.count)]
+    if holder is not None:
+        holder.update(world=world, bus=bus)
+    make = robot_factory(sc)
+    robots = [make(i, bus) for i in range(sc.robots.count)]
     tasks = [asyncio.create_task(r.run(), name=f"robot{i}") for i, r in enumerate(robots)]
     world_task = asyncio.create_task(world.run(), name="world")
     loop = asyncio.get_running_loop()
@@ -75,9 +109,28 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
                           f"{done}/{len(world.formations)} formations")
             await asyncio.sleep(1.0)
 
+    async def faults() -> None:
+        """Crashes and restarts of the scenario's [[faults]] (partitions are the world's)."""
+        restarts = 0
+        for f in sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at):
+            await asyncio.sleep(max(0.0, f.at - (loop.time() - world.t0)))
+            i = f.robot
+            assert i is not None
+            if f.kind == "crash":
+                robots[i].stop()
+                await asyncio.gather(tasks[i], return_exceptions=True)
+                world.fault(i, "robot_down", cause="crash")
+            else:
+                restarts += 1
+                robots[i] = make(i, bus, restarts)
+                tasks[i] = asyncio.create_task(robots[i].run(), name=f"robot{i}-{restarts}")
+                world.fault(i, "robot_up", cause="restart")
+
     watcher = asyncio.create_task(watch())
     # tests inject hostile traffic through this hook; it runs beside the robots
     extra = [asyncio.create_task(chaos(bus))] if chaos is not None else []
+    if sc.faults:
+        extra.append(asyncio.create_task(faults(), name="faults"))
     try:
         await world_task
     finally:
@@ -116,12 +169,27 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
 
 
 def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress: bool = False,
-        chaos: Any = None) -> dict[str, Any]:
-    """Run a scenario in-process on the virtual clock; write and return summary.json."""
+        chaos: Any = None, key: bytes | None = None) -> dict[str, Any]:
+    """Run a scenario in-process on the virtual clock; write and return summary.json.
+
+    ``key``: the team key (transport/auth.py); None takes it from the environment, if set."""
     seed = sc.seed if seed is None else seed
+    if key is None:
+        key = load_team_key(None)
     prog = Progress(progress)
     wall0 = time.perf_counter()
-    res = vtime.run(_run(sc, seed, out, prog, chaos))
+    holder: dict[str, Any] = {}
+    try:
+        res = vtime.run(_run(sc, seed, out, prog, chaos, holder, key))
+    except Exception as exc:
+        # our bug: stay loud, but do not lose the run's output
+        if out is not None and "world" in holder:
+            s = build_summary(sc, seed, "memory", holder["world"], time.perf_counter() - wall0,
+                              holder["bus"].counters.as_dict(), holder["bus"].counters.reasons)
+            s["completed"] = False
+            s["error"] = f"{type(exc).__name__}: {exc}"
+            write_summary(out / "summary.json", s)
+        raise
     wall = time.perf_counter() - wall0
     world: World = res["world"]
     bus: MemoryBus = res["bus"]

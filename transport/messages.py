@@ -91,6 +91,10 @@ class Pose(msgspec.Struct, frozen=True, tag="pose", array_like=True):
     x: float
     y: float
     theta: float
+    # proximity sensor: [x, y] of the other robots within sensing.proximity (world frame,
+    # same noise as the pose) — it works without radio, so a robot sees a crashed or
+    # cut-off robot that it cannot hear
+    nearby: list[list[float]] = []
 
 
 class Neighbours(msgspec.Struct, frozen=True, tag="nbrs", array_like=True):
@@ -136,7 +140,28 @@ class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
     t: float
 
 
-Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Hello | Control
+class PathState(msgspec.Struct, frozen=True, tag="path_state", array_like=True):
+    """A path-following robot's periodic broadcast (Section V, agents/path_robot.py)."""
+
+    sender: int
+    team: str
+    epoch: int
+    seq: int                       # per-sender counter, increases by one per broadcast
+    t: float                       # sender's clock when sent, s
+    x: float                       # sender's own position estimate, world frame, m
+    y: float
+    theta: float                   # heading, rad
+    v: float                       # commanded forward speed, m/s
+    s: float                       # formation centre it implies: virtual vehicle's arc length
+                                   # minus its along-path offset (eq. 17's s_j - s_dij part), m
+    s_dot: float                   # its rate, m/s
+    started: float                 # sender's clock when its current formation began (the switch), s
+    z: float                       # eq. 11 estimate of the share not yet done
+    eta: float                     # eq. 11 integrator state
+    board: list[Entry]             # what the sender knows of the team
+
+
+Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Hello | Control | PathState
 ROBOT_TO_ROBOT = (State, Negotiate, Verdict)
 
 _encoder = msgspec.msgpack.Encoder()
@@ -172,12 +197,13 @@ _FINITE = {
     State: _finite_state,
     Negotiate: lambda n: _ok(n.d),
     Verdict: lambda v: True,
-    Pose: lambda p: _ok(p.t + p.x + p.y + p.theta),
+    Pose: lambda p: _ok(p.t + p.x + p.y + p.theta + sum(sum(q) for q in p.nearby)),
     Neighbours: lambda n: _ok(n.t),
     Command: lambda c: _ok(c.t + c.v + c.omega),
     Report: lambda r: _ok(r.t + sum(v for v in r.data.values() if isinstance(v, float))),
     Hello: lambda h: _ok(h.t + h.speed),
     Control: lambda c: _ok(c.t),
+    PathState: lambda p: _ok(p.t + p.x + p.y + p.theta + p.v + p.s + p.s_dot + p.started + p.z + p.eta),
 }
 
 

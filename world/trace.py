@@ -25,8 +25,8 @@ class TraceWriter:
         self._f.write(b"\n")
 
     def frame(self, t: float, poses: list[list[float]]) -> None:
-        self.write({"type": "frame", "t": round(t, 6),
-                    "poses": [[round(x, 5), round(y, 5), round(th, 6)] for x, y, th in poses]})
+        rt, rp = rounded_frame(t, poses)
+        self.write({"type": "frame", "t": rt, "poses": rp})
 
     def event(self, t: float, robot: int | None, kind: str, **data: Any) -> None:
         self.write({"type": "event", "t": round(t, 6), "robot": robot, "kind": kind, **data})
@@ -34,6 +34,11 @@ class TraceWriter:
     def close(self) -> None:
         if not self._f.closed:
             self._f.close()
+
+
+def rounded_frame(t: float, poses: list[list[float]]) -> tuple[float, list[list[float]]]:
+    """A frame's time and poses as the trace records them."""
+    return round(t, 6), [[round(x, 5), round(y, 5), round(th, 6)] for x, y, th in poses]
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:

@@ -22,6 +22,7 @@ from scenarios.schema import Scenario
 from transport import messages as m
 from transport.bus import Bus, Inbox, key, robot_of
 from world import dynamics, radio
+from world.pathmetrics import PathLog
 from world.trace import TraceWriter
 
 
@@ -61,6 +62,12 @@ class World:
         self._nbrs: list[list[int]] = [[] for _ in range(self.n)]
         self._nbr_sent_at = -math.inf
         self._done_at: float | None = None
+        # partitions (stress scenarios): links between groups are cut during [at, until)
+        self.partitions = [(f.at, f.until, {r: g for g, grp in enumerate(f.groups or []) for r in grp})
+                           for f in sc.faults if f.kind == "partition"]
+        self._cut_now: dict[int, int] | None = None     # robot -> group of the partition in force
+        # path following (Section V): the header's path, frames kept for summary.json's errors
+        self.pathlog = PathLog(sc) if sc.path is not None else None
         self.trace = TraceWriter(out / "trace.jsonl", self._header()) if out is not None else None
         self.inbox = Inbox()
         self._subs = [bus.subscribe(key(self.team, "cmd", None) + "/*", self.inbox),
@@ -82,16 +89,33 @@ class World:
             xy = self._xy_cache = self.poses[:, :2].tolist()
         if not (0 <= a < self.n and 0 <= b < self.n):
             return False
+        cut = self._cut_now
+        if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
+            return False
         (xa, ya), (xb, yb) = xy[a], xy[b]
         r = self.sc.radio.range
         return (xa - xb) ** 2 + (ya - yb) ** 2 < r * r
+
+    def _update_partition(self, t: float) -> None:
+        cut = None
+        for at, until, groups in self.partitions:
+            if at <= t < until:
+                cut = groups
+                if self._cut_now is not groups:
+                    self.fault(None, "partition", groups=[sorted(r for r, g in groups.items() if g == k)
+                                                          for k in sorted(set(groups.values()))], until=until)
+                break
+        if cut is None and self._cut_now is not None:
+            self.fault(None, "partition_healed")
+        self._cut_now = cut
 
     def _header(self) -> dict[str, Any]:
         sc = self.sc
         return {"robots": self.n, "diameter": sc.robots.diameter, "v_max": sc.robots.v_max,
                 "omega_max": sc.omega_max, "radio_range": sc.radio.range,
                 "tolerance": sc.sequencing.tolerance, "scenario": sc.name, "seed": sc.seed,
-                "formations": [{"name": f.name, "points": f.points} for f in sc.formations]}
+                "formations": [{"name": f.name, "points": f.points} for f in sc.formations],
+                **(self.pathlog.header() if self.pathlog is not None else {})}
 
     @property
     def completed(self) -> bool:
@@ -117,9 +141,13 @@ class World:
                     self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
                     if self.trace is not None:
                         self.trace.frame(now - t0, self.poses.tolist())
+                    if self.pathlog is not None:
+                        self.pathlog.frame(now - t0, self.poses)
                 k += 1
                 await asyncio.sleep(max(0.0, t0 + k * self.dt - loop.time()))
                 self._apply_timeouts(loop.time())
+                if self.partitions:
+                    self._update_partition(loop.time() - t0)
                 self._step()
                 if k % self.sense_every == 0:
                     self._sense(loop.time())
@@ -145,6 +173,8 @@ class World:
             self.inbox.close()
             if self.trace is not None:
                 self.trace.frame(self.sim_time, self.poses.tolist())
+            if self.pathlog is not None:
+                self.pathlog.frame(self.sim_time, self.poses)
             self.finished.set()
 
     def stop(self) -> None:
@@ -193,11 +223,20 @@ class World:
         obs = self.poses.copy()
         obs[:, :2] += noise_xy
         obs[:, 2] = np.angle(np.exp(1j * (obs[:, 2] + noise_th)))
+        near: list[list[list[float]]] = [[] for _ in range(self.n)]
+        if s.proximity > 0:
+            xy = obs[:, :2].tolist()
+            for a, b in radio.pairs_within(self.poses[:, :2], s.proximity).tolist():
+                near[a].append(xy[b])
+                near[b].append(xy[a])
         for i, (x, y, th) in enumerate(obs.tolist()):
-            self.bus.publish(key(self.team, "pose", i), m.encode(m.Pose(i, now, x, y, th)))
+            self.bus.publish(key(self.team, "pose", i), m.encode(m.Pose(i, now, x, y, th, near[i])))
 
     def _publish_topology(self, now: float, force: bool = False) -> None:
         nbrs = radio.neighbour_lists(self.poses[:, :2], self.sc.radio.range)
+        cut = self._cut_now
+        if cut is not None:
+            nbrs = [[j for j in ids if not (i in cut and j in cut and cut[i] != cut[j])] for i, ids in enumerate(nbrs)]
         refresh = force or now - self._nbr_sent_at >= 1.0
         for i, ids in enumerate(nbrs):
             if refresh or ids != self._nbrs[i]:
@@ -261,7 +300,10 @@ class World:
                     self._done_at = now + self.linger
 
     def summary(self) -> dict[str, Any]:
-        return {"formations": [{"name": f.name,
-                                "completed_at": None if f.completed_at is None else round(f.completed_at, 6),
-                                "assignment": f.assignment if f.completed_at is not None else None}
-                               for f in self.formations]}
+        out = {"formations": [{"name": f.name,
+                               "completed_at": None if f.completed_at is None else round(f.completed_at, 6),
+                               "assignment": f.assignment if f.completed_at is not None else None}
+                              for f in self.formations]}
+        if self.pathlog is not None:       # started_at, steady_state (DESIGN.md, "Path following")
+            self.pathlog.annotate(out["formations"], getattr(self, "sim_time", 0.0))
+        return out

@@ -1,0 +1,440 @@
+"""One robot of a coordinated path-following team (Section V): an asyncio actor.
+
+The same shape and bus keys as agents/robot.py — an inbox reader in which every pose
+observation drives the controller at the camera rate, and a ticker that broadcasts at
+``rate`` and runs the task sequencing — but the mind is different:
+
+* a virtual vehicle with arc length sigma_i, integrated here from eq. 17, whose
+  coordination terms use the neighbours' s_j, s_j' from their ``PathState``
+  broadcasts (extrapolated over the message's age);
+* eqs. 15-16 (agents/pathfollow.py) drive the robot to its reference point, the path
+  point at sigma_i moved by its lateral offset;
+* a switch moves the offsets smoothly to the next formation's (agents/pathswitch.py),
+  on one clock for the team: the switch instant travels in the broadcasts.
+
+When is a formation complete?  A robot's task is done once its own errors — distance to
+its reference point, heading error, and the coordination error to every neighbour —
+have stayed within ``tolerance`` / ``heading_tolerance`` for ``hold`` seconds after the
+offsets stopped moving.  Then, as in the core: eq. 11's estimate falls under the
+threshold *and* the team board says every robot is done, and the robot switches; a
+robot that hears a neighbour on a later formation follows.  ``hold`` makes the last 30 %
+of each formation's interval — DESIGN.md's steady state — a stretch in which the team
+has held the formation, not the tail of a transient.  After the last formation the team
+goes on following the path in it.  (Or a fixed ``schedule``: formation k is complete at
+``schedule[k]`` seconds after the start.)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass, field
+
+from agents import control
+from agents.board import Board
+from agents.path import Path
+from agents.pathfollow import Gains, Offset, law
+from agents.pathswitch import Repulsion, blend, role_maps
+from agents.sequencing import PIEstimator
+from transport import messages as m
+from transport.bus import Bus, Inbox, key, robot_of
+
+WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
+MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
+MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """What a path-following robot is told before it starts (not N)."""
+
+    team: str
+    path: Path
+    formations: tuple[tuple[str, tuple[tuple[float, float], ...]], ...]   # (name, offsets per role)
+    speed: float = 0.1                  # v_d, m/s along the path
+    gains: Gains = field(default_factory=Gains)
+    transition: float = 10.0            # s: offsets move to the next formation's over this time
+    hold: float = 20.0                  # s: errors within tolerance this long = task done
+    schedule: tuple[float, ...] | None = None   # s after the start at which formation k is complete
+    tolerance: float = 0.05             # m: distance and coordination errors counted as settled
+    heading_tolerance: float = 0.1      # rad
+    diameter: float = 0.12              # m
+    v_max: float = 0.2                  # m/s
+    omega_max: float = 3.24             # rad/s
+    threshold: float = 0.1              # eq. 11
+    k_z: float = 0.5                    # eq. 11
+    confirm: bool = True                # a switch also needs the board's word that all are done
+    rate: float = 10.0                  # Hz of broadcasts
+    peer_timeout: float = 1.0           # s: a neighbour not heard for this long is not counted
+
+    @property
+    def reach(self) -> float:
+        """Neighbours closer than this to a robot's reference point push it away, m."""
+        return 1.6 * self.diameter
+
+
+@dataclass
+class PathPeer:
+    x: float
+    y: float
+    th: float
+    v: float
+    s: float          # formation centre the neighbour implies, m
+    s_dot: float      # m/s
+    t: float          # sender's clock at sending
+    heard: float      # my clock at receipt
+    epoch: int
+    z: float
+    eta: float
+    seq: int
+
+
+class PathRobot:
+    def __init__(self, rid: int, cfg: PathConfig, bus: Bus, incarnation: int = 0) -> None:
+        self.id = rid
+        self.cfg = cfg
+        self.bus = bus
+        self.team = cfg.team
+        self.path = cfg.path
+        self.n_formations = len(cfg.formations)
+        self.roles = role_maps([offs for _, offs in cfg.formations])
+        self.inbox = Inbox()
+        self._subs = [
+            bus.subscribe(key(self.team, "r2r", None) + "/*", self.inbox, owner=rid),
+            bus.subscribe(key(self.team, "pose", rid), self.inbox),
+            bus.subscribe(key(self.team, "nbrs", rid), self.inbox),
+            bus.subscribe(key(self.team, "control"), self.inbox),
+        ]
+        self._r2r_key = key(self.team, "r2r", rid)
+        self._cmd_key = key(self.team, "cmd", rid)
+        self._report_key = key(self.team, "report", rid)
+        self.pose: tuple[float, float, float] | None = None
+        self.nbrs: list[int] | None = None
+        self._nbr_set: frozenset[int] = frozenset()
+        self.peers: dict[int, PathPeer] = {}
+        self.board = Board(rid, incarnation)
+        self.seq = incarnation << 24
+        self.phase = WAIT
+        self.epoch = 0
+        self.stopped = False
+        self.counts: dict[str, int] = {}
+        self.filter_range = bool(getattr(bus, "filters_range", False))
+        # the virtual vehicle (eq. 17) and the reference in the path frame
+        self.sigma = 0.0
+        self.sigma_dot = 0.0
+        self.s_ddot = 0.0
+        self.t_ctrl: float | None = None
+        self.t_start: float | None = None          # the run's start: first observation's time
+        self.started = 0.0                         # when the current formation began (switch instant)
+        self.from_off: tuple[float, float] = (0.0, 0.0)
+        self.to_off: tuple[float, float] = (0.0, 0.0)
+        self.off = Offset()
+        self.repulsion = Repulsion(cfg.reach)
+        self.v_cmd = 0.0
+        self.at_end = False
+        self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
+        self._reset_epoch()
+
+    def _reset_epoch(self) -> None:
+        self.estimator = PIEstimator(1.0, self.cfg.k_z)
+        self.last_est_t: float | None = None
+        self.done = False
+        self.crossed = False
+        self.settled_since: float | None = None
+
+    @property
+    def role(self) -> int:
+        return self.roles[min(self.epoch, self.n_formations - 1)][self.id]
+
+    # ------------------------------------------------------------------ actor
+    async def run(self) -> None:
+        ticker = asyncio.create_task(self._tick_loop(), name=f"robot{self.id}-tick")
+        try:
+            async for k, payload in self.inbox:
+                self._dispatch(k, payload)
+                if self.stopped:
+                    break
+        finally:
+            ticker.cancel()
+            try:
+                await ticker
+            except asyncio.CancelledError:
+                pass
+            if self.filter_range:      # one process per robot: tell the world our counters
+                self.report("stats", **self.bus.counters.as_dict())
+            for s in self._subs:
+                s.close()
+            self.inbox.close()
+            self.inbox.drain()
+
+    def stop(self) -> None:
+        self.stopped = True
+        self.inbox.close()
+
+    def peer_down(self, rid: int) -> None:
+        """Liveliness says robot ``rid`` is gone: stop waiting for it."""
+        if rid == self.id or rid in self.board.gone:
+            return
+        self.board.forget(rid)
+        self.peers.pop(rid, None)
+        if self.nbrs is not None:
+            self.nbrs = [j for j in self.nbrs if j != rid]
+            self._nbr_set = frozenset(self.nbrs)
+        self.report("peer_down", peer=rid)
+
+    def peer_up(self, rid: int) -> None:
+        if rid in self.board.gone:
+            self.board.readmit(rid)
+            self.report("peer_up", peer=rid)
+
+    def _reject(self, reason: str) -> None:
+        self.bus.counters.reject(reason)
+        self.counts["rejected:" + reason] = self.counts.get("rejected:" + reason, 0) + 1
+
+    def _dispatch(self, k: str, payload: bytes) -> None:
+        try:
+            msg = m.decode(payload)
+        except m.Rejected as exc:
+            self._reject(exc.reason)
+            return
+        now = asyncio.get_running_loop().time()
+        if isinstance(msg, (m.PathState, *m.ROBOT_TO_ROBOT)):
+            if msg.sender != robot_of(k) or msg.sender == self.id:
+                self._reject("wrong-sender")
+                return
+            if msg.team != self.team:
+                self._reject("wrong-team")
+                return
+            if not 0 <= msg.epoch <= self.n_formations:
+                self._reject("bad-epoch")
+                return
+            if self.filter_range:
+                if msg.sender not in self._nbr_set:
+                    self.bus.counters.dropped += 1
+                    return
+                self.bus.counters.delivered += 1
+            if isinstance(msg, m.PathState):
+                self._on_state(msg, now)
+            else:
+                self._reject("unexpected")
+        elif isinstance(msg, m.Pose):
+            if msg.robot != self.id:
+                self._reject("wrong-sender")
+                return
+            self._on_pose(msg, now)
+        elif isinstance(msg, m.Neighbours):
+            if msg.robot != self.id:
+                self._reject("wrong-sender")
+                return
+            self.nbrs = sorted({i for i in msg.ids if i != self.id and i not in self.board.gone})
+            self._nbr_set = frozenset(self.nbrs)
+        elif isinstance(msg, m.Control):
+            if msg.kind == "stop":
+                self.stopped = True
+        else:
+            self._reject("unexpected")
+
+    async def _tick_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(0.001 * (self.id % 50))      # spread the robots' ticks
+        while not self.stopped:
+            self._tick(loop.time())
+            await asyncio.sleep(1.0 / self.cfg.rate)
+
+    # ------------------------------------------------------------------ outputs
+    def report(self, kind: str, **data: int | float | str | bool | None) -> None:
+        now = asyncio.get_running_loop().time()
+        self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))
+
+    def _broadcast(self, now: float) -> None:
+        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
+        self.seq += 1
+        s_hat, s_hat_dot = self._centre()
+        self.bus.publish(self._r2r_key, m.encode(m.PathState(
+            self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, s_hat, s_hat_dot,
+            self.started, self.estimator.z, self.estimator.eta, self.board.lines())))
+
+    def _command(self, now: float, v: float, w: float) -> None:
+        self.v_cmd = v
+        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
+
+    # ------------------------------------------------------------------ the reference
+    def _centre(self) -> tuple[float, float]:
+        """s^_i = sigma_i - a_i and its rate: the formation centre this robot implies."""
+        return self.sigma - self.off.along, self.sigma_dot - self.off.d_along
+
+    def _planned(self, now: float) -> Offset:
+        if self.epoch >= self.n_formations:
+            return Offset(*self.to_off)
+        return blend(self.from_off, self.to_off, now - self.started, self.cfg.transition)
+
+    def _peers_live(self, now: float) -> list[PathPeer]:
+        nb = self._nbr_set
+        return [p for j, p in self.peers.items() if j in nb and now - p.heard <= self.cfg.peer_timeout]
+
+    def _others(self, now: float) -> list[tuple[float, float]]:
+        out = []
+        for p in self._peers_live(now):
+            age = min(max(now - p.t, 0.0), MAX_AGE)
+            out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
+        return out
+
+    # ------------------------------------------------------------------ inputs
+    def _on_pose(self, p: m.Pose, now: float) -> None:
+        self.pose = (p.x, p.y, p.theta)
+        if self.t_start is None:
+            self.t_start = p.t
+        if self.phase == WAIT:
+            if self.nbrs is None:
+                self._command(now, 0.0, 0.0)
+                return
+            self._begin(now)
+        self._control(now)
+
+    def _begin(self, now: float) -> None:
+        """Start following: the virtual vehicle starts at my closest path point, at rest."""
+        x, y, _ = self.pose  # type: ignore[misc]
+        self.sigma, _ = self.path.project((x, y))
+        self.sigma_dot = 0.0
+        self.phase = FOLLOW
+        self.started = now
+        first = self.cfg.formations[0][1][self.role]
+        self.from_off = self.to_off = (float(first[0]), float(first[1]))
+        self.off = self._planned(now)
+        self.t_ctrl = now
+        self.board.set_own(epoch=0, role=self.role, done=False)
+        self.report("role", role=self.role, reason="path")
+
+    def _control(self, now: float) -> None:
+        """One step of eqs. 15-17 at an observation."""
+        cfg = self.cfg
+        dt = min(max(now - (self.t_ctrl if self.t_ctrl is not None else now), 0.0), MAX_DT)
+        self.t_ctrl = now
+        # the virtual vehicle: sigma'' held since the last step
+        self.sigma += self.sigma_dot * dt + 0.5 * self.s_ddot * dt * dt
+        self.sigma_dot += self.s_ddot * dt
+        if self.sigma >= self.path.length:
+            self.sigma, self.sigma_dot, self.s_ddot = self.path.length, 0.0, 0.0
+            if not self.at_end:
+                self.at_end = True
+                self.report("path_end", s=self.sigma)
+            self._command(now, 0.0, 0.0)
+            return
+        x, y, th = self.pose  # type: ignore[misc]
+        f = self.path.frame(self.sigma)
+        plan = self._planned(now)
+        rep = self.repulsion
+        others = self._others(now)
+        ll = plan.lateral + rep.lateral
+        ref = (f.x - ll * f.ty, f.y + ll * f.tx)
+        was_idle = rep.idle
+        push = rep.target(ref[0], ref[1], f.tx, f.ty, others)
+        ra, rl = rep.step(dt, push)
+        if was_idle and push != (0.0, 0.0):     # a safety layer acting is worth a line in the trace
+            self.report("repulsion", along=push[0], lateral=push[1])
+        self.off = Offset(plan.along + rep.along, plan.lateral + rep.lateral, plan.d_along + ra,
+                          plan.d_lateral + rl, plan.dd_along, plan.dd_lateral)
+        s_hat, s_hat_dot = self._centre()
+        coord = rate = 0.0
+        worst = 0.0
+        for p in self._peers_live(now):
+            age = min(max(now - p.t, 0.0), MAX_AGE)
+            d = s_hat - (p.s + p.s_dot * age)
+            coord += d
+            rate += s_hat_dot - p.s_dot
+            worst = max(worst, abs(d))
+        out = law(f, cfg.gains, cfg.speed, self.sigma_dot, self.off, x, y, th, coord, rate)
+        self.s_ddot = out.s_ddot
+        v = max(-cfg.v_max, min(cfg.v_max, out.v))
+        if not rep.idle:     # something went wrong: the core's last safety layer too
+            v = control.guard(v, x, y, th, others, cfg.diameter)
+        w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
+        self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
+        self._command(now, v, w)
+
+    def _on_state(self, s: m.PathState, now: float) -> None:
+        p = self.peers.get(s.sender)
+        if p is not None and s.seq <= p.seq:
+            self.counts["stale"] = self.counts.get("stale", 0) + 1
+            return
+        self.peers[s.sender] = PathPeer(s.x, s.y, s.theta, s.v, s.s, s.s_dot, min(s.t, now), now, s.epoch,
+                                        s.z, s.eta, s.seq)
+        self.board.merge(s.board)
+        if self.phase == WAIT:
+            return
+        if s.epoch > self.epoch:
+            self._switch(s.epoch, now, by="follow", via=s.sender, at=s.started)
+        elif s.epoch == self.epoch and s.started < self.started and self.epoch > 0:
+            # two robots switched on their own a moment apart: all take the earliest instant
+            self.started = max(s.started, now - self.cfg.transition)
+
+    # ------------------------------------------------------------------ ticking
+    def _tick(self, now: float) -> None:
+        if self.phase == WAIT:
+            return
+        if self.phase == FOLLOW:
+            self._check_done(now)
+        self._estimate(now)
+        if self.phase == FOLLOW:
+            self._maybe_switch(now)
+        self._broadcast(now)
+
+    def _check_done(self, now: float) -> None:
+        cfg = self.cfg
+        if self.done or self.last_err is None:
+            return
+        dist, heading, coord = self.last_err
+        moving = now - self.started < cfg.transition or not self.repulsion.idle
+        if moving or dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
+            self.settled_since = None
+            return
+        if self.settled_since is None:
+            self.settled_since = now
+        if now - self.settled_since >= cfg.hold:
+            self.done = True
+            self.board.set_own(done=True)
+            self.report("done", role=self.role, d=dist, heading=heading, coordination=coord)
+
+    def _estimate(self, now: float) -> None:
+        """Eq. 11 over the neighbours on my formation (as in agents/robot.py)."""
+        if self.last_est_t is None:
+            self.last_est_t = now
+            return
+        dt = now - self.last_est_t
+        self.last_est_t = now
+        peers = [p for p in self._peers_live(now) if p.epoch == self.epoch]
+        z = self.estimator.step(dt, 0.0 if self.done else 1.0, [p.z for p in peers], [p.eta for p in peers])
+        if not self.crossed and z < self.cfg.threshold:
+            self.crossed = True
+            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
+
+    def _maybe_switch(self, now: float) -> None:
+        cfg = self.cfg
+        if cfg.schedule is not None:
+            due = (self.t_start or 0.0) + cfg.schedule[self.epoch]
+            if now >= due:
+                self._switch(self.epoch + 1, now, by="schedule", at=due)
+            return
+        if self.estimator.z >= cfg.threshold:
+            return
+        if cfg.confirm and not self.board.all_done(self.epoch):
+            return
+        self._switch(self.epoch + 1, now, by="estimate", at=now)
+
+    def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
+        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": self.estimator.z})
+        plan = self._planned(now)
+        if to >= self.n_formations:
+            # the last formation is complete: the team goes on following the path in it
+            self.epoch = self.n_formations
+            self.phase = FINISHED
+            self.board.set_own(epoch=self.epoch, done=True)
+            return
+        self.epoch = to
+        self._reset_epoch()
+        self.started = now if at is None else max(min(at, now), now - self.cfg.transition)
+        self.from_off = (plan.along, plan.lateral)
+        new = self.cfg.formations[to][1][self.role]
+        self.to_off = (float(new[0]), float(new[1]))
+        self.board.set_own(epoch=to, role=self.role, done=False)
+        self.report("role", role=self.role, reason="path")

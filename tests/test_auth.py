@@ -1,0 +1,460 @@
+"""Team-key authentication (transport/auth.py): AuthBus over both buses, whole runs, key
+loading and the command line.
+
+Every wait is a failure bound only; every zenoh session a test opens is closed in a
+``finally`` (an AsyncExitStack), every child process killed at teardown.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+from collections.abc import AsyncIterator, Callable
+from pathlib import Path
+
+import pytest
+
+from agents.robot import Robot
+from scenarios.load import from_dict
+from tools.run import robot_config, run
+from transport import messages as m
+from transport.auth import (
+    ENV_KEY,
+    ENV_KEY_FILE,
+    TAG_LEN,
+    AuthBus,
+    TeamKeyError,
+    load_team_key,
+    secure,
+)
+from transport.bus import Inbox, key
+from transport.memory import MemoryBus
+from transport.zenoh import ZenohBus, ZenohOptions, open_session
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = bytes(range(32))
+OTHER = b"another team's key, 32 bytes...."
+BOUND = 5.0                        # s: failure bound of every wait
+TEAM = "team"
+SIDE = 0.4                         # m, the triangle's side
+
+
+@pytest.fixture(autouse=True)
+def no_env_key(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests choose their key explicitly: a key in the developer's shell must not leak in."""
+    monkeypatch.delenv(ENV_KEY, raising=False)
+    monkeypatch.delenv(ENV_KEY_FILE, raising=False)
+
+
+def small(duration: float = 60.0) -> dict:
+    """3 robots at explicit starts, one equilateral triangle of side 0.4 m."""
+    h = SIDE * math.sqrt(3.0) / 2.0
+    return {"name": "auth-small", "seed": 1, "duration": duration, "team": TEAM,
+            "robots": {"count": 3, "start": [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0]]},
+            "formations": [{"name": "triangle", "points": [[0.0, 0.0], [SIDE, 0.0], [SIDE / 2, h]]}]}
+
+
+def state(sender: int, team: str = TEAM, x: float = 0.0, seq: int = 1) -> bytes:
+    return m.encode(m.State(sender, team, 0, seq, 0.0, x, 0.0, 0.0, 0.0, 0, [], [], -1, 1.0, 0.0, []))
+
+
+def r2r(sender: int, team: str = TEAM) -> str:
+    return key(team, "r2r", sender)
+
+
+async def wait_until(cond: Callable[[], bool], what: str, bound: float = BOUND) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + bound
+    while not cond():
+        if loop.time() > deadline:
+            raise AssertionError(f"not within {bound} s: {what}")
+        await asyncio.sleep(0.002)
+
+
+def items(inbox: Inbox) -> list[tuple[str, bytes]]:
+    return inbox.drain()
+
+
+# --------------------------------------------------------------------------- over MemoryBus
+
+
+async def test_valid_mac_passes_and_the_tag_is_stripped() -> None:
+    mem = MemoryBus()
+    a, b = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx, wire = Inbox(), Inbox()
+        b.subscribe(key(TEAM, "r2r") + "/*", rx, owner=2)
+        mem.subscribe(r2r(1), wire)                        # what travels on the inner bus
+        payload = state(1)
+        a.publish(r2r(1), payload)
+        assert items(rx) == [(r2r(1), payload)]
+        (k, sealed), = items(wire)
+        assert len(sealed) == len(payload) + TAG_LEN and sealed.startswith(payload)
+        assert mem.counters.rejected == 0 and b.counters is mem.counters
+    finally:
+        await a.close()
+
+
+def _tamper_body(sealed: bytes) -> bytes:
+    return bytes([sealed[0] ^ 1]) + sealed[1:]
+
+
+def _tamper_tag(sealed: bytes) -> bytes:
+    return sealed[:-1] + bytes([sealed[-1] ^ 0x80])
+
+
+@pytest.mark.parametrize("forge", [
+    pytest.param(lambda sealed, plain: _tamper_body(sealed), id="tampered-payload"),
+    pytest.param(lambda sealed, plain: _tamper_tag(sealed), id="tampered-tag"),
+    pytest.param(lambda sealed, plain: plain, id="missing-tag"),
+    pytest.param(lambda sealed, plain: sealed[:-1], id="truncated-tag"),
+    pytest.param(lambda sealed, plain: sealed[:TAG_LEN - 1], id="shorter-than-a-tag"),
+    pytest.param(lambda sealed, plain: b"", id="empty"),
+    pytest.param(lambda sealed, plain: AuthBus(MemoryBus(), OTHER).seal(r2r(1), plain), id="wrong-key"),
+])
+async def test_bad_tags_are_rejected_and_counted(forge: Callable[[bytes, bytes], bytes]) -> None:
+    mem = MemoryBus()
+    bus = AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        plain = state(1)
+        mem.publish(r2r(1), forge(bus.seal(r2r(1), plain), plain))    # raw, past the signer
+        assert items(rx) == []
+        assert mem.counters.reasons == {"bad-mac": 1} and mem.counters.rejected == 1
+    finally:
+        await bus.close()
+
+
+async def test_a_tag_does_not_fit_another_key() -> None:
+    """The key expression is authenticated: no replay onto another sender's or team's key."""
+    mem = MemoryBus()
+    bus = AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        bus.subscribe("formation/*/r2r/*", rx, owner=0)
+        sealed = bus.seal(r2r(1), state(1))
+        for k in (r2r(3), r2r(1, team="blue"), r2r(11)):
+            mem.publish(k, sealed)
+        assert items(rx) == []
+        assert mem.counters.reasons == {"bad-mac": 3}
+        mem.publish(r2r(1), sealed)                        # on its own key it is fine
+        assert items(rx) == [(r2r(1), state(1))]
+    finally:
+        await bus.close()
+
+
+async def test_a_sender_without_the_key_cannot_inject_into_a_robot() -> None:
+    mem = MemoryBus()
+    robot_bus, peer, intruder = AuthBus(mem, KEY), AuthBus(mem, KEY), AuthBus(mem, OTHER)
+    robot = Robot(0, robot_config(from_dict(small())), robot_bus)
+    try:
+        peer.publish(r2r(1), state(1, x=0.5))
+        intruder.publish(r2r(2), state(2, x=9.0))          # a well-formed State, wrong key
+        mem.publish(r2r(2), state(2, x=9.0, seq=2))        # no tag at all
+        intruder.publish(key(TEAM, "pose", 0), m.encode(m.Pose(0, 0.0, 9.0, 9.0, 0.0)))
+        for k, payload in items(robot.inbox):
+            robot._dispatch(k, payload)
+        assert set(robot.peers) == {1} and robot.peers[1].x == 0.5
+        assert robot.pose is None
+        assert mem.counters.reasons == {"bad-mac": 3}
+    finally:
+        robot.stop()
+        await robot_bus.close()
+
+
+async def test_local_links_are_authenticated_too_unless_asked_not_to() -> None:
+    mem = MemoryBus()
+    every, r2r_only = AuthBus(mem, KEY), AuthBus(mem, KEY, local_links=False)
+    try:
+        cmd = key(TEAM, "cmd", 1)
+        forged = m.encode(m.Command(1, 0.0, 0.2, 3.0))
+        rx_all, rx_r2r, wire = Inbox(), Inbox(), Inbox()
+        every.subscribe(key(TEAM, "cmd") + "/*", rx_all)
+        r2r_only.subscribe(key(TEAM, "cmd") + "/*", rx_r2r)
+        mem.subscribe(cmd, wire)
+        mem.publish(cmd, forged)                            # a forged Command would move robot 1
+        assert items(rx_all) == [] and mem.counters.reasons == {"bad-mac": 1}
+        assert items(rx_r2r) == [(cmd, forged)]             # r2r only: local keys pass unchanged
+        r2r_only.publish(cmd, forged)
+        assert items(wire)[-1] == (cmd, forged)             # ... and are published unchanged
+        every.publish(cmd, forged)
+        assert items(rx_all) == [(cmd, forged)]
+    finally:
+        await every.close()
+
+
+async def test_attributes_are_the_inner_bus() -> None:
+    mem = MemoryBus()
+    bus = AuthBus(mem, KEY)
+    assert secure(mem, None) is mem and isinstance(secure(mem, KEY), AuthBus)
+    bus.in_range = lambda i, j: False                     # as tools/run.py sets it
+    assert mem.in_range is bus.in_range and mem.in_range(0, 1) is False
+    assert getattr(bus, "filters_range", False) is False  # the in-memory bus filters at send time
+    assert bus.network is mem.network and bus.counters is mem.counters
+    with pytest.raises(ValueError):
+        AuthBus(mem, b"too short")
+    await bus.close()
+    assert mem._closed
+
+
+# --------------------------------------------------------------------------- over Zenoh
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.asynccontextmanager
+async def zenoh_pair() -> AsyncIterator[tuple[ZenohBus, ZenohBus]]:
+    """Two sessions in this process, B connected to A on loopback; both closed on exit."""
+    loop = asyncio.get_running_loop()
+    port = _free_port()
+    async with contextlib.AsyncExitStack() as stack:
+        a = ZenohBus(await loop.run_in_executor(None, open_session, ZenohOptions(
+            listen=[f"tcp/127.0.0.1:{port}"])), loop)
+        stack.push_async_callback(a.close)
+        b = ZenohBus(await loop.run_in_executor(None, open_session, ZenohOptions(
+            connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])), loop)
+        stack.push_async_callback(b.close)
+        await wait_until(lambda: a.peers() >= 1 and b.peers() >= 1, "the two sessions see each other")
+        yield a, b
+
+
+async def _sync(pub: AuthBus, sub: AuthBus, name: str) -> None:
+    """Return once ``pub``'s session knows the subscriptions declared on ``sub`` so far
+    (declarations travel in order on the one link; see tests/test_bus_contract.py)."""
+    probe = Inbox()
+    s = sub.subscribe(f"formation/sync/{name}", probe)
+    try:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + BOUND
+        while not len(probe):
+            assert loop.time() < deadline, "probe not delivered"
+            pub.publish(f"formation/sync/{name}", b"probe")
+            await asyncio.sleep(0.01)
+    finally:
+        s.close()
+
+
+async def test_over_zenoh_forged_radio_messages_are_rejected_and_counted() -> None:
+    async with zenoh_pair() as (a, b):
+        rx_bus = AuthBus(a, KEY)                 # a robot process with the team key
+        good = AuthBus(b, KEY)                   # another robot of the team ...
+        stranger = b                             # ... and, beside it, a bus without the key
+        wrong = AuthBus(b, OTHER)                # ... and one with another team's key
+        assert rx_bus.filters_range is True and rx_bus.peers() >= 1   # forwarded to ZenohBus
+        rx = Inbox()
+        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        await _sync(good, rx_bus, "forged")
+        forged = [state(i % 3 + 1, x=9.0, seq=100 + i) for i in range(20)]
+        for i, p in enumerate(forged):
+            (stranger if i % 2 else wrong).publish(r2r(i % 3 + 1), p)
+        valid = [state(1, seq=i) for i in range(1, 11)]
+        for p in valid:
+            good.publish(r2r(1), p)
+        await wait_until(lambda: len(rx) >= len(valid), f"{len(valid)} valid messages")
+        await wait_until(lambda: a.counters.reasons.get("bad-mac", 0) >= len(forged), "forged ones counted")
+        got = items(rx)
+        assert [p for _, p in got] == valid and {k for k, _ in got} == {r2r(1)}
+        assert a.counters.reasons == {"bad-mac": len(forged)}
+
+
+# --------------------------------------------------------------------------- whole runs
+
+
+def test_a_keyed_run_completes_while_forgers_without_the_key_are_rejected(tmp_path: Path) -> None:
+    sc = from_dict(small())
+
+    async def chaos(bus: AuthBus) -> None:
+        raw = bus.inner                           # below the signer: no tag
+        wrong = AuthBus(raw, OTHER)               # signed with another key
+        for i in range(200):
+            await asyncio.sleep(0.05)
+            # well-formed, right sender on the right key, right team: only the tag is wrong
+            raw.publish(r2r(1), state(1, x=5.0, seq=10_000 + i))
+            wrong.publish(r2r(2), state(2, x=-5.0, seq=10_000 + i))
+            raw.publish(r2r(0), m.encode(m.Negotiate(0, TEAM, 0, 1, 0, 0.0, True, 7)))
+            wrong.publish(r2r(2), m.encode(m.Verdict(2, TEAM, 0, 1, 0, 2, 7)))
+            raw.publish(key(TEAM, "cmd", i % 3), m.encode(m.Command(i % 3, 0.0, 0.2, 3.0)))
+
+    s = run(sc, out=tmp_path, chaos=chaos, key=KEY)
+    assert s["completed"] and s["collisions"] == 0
+    reasons = s["rejected_reasons"]
+    assert reasons.get("bad-mac", 0) > 0
+    assert set(reasons) == {"bad-mac"}            # nothing forged got as far as decoding
+
+
+def test_the_key_does_not_change_a_run(tmp_path: Path) -> None:
+    """Signing is transparent: the same seed gives the same trace with and without a key."""
+    sc = from_dict(small(duration=20.0))
+    run(sc, out=tmp_path / "plain")
+    s = run(sc, out=tmp_path / "keyed", key=KEY)
+    assert s["messages"]["rejected"] == 0
+    assert (tmp_path / "plain" / "trace.jsonl").read_bytes() == (tmp_path / "keyed" / "trace.jsonl").read_bytes()
+
+
+def test_run_takes_the_key_from_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(ENV_KEY, KEY.hex())
+    seen: list[object] = []
+
+    async def chaos(bus: object) -> None:
+        seen.append(bus)
+
+    run(from_dict(small(duration=2.0)), out=tmp_path, chaos=chaos)
+    assert isinstance(seen[0], AuthBus) and seen[0]._key == KEY
+
+
+# --------------------------------------------------------------------------- key loading
+
+
+def test_key_from_a_file(tmp_path: Path) -> None:
+    hexfile = tmp_path / "hex.key"
+    hexfile.write_text(KEY.hex() + "\n")                       # `openssl rand -hex 32 > team.key`
+    assert load_team_key(str(hexfile)) == KEY
+    text = tmp_path / "text.key"
+    text.write_text("  correct horse battery staple\n")
+    assert load_team_key(str(text)) == b"correct horse battery staple"
+    binary = tmp_path / "bin.key"
+    binary.write_bytes(b"\xff\xfe" + bytes(30) + b"\n")        # not text: used byte for byte
+    assert load_team_key(str(binary)) == b"\xff\xfe" + bytes(30) + b"\n"
+
+
+def test_key_from_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    assert load_team_key(None) is None
+    monkeypatch.setenv(ENV_KEY, KEY.hex().upper())
+    assert load_team_key(None) == KEY
+    monkeypatch.setenv(ENV_KEY, "a passphrase that is long enough")
+    assert load_team_key(None) == b"a passphrase that is long enough"
+    f = tmp_path / "team.key"
+    f.write_text(KEY.hex())
+    assert load_team_key(str(f)) == KEY                       # --key-file wins over the environment
+    monkeypatch.setenv(ENV_KEY_FILE, str(f))
+    with pytest.raises(TeamKeyError, match="both"):
+        load_team_key(None)
+    monkeypatch.delenv(ENV_KEY)
+    assert load_team_key(None) == KEY
+
+
+@pytest.mark.parametrize("content, match", [
+    (None, "no such file"),
+    (b"", "empty"),
+    (b"\n  \n", "empty"),
+    (b"00112233", "4 bytes, at least 16"),
+    (b"short text", "10 bytes, at least 16"),
+])
+def test_bad_keys_are_one_clear_line(tmp_path: Path, content: bytes | None, match: str) -> None:
+    f = tmp_path / "team.key"
+    if content is not None:
+        f.write_bytes(content)
+    with pytest.raises(TeamKeyError, match=match) as exc:
+        load_team_key(str(f))
+    assert "\n" not in str(exc.value) and str(f) in str(exc.value)
+
+
+def test_bad_key_in_the_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(ENV_KEY, "")
+    with pytest.raises(TeamKeyError, match=f"\\${ENV_KEY} is empty"):
+        load_team_key(None)
+    monkeypatch.delenv(ENV_KEY)
+    monkeypatch.setenv(ENV_KEY_FILE, str(tmp_path / "missing.key"))
+    with pytest.raises(TeamKeyError, match="no such file"):
+        load_team_key(None)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _scenario_file(tmp_path: Path, duration: float = 60.0) -> Path:
+    sc = small(duration)
+    lines = [f'name = "{sc["name"]}"', f"seed = {sc['seed']}", f"duration = {duration}", f'team = "{TEAM}"',
+             "[robots]", "count = 3", f"start = {json.dumps(sc['robots']['start'])}",
+             "[[formations]]", 'name = "triangle"', f"points = {json.dumps(sc['formations'][0]['points'])}"]
+    p = tmp_path / "small.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_cli_missing_key_file_is_exit_2_and_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli import main
+
+    scenario, missing = _scenario_file(tmp_path), str(tmp_path / "nope.key")
+    for argv in (["run", str(scenario), "--out", str(tmp_path / "o"), "--key-file", missing],
+                 ["run", str(scenario), "--out", str(tmp_path / "o"), "--transport", "zenoh", "--key-file", missing],
+                 ["world", str(scenario), "--out", str(tmp_path / "o"), "--key-file", missing],
+                 ["agent", str(scenario), "--id", "0", "--key-file", missing]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no such file" in err[0] and "Traceback" not in err[0], (argv, err)
+
+
+def test_cli_run_with_a_key_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli import main
+
+    f = tmp_path / "team.key"
+    f.write_text(KEY.hex())
+    assert main(["run", str(_scenario_file(tmp_path)), "--out", str(tmp_path / "o"), "--key-file", str(f),
+                 "--quiet"]) == 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["completed"] and s["messages"]["rejected"] == 0
+
+
+# --------------------------------------------------------------------------- processes over zenoh
+
+
+def _env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in (ENV_KEY, ENV_KEY_FILE)}
+    return {**env, "PYTHONUNBUFFERED": "1"}
+
+
+def test_keyed_run_over_zenoh_processes_completes(tmp_path: Path) -> None:
+    """World and agents as processes, every one given the key file (tools/deploy.py)."""
+    f = tmp_path / "team.key"
+    f.write_text(KEY.hex())
+    out = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(_scenario_file(tmp_path)), "--out", str(out),
+                          "--transport", "zenoh", "--speed", "4", "--wait", "60", "--key-file", str(f), "--quiet"],
+                         cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
+    log = (out / "processes.log").read_text() if (out / "processes.log").is_file() else ""
+    assert res.returncode == 0, res.stdout + res.stderr + log
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["stats_from"] == [0, 1, 2]
+    assert s["messages"]["delivered"] > 0 and s["messages"]["rejected"] == 0
+
+
+def test_a_process_with_another_key_is_not_let_in(tmp_path: Path) -> None:
+    """The world refuses the hello of an agent signed with another key and says why."""
+    from tools.deploy import free_port
+
+    scenario = _scenario_file(tmp_path)
+    good, bad = tmp_path / "team.key", tmp_path / "other.key"
+    good.write_text(KEY.hex())
+    bad.write_text(OTHER.hex())
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    py = [sys.executable, "-m", "tools.cli"]
+    procs: list[subprocess.Popen] = []
+    try:
+        world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(tmp_path / "run"),
+                                       "--wait", "3", "--key-file", str(good)],
+                                 cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs.append(world)
+        procs.append(subprocess.Popen(py + ["agent", str(scenario), "--id", "0", "--connect", hub, "--listen",
+                                            "tcp/127.0.0.1:0", "--wait", "30", "--key-file", str(bad)],
+                                      cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        out, _ = world.communicate(timeout=60)
+        assert world.returncode == 1, out
+        last = out.strip().splitlines()[-1]
+        assert "did not come up" in last and "bad MAC" in last and "Traceback" not in out
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)

@@ -1,0 +1,98 @@
+"""Bad networks and failing robots (scenarios/stress/): the required behaviours, on a few seeds.
+
+The whole matrix (20 seeds, each with its fault-free twin) is `formation stress`, not CI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from scenarios.load import load
+from tools.analysis import analyse
+from tools.cli import main as cli
+from tools.run import run
+
+STRESS = Path(__file__).resolve().parents[1] / "scenarios" / "stress"
+
+
+def _run(name: str, seed: int, tmp: Path) -> dict:
+    out = tmp / f"{name}-{seed}"
+    run(load(STRESS / f"{name}.toml"), seed=seed, out=out)
+    return analyse(out)
+
+
+def _events(a_dir: Path) -> list[dict]:
+    return [json.loads(x) for x in (a_dir / "trace.jsonl").read_text().splitlines() if '"event"' in x]
+
+
+@pytest.mark.parametrize("name,seed", [("loss30", 1), ("loss30", 2), ("all", 3)])
+def test_up_to_30_percent_loss_with_100ms_delay(tmp_path: Path, name: str, seed: int) -> None:
+    a = _run(name, seed, tmp_path)
+    s = a["summary"]
+    assert s["completed"] and s["collisions"] == 0
+    for f in a["formations"]:
+        assert f["max_error"] < 0.05, f
+        assert f["roles_unique"]
+        assert f["centroid_error"] < 0.01, f              # agreed centroid against the true one
+        if f["axis_conditioning"] < 0.5:                  # an axis the positions actually define
+            assert f["axis_error_deg"] < 1.0, f
+
+
+def test_half_the_messages_lost(tmp_path: Path) -> None:
+    a = _run("loss50", 1, tmp_path)
+    assert a["summary"]["completed"] and a["summary"]["collisions"] == 0
+
+
+def test_partition_heals_into_one_formation_with_unique_roles(tmp_path: Path) -> None:
+    a = _run("partition", 1, tmp_path)
+    s = a["summary"]
+    assert s["completed"] and s["collisions"] == 0
+    assert all(f["roles_unique"] for f in a["formations"])
+    assert len(set(a["epochs_at_end"])) == 1                 # every robot ended on the same formation
+    kinds = [e.get("fault") for e in _events(tmp_path / "partition-1") if e["kind"] == "fault"]
+    assert kinds == ["partition", "partition_healed"]
+
+
+def test_crash_with_a_surplus_robot_to_take_over(tmp_path: Path) -> None:
+    a = _run("crash_surplus", 1, tmp_path)
+    s = a["summary"]
+    assert s["completed"] and s["collisions"] == 0
+    for f in s["formations"][1:]:                          # after the crash: five roles, the dead robot none
+        assert f["assignment"][2] is None
+        assert sorted(r for r in f["assignment"] if r is not None) == [0, 1, 2, 3, 4]
+    assert [e.get("fault") for e in _events(tmp_path / "crash_surplus-1") if e["kind"] == "fault"] == ["robot_down"]
+
+
+def test_crash_without_a_spare_completes_without_it(tmp_path: Path) -> None:
+    """N = M: eq. 11 must not wait forever for a dead robot."""
+    a = _run("crash_exact", 1, tmp_path)
+    s = a["summary"]
+    assert s["completed"] and s["collisions"] == 0
+    for f in s["formations"][1:]:
+        assert f["assignment"][2] is None and sum(r is not None for r in f["assignment"]) == 4
+
+
+def test_restarted_robot_rejoins_the_current_formation(tmp_path: Path) -> None:
+    a = _run("restart", 1, tmp_path)
+    s = a["summary"]
+    assert s["completed"] and s["collisions"] == 0
+    events = _events(tmp_path / "restart-1")
+    up = next(e["t"] for e in events if e["kind"] == "fault" and e.get("fault") == "robot_up")
+    current = sum(1 for f in s["formations"] if f["completed_at"] is not None and f["completed_at"] < up)
+    # after it came back, robot 2 worked on no formation before the one the team was on
+    later = [e for e in events if e["robot"] == 2 and e["t"] > up and e["kind"] in ("role", "placement", "done")]
+    assert later and min(e["epoch"] for e in later) >= current
+    assert s["formations"][-1]["assignment"][2] is not None      # and it holds a role at the end
+
+
+def test_stress_command_writes_results(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "stress"
+    assert cli(["stress", str(STRESS / "dup20.toml"), "--seeds", "1", "--out", str(out), "--jobs", "1"]) == 0
+    report = json.loads((out / "results.json").read_text())
+    row = report["scenarios"][0]
+    assert row["scenario"] == "dup20" and row["runs"] == 1 and row["completion_rate"] == 1.0
+    assert row["finish_ratio_median"] is not None and (out / "stress.png").stat().st_size > 0
+    assert "dup20" in capsys.readouterr().out
+    assert cli(["stress", str(STRESS), "--seeds", "5-2", "--out", str(out)]) == 2

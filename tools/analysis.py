@@ -1,0 +1,104 @@
+"""Figures of a run computed from its files alone (summary.json, trace.jsonl).
+
+Used by ``formation stress`` and the benchmarks: how far each robot stood from its point
+at completion, how well the team agreed on the placement, how long things took.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def load(run: Path) -> tuple[dict, dict, np.ndarray, np.ndarray, list[dict]]:
+    summary = json.loads((run / "summary.json").read_text())
+    header: dict = {}
+    times, poses, events = [], [], []
+    with open(run / "trace.jsonl") as f:
+        for line in f:
+            rec = json.loads(line)
+            kind = rec.get("type")
+            if kind == "frame":
+                times.append(rec["t"])
+                poses.append(rec["poses"])
+            elif kind == "event":
+                events.append(rec)
+            elif kind == "header":
+                header = rec
+    return summary, header, np.asarray(times), np.asarray(poses, dtype=float), events
+
+
+def frame_at(t: np.ndarray, when: float) -> int:
+    return max(int(np.searchsorted(t, when, side="right")) - 1, 0)
+
+
+def kabsch_residual(points: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Distance of each robot from its point after the best rigid fit of the template."""
+    cs, cd = points.mean(0), at.mean(0)
+    h = (points - cs).T @ (at - cd)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, d]) @ u.T
+    return np.linalg.norm(points @ r.T + (cd - r @ cs) - at, axis=1)
+
+
+def axis_of(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """First principal axis and the ratio of the two eigenvalues (small: well defined)."""
+    y = xy - xy.mean(0)
+    w, v = np.linalg.eigh(y.T @ y / len(xy))
+    return v[:, 1], float(w[0] / w[1]) if w[1] > 0 else 1.0
+
+
+def analyse(run: Path) -> dict[str, Any]:
+    summary, header, t, p, events = load(run)
+    n = int(header.get("robots", p.shape[1] if p.size else 0))
+    dead: list[tuple[float, int, bool]] = [(e["t"], e["robot"], e.get("fault") == "robot_up") for e in events
+                                           if e["kind"] == "fault" and e.get("fault") in ("robot_down", "robot_up")]
+
+    def alive_at(when: float) -> list[int]:
+        state = [True] * n
+        for at, r, up in dead:
+            if at <= when and r is not None:
+                state[r] = up
+        return [i for i in range(n) if state[i]]
+
+    rows = []
+    for k, rec in enumerate(summary.get("formations", [])):
+        row: dict[str, Any] = {"formation": k, "name": rec.get("name"), "completed_at": rec.get("completed_at")}
+        tpl = np.asarray(header["formations"][k]["points"], dtype=float) if header.get("formations") else None
+        at = rec.get("completed_at")
+        assignment = rec.get("assignment") or []
+        pairs = [(i, r) for i, r in enumerate(assignment) if r is not None]
+        if at is not None and tpl is not None and len(pairs) >= 2:
+            robots = np.array([i for i, _ in pairs])
+            pts = tpl[np.array([r for _, r in pairs])]
+            row["max_error"] = float(kabsch_residual(pts, p[frame_at(t, at), robots, :2]).max())
+            row["roles_unique"] = len({r for _, r in pairs}) == len(pairs)
+        places = [e for e in events if e["kind"] == "placement" and e.get("epoch") == k]
+        if places:
+            first = min(places, key=lambda e: e["t"])
+            live = alive_at(first["t"])
+            xy = p[frame_at(t, first["t"]), live, :2]
+            true_c = xy.mean(0)
+            axis, ratio = axis_of(xy)
+            agreed = np.array([first["qx"], first["qy"]])
+            row["centroid_error"] = float(np.hypot(first["cx"] - true_c[0], first["cy"] - true_c[1]))
+            c = abs(float(axis @ agreed)) / max(float(np.linalg.norm(agreed)), 1e-12)
+            row["axis_error_deg"] = math.degrees(math.acos(min(1.0, c)))
+            row["axis_conditioning"] = ratio        # lambda2 / lambda1 of the true positions
+            spread = [math.hypot(e["cx"] - first["cx"], e["cy"] - first["cy"]) for e in places]
+            row["placement_spread"] = max(spread)
+        rows.append(row)
+    return {"summary": summary, "formations": rows, "epochs_at_end": _last_epochs(events, n)}
+
+
+def _last_epochs(events: list[dict], n: int) -> list[int | None]:
+    last: list[int | None] = [None] * n
+    for e in events:
+        if e["kind"] == "switch" and e.get("robot") is not None and 0 <= e["robot"] < n:
+            last[e["robot"]] = e.get("to")
+    return last

@@ -1,0 +1,207 @@
+"""``formation stress``: run a matrix of scenarios x seeds and say where the team breaks.
+
+    formation stress scenarios/stress/ --seeds 1-20 --out runs/stress [--jobs 2]
+
+Each scenario runs for every seed, and once more per seed as its fault-free twin (no
+loss, delay, duplicates or faults; the same robots, shapes and sensing), so that "time
+to finish" can be given relative to the run the network did not disturb.  Runs go to a
+pool of worker processes (one per core by default).  Everything is judged from the
+runs' files (tools/analysis.py).  Writes ``results.json`` and ``stress.png``
+(completion rate and finish time against loss rate), prints one row per scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import statistics
+import sys
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from scenarios.load import ScenarioError, from_dict, load
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``1-20``, ``3``, ``1,4,9`` or ``1-5,10``."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, _, hi = part.partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            raise ValueError(f"--seeds: expected e.g. 1-20 or 1,4,9, got {text!r}")
+        a, b = int(lo), int(hi or lo)
+        if b < a:
+            raise ValueError(f"--seeds: {part} is an empty range")
+        out.extend(range(a, b + 1))
+    if not out:
+        raise ValueError("--seeds: no seeds given")
+    return sorted(set(out))
+
+
+def scenario_files(paths: list[str]) -> list[Path]:
+    files: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            files.extend(sorted(p.glob("*.toml")))
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise ValueError(f"{p}: no such scenario file or folder")
+    if not files:
+        raise ValueError(f"no scenario files in {' '.join(paths)}")
+    return files
+
+
+def fault_free(data: dict[str, Any]) -> dict[str, Any]:
+    """The same scenario without network faults and [[faults]]."""
+    d = json.loads(json.dumps(data))
+    d.pop("faults", None)
+    d["network"] = {}
+    d["name"] = f"{d.get('name', 'scenario')}-fault-free"
+    return d
+
+
+def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
+    """One run in a worker process: run, analyse, return the figures (never raises)."""
+    from tools.analysis import analyse
+    from tools.run import run
+
+    label, data, seed, out = args
+    t0 = time.perf_counter()
+    try:
+        sc = from_dict(data, label)
+        run(sc, seed=seed, out=Path(out))
+        a = analyse(Path(out))
+    except Exception as exc:        # an error in a run is a result, not the end of the sweep
+        return {"label": label, "seed": seed, "error": f"{type(exc).__name__}: {exc}",
+                "wall": time.perf_counter() - t0}
+    s = a["summary"]
+    rows = a["formations"]
+    done = [r for r in rows if r.get("completed_at") is not None]
+    last = max((r["completed_at"] for r in done), default=None)
+    live_epochs = {e for e in a["epochs_at_end"] if e is not None}
+    return {
+        "label": label, "seed": seed, "completed": bool(s["completed"]), "finish": last if s["completed"] else None,
+        "sim_time": s["sim_time"], "collisions": s["collisions"], "min_separation": s.get("min_separation"),
+        "max_error": max((r.get("max_error", 0.0) for r in done), default=None),
+        "roles_unique": all(r.get("roles_unique", True) for r in done),
+        "same_formation": len(live_epochs) <= 1,
+        "centroid_error": max((r["centroid_error"] for r in rows if "centroid_error" in r), default=None),
+        "axis_error_deg": max((r["axis_error_deg"] for r in rows if "axis_error_deg" in r), default=None),
+        "axis_error_deg_conditioned": max((r["axis_error_deg"] for r in rows
+                                           if "axis_error_deg" in r and r["axis_conditioning"] < 0.5), default=None),
+        "messages": s["messages"], "faults": s.get("faults", 0), "wall": time.perf_counter() - t0,
+    }
+
+
+def _agg(values: list[float | None], fn) -> float | None:
+    vs = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return fn(vs) if vs else None
+
+
+def summarise(name: str, runs: list[dict], base: dict[int, dict], loss: float) -> dict[str, Any]:
+    ok = [r for r in runs if "error" not in r]
+    ratios = [r["finish"] / base[r["seed"]]["finish"] for r in ok
+              if r.get("finish") and base.get(r["seed"], {}).get("finish")]
+    return {
+        "scenario": name, "loss": loss, "runs": len(runs), "errors": len(runs) - len(ok),
+        "completion_rate": sum(r["completed"] for r in ok) / len(runs) if runs else 0.0,
+        "worst_error": _agg([r["max_error"] for r in ok], max),
+        "min_separation": _agg([r["min_separation"] for r in ok], min),
+        "collisions": sum(r["collisions"] for r in ok),
+        "roles_unique": all(r["roles_unique"] for r in ok),
+        "same_formation": all(r["same_formation"] for r in ok),
+        "finish_ratio_median": statistics.median(ratios) if ratios else None,
+        "finish_ratio_max": max(ratios) if ratios else None,
+        "sent": _agg([r["messages"]["sent"] for r in ok], statistics.mean),
+        "dropped": _agg([r["messages"]["dropped"] for r in ok], statistics.mean),
+        "rejected": _agg([r["messages"]["rejected"] for r in ok], statistics.mean),
+        "centroid_error": _agg([r["centroid_error"] for r in ok], max),
+        "axis_error_deg": _agg([r["axis_error_deg"] for r in ok], max),
+        "axis_error_deg_conditioned": _agg([r["axis_error_deg_conditioned"] for r in ok], max),
+    }
+
+
+def _fmt(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
+    return "-" if v is None else f"{v * scale:.{digits}f}"
+
+
+def table(rows: list[dict]) -> str:
+    head = (f"{'scenario':<15} {'done':>5} {'err cm':>6} {'sep cm':>6} {'coll':>4} {'t/t0':>5} "
+            f"{'sent':>7} {'dropped':>7} {'rej':>5} {'c cm':>5} {'axis°':>6} {'axis° λ2/λ1<.5':>14} {'roles':>5}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['scenario']:<15} {r['completion_rate'] * 100:>4.0f}% {_fmt(r['worst_error'], 100):>6} "
+            f"{_fmt(r['min_separation'], 100):>6} {r['collisions']:>4} {_fmt(r['finish_ratio_median'], 1, 2):>5} "
+            f"{_fmt(r['sent'], 1, 0):>7} {_fmt(r['dropped'], 1, 0):>7} {_fmt(r['rejected'], 1, 0):>5} "
+            f"{_fmt(r['centroid_error'], 100, 2):>5} {_fmt(r['axis_error_deg'], 1, 2):>6} "
+            f"{_fmt(r['axis_error_deg_conditioned'], 1, 2):>14} {'ok' if r['roles_unique'] else 'TWICE':>5}")
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for r in rows:
+        a1.scatter(r["loss"] * 100, r["completion_rate"] * 100)
+        a1.annotate(r["scenario"], (r["loss"] * 100, r["completion_rate"] * 100), fontsize=7)
+        if r["finish_ratio_median"] is not None:
+            a2.scatter(r["loss"] * 100, r["finish_ratio_median"])
+            a2.annotate(r["scenario"], (r["loss"] * 100, r["finish_ratio_median"]), fontsize=7)
+    a1.set(xlabel="message loss (%)", ylabel="runs completing every formation (%)", ylim=(-5, 105))
+    a2.set(xlabel="message loss (%)", ylabel="finish time / fault-free finish time (median)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = None,
+           log=print) -> dict[str, Any]:
+    files = scenario_files(paths)
+    specs = []
+    for f in files:
+        try:
+            load(f)                                      # errors name the file and the key
+            data = tomllib.loads(f.read_text())
+        except (ScenarioError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(str(exc)) from None
+        specs.append((f.stem, data))
+    work: list[tuple[str, dict[str, Any], int, str]] = []
+    for name, data in specs:
+        for s in seeds:
+            work.append((name, data, s, str(out / name / f"seed{s}")))
+            work.append((f"{name}~base", fault_free(data), s, str(out / name / f"seed{s}-fault-free")))
+    jobs = jobs or max(1, min(os.cpu_count() or 1, 2))
+    t0 = time.perf_counter()
+    results: list[dict] = []
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        for i, r in enumerate(pool.map(_job, work, chunksize=1), 1):
+            results.append(r)
+            if i % 10 == 0 or i == len(work):
+                log(f"formation stress: {i}/{len(work)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    rows = []
+    for name, data in specs:
+        runs = [r for r in results if r["label"] == name]
+        base = {r["seed"]: r for r in results if r["label"] == f"{name}~base" and "error" not in r}
+        rows.append(summarise(name, runs, base, float(data.get("network", {}).get("loss", 0.0))))
+    report = {"seeds": seeds, "jobs": jobs, "wall_time": round(time.perf_counter() - t0, 1),
+              "scenarios": rows, "runs": results}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+    plot(rows, out / "stress.png")
+    return report
