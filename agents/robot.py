@@ -32,6 +32,8 @@ SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) 
 EPS_POS = 2e-5              # m: centroid settled
 EPS_DIR = 2e-5              # rad: power-iteration direction settled
 NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
+BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
+REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
 
 
@@ -81,6 +83,8 @@ class Robot:
         self.phase = WAIT
         self.epoch = 0
         self.v_cmd = 0.0
+        self.no_quorum_since: float | None = None
+        self.regroup: tuple[float, float] | None = None     # where to drive to rejoin the team
         self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
         self._last_cmd: tuple[float, float] | None = None
         self._last_cmd_t = -math.inf
@@ -155,11 +159,42 @@ class Robot:
         if rid == self.id or rid in self.board.gone:
             return
         self.board.forget(rid)
-        self.peers.pop(rid, None)
+        # keep its last position: its body stays there (see _others, _body_roles)
         if self.nbrs is not None:
             self.nbrs = [j for j in self.nbrs if j != rid]
             self._nbr_set = frozenset(self.nbrs)
         self.report("peer_down", peer=rid)
+
+    def _check_silent_neighbours(self, now: float) -> None:
+        """A robot the world's topology lists as my radio neighbour, silent for the whole
+        stale window, is not cut off from me: it is dead (or its radio is).  It no longer
+        counts towards the majority (agents/board.py, quorum)."""
+        stale = self.cfg.stale_after
+        for j in list(self.nbrs or []):
+            if j in self.board.gone or j not in self.board.entries:
+                continue
+            p = self.peers.get(j)
+            if (p is None and now - self.agree_since > stale) or (p is not None and now - p.heard > stale):
+                if all(e.robot != j for e in self.board.live()):
+                    self.peer_down(j)
+
+    def _check_quorum(self, now: float) -> None:
+        """Without a majority for a while, drive towards where the others were last seen:
+        a crash may have cut the radio graph, and only moving can join it again."""
+        if self.board.quorum() or self.phase not in (AGREE, MOVE) or self.pose is None:
+            self.no_quorum_since, self.regroup = None, None
+            return
+        if self.no_quorum_since is None:
+            self.no_quorum_since = now
+            return
+        if now - self.no_quorum_since < REGROUP_AFTER:
+            return
+        live = {e.robot for e in self.board.live()}
+        # the robots not heard lately — cut off, or dead: a dead connector's body lies where
+        # the two sides of the cut last met
+        lost = [(p.x, p.y) for j, p in self.peers.items() if j not in live]
+        if lost:
+            self.regroup = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
 
     def peer_up(self, rid: int) -> None:
         if rid in self.board.gone:
@@ -258,8 +293,8 @@ class Robot:
         self.pose = (p.x, p.y, p.theta)
         self.nearby = [(q[0], q[1]) for q in p.nearby if len(q) == 2]
         self.recent.append((p.x, p.y))
-        goal = self._current_goal()
-        if goal is None or self.phase in (WAIT, AGREE):
+        goal = self.regroup or self._current_goal()
+        if goal is None or (self.phase in (WAIT, AGREE) and self.regroup is None):
             self._command(now, 0.0, 0.0)
             return
         x, y, th = self.pose
@@ -314,6 +349,9 @@ class Robot:
         if p is not None and s.seq <= p.seq:
             self._count("stale")
             return
+        if s.sender in self.board.gone and not self.filter_range:
+            # in-process there is no liveliness: hearing a robot again is its coming back
+            self.peer_up(s.sender)
         self.peers[s.sender] = Peer(s.x, s.y, s.theta, s.v, min(s.t, now), now, s.epoch, s.z, s.eta, s.seq)
         self.board.merge(s.board)
         if s.epoch > self.epoch and self.phase != WAIT:
@@ -339,6 +377,8 @@ class Robot:
         if now - self._beat_at >= 1.0:
             self._beat_at = now
             self.board.heartbeat()
+            self._check_silent_neighbours(now)
+            self._check_quorum(now)
         if self.phase == WAIT:
             if self.pose is not None and self.nbrs is not None and len(self.recent) >= 3:
                 self._begin_agree(now)
@@ -534,7 +574,12 @@ class Robot:
                 self._set_role(assignment.nearest(pos, self.targets), "nearest")
             else:
                 self._set_role(role, "hungarian")
-        claims = self.board.claims(self.epoch)
+        claims = self._claims()
+        if self.role is not None:
+            body = self._body_roles().get(self.role)
+            if body is not None:                   # a dead robot's body stands on my point
+                self._lose(self.role, body)
+                claims = self._claims()
         if self.role is None:
             free = assignment.available(m_roles, claims, self.id)
             if free:
@@ -544,6 +589,33 @@ class Robot:
             self.goal = control.surplus_goal(pos[0], pos[1], self.targets, (self.placement[0], self.placement[1]),
                                              self.cfg.clearance, self._keep_radius())
         self._check_done(now, pos, peers)
+
+    def _claims(self) -> dict[int, int]:
+        """robot -> role it holds on this formation: the board's live claims, and the roles
+        of robots presumed dead whose body stands at (or next to) their point — the body
+        fills the place, and nobody could get there anyway."""
+        claims = self.board.claims(self.epoch)
+        taken = set(claims.values())
+        for role in self._body_roles():
+            if role not in taken:
+                claims[BODY - role] = role          # one pseudo-claimant per blocked point
+        return claims
+
+    def _body_roles(self) -> dict[int, int]:
+        """role -> presumed-dead robot whose body stands within reach of that role's point
+        (any formation: a body stays where it died)."""
+        if not self.targets:
+            return {}
+        live = {e.robot for e in self.board.live()}
+        reach = self.cfg.tolerance + self.cfg.diameter
+        out: dict[int, int] = {}
+        for j, p in sorted(self.peers.items()):
+            if j in live or j == self.id:
+                continue
+            for k, (tx, ty) in enumerate(self.targets):
+                if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
+                    out[k] = j
+        return out
 
     def _keep_radius(self) -> float:
         cx, cy = self.placement[0], self.placement[1]  # type: ignore[index]
@@ -599,7 +671,7 @@ class Robot:
 
     def _lose(self, role: int, to: int) -> None:
         pos = (self.pose[0], self.pose[1])  # type: ignore[index]
-        claims = self.board.claims(self.epoch)
+        claims = self._claims()
         claims[to] = role
         free = assignment.available(len(self.targets), claims, self.id, exclude=role)
         new = assignment.nearest(pos, self.targets, free) if free else None
@@ -615,7 +687,7 @@ class Robot:
                    if j in peers and e.epoch == self.epoch):
                 return
         else:
-            claims = self.board.claims(self.epoch)
+            claims = self._claims()
             if len(set(claims.values())) < len(self.targets):
                 return
             near = min(math.hypot(tx - pos[0], ty - pos[1]) for tx, ty in self.targets)

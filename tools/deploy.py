@@ -181,7 +181,9 @@ async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait:
                  team_key: bytes | None = None) -> int:
     loop = asyncio.get_running_loop()
     bus = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
-    robot = robot_factory(sc)(rid, bus)    # Robot, or PathRobot for a [path] scenario
+    # a restarted process is a new incarnation: its lines and broadcasts beat its old ones
+    incarnation = time.time_ns() // 1_000_000 - 1_735_689_600_000       # ms since 2025-01-01
+    robot = robot_factory(sc)(rid, bus, incarnation=incarnation)    # Robot, or PathRobot for [path]
     _signals(loop, robot.stop)
     try:
         bus.declare_token(key(sc.team, "alive", rid))
@@ -256,14 +258,43 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
     children: list[subprocess.Popen] = []
     out.mkdir(parents=True, exist_ok=True)
     logs = open(out / "processes.log", "w")
+    world_log_path = out / "world.log"
+    world_log = open(world_log_path, "w")
+
+    def agent(i: int) -> subprocess.Popen:
+        p = subprocess.Popen(py + ["agent", str(scenario), "--id", str(i), "--connect", hub,
+                                   "--listen", "tcp/127.0.0.1:0"] + common,
+                             env=env, stdout=logs, stderr=subprocess.STDOUT)
+        children.append(p)
+        return p
+
     try:
         world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(out)] + common
-                                 + seed_args + (extra_world or []), env=env, stdout=logs, stderr=subprocess.STDOUT)
+                                 + seed_args + (extra_world or []), env=env, stdout=world_log,
+                                 stderr=subprocess.STDOUT)
         children.append(world)
-        for i in range(sc.robots.count):
-            children.append(subprocess.Popen(
-                py + ["agent", str(scenario), "--id", str(i), "--connect", hub, "--listen", "tcp/127.0.0.1:0"]
-                + common, env=env, stdout=logs, stderr=subprocess.STDOUT))
+        agents = [agent(i) for i in range(sc.robots.count)]
+        schedule = sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at)
+        if schedule:
+            # crashes kill a real process (SIGKILL), restarts start a new one; times are the
+            # world's clock, which starts when the world says so
+            while "starting the clock" not in world_log_path.read_text():
+                if world.poll() is not None:
+                    return world.wait()
+                time.sleep(0.05)
+            t0 = time.monotonic()
+            for f in schedule:
+                while time.monotonic() < t0 + f.at / speed:
+                    if world.poll() is not None:
+                        return world.wait()
+                    time.sleep(0.02)
+                i = f.robot
+                assert i is not None
+                if f.kind == "crash":
+                    agents[i].kill()
+                    agents[i].wait()
+                else:
+                    agents[i] = agent(i)
         return world.wait()
     finally:
         for c in children:
@@ -277,3 +308,10 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
                 c.kill()
                 c.wait()
         logs.close()
+        world_log.close()
+        if world_log_path.exists():           # keep one log of everything, world first
+            text = world_log_path.read_text()
+            with open(out / "processes.log", "r+") as f:
+                rest = f.read()
+                f.seek(0)
+                f.write(text + rest)

@@ -1,0 +1,244 @@
+"""Whole path-following runs (Section V): robots, world and bus together, judged from the
+run's files by shared/tools/verify_path.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from scenarios.load import ScenarioError, from_dict, load
+from tools.cli import main as cli
+from tools.run import run
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper_path_following.toml"
+VERIFY = ROOT.parent / "shared" / "tools" / "verify_path.py"
+PY = [sys.executable, "-m", "tools.cli"]
+LIMITS = {"distance": 0.02, "coordination": 0.02, "orientation": 5.0}          # the issue: noisy
+CLEAN = {"distance": 0.005, "coordination": 0.005, "orientation": 1.0}        # noise-free
+KEYS = {"distance": "distance_max", "coordination": "coordination_max", "orientation": "orientation_max_deg"}
+
+
+def paper(**over) -> dict:
+    data = tomllib.loads(PAPER.read_text())
+    for k, v in over.items():
+        section, _, name = k.partition("__")
+        if name:
+            data.setdefault(section, {})[name] = v
+        else:
+            data[section] = v
+    return data
+
+
+def verifier():
+    if not VERIFY.is_file():
+        pytest.skip(f"independent checker not found at {VERIFY}")
+    spec = importlib.util.spec_from_file_location("verify_path", VERIFY)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+def verify(run_dir: Path, **limits: float) -> tuple[int, str]:
+    argv = [str(run_dir)] + [a for k, v in limits.items() for a in (f"--{k}", repr(v))]
+    res = subprocess.run([sys.executable, str(VERIFY), *argv], capture_output=True, text=True, timeout=120)
+    return res.returncode, res.stdout
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("path") / "noisy"
+    return out, run(load(PAPER), seed=1, out=out)
+
+
+def test_paper_path_scenario_completes_within_the_issue_s_limits(noisy: tuple[Path, dict]) -> None:
+    _, s = noisy
+    assert s["completed"] and s["collisions"] == 0
+    assert s["min_separation"] > 1.5 * 0.12
+    assert [f["name"] for f in s["formations"]] == ["line", "column", "triangle"]
+    assert s["premature"] == {"estimate_crossed_early": 0, "switched_early": 0}
+    prev = 0.0
+    for f in s["formations"]:
+        assert f["started_at"] == prev and f["completed_at"] > prev + 25.0     # transition + hold
+        prev = f["completed_at"]
+        assert sorted(f["assignment"]) == [0, 1, 2]
+        ss = f["steady_state"]
+        for limit, k in KEYS.items():
+            assert ss[k] < LIMITS[limit], (f["name"], k, ss[k])
+        assert ss["distance_rms"] <= ss["distance_max"] and ss["orientation_rms_deg"] <= ss["orientation_max_deg"]
+    assert s["formations"][0]["assignment"] == [0, 1, 2]
+    assert s["speedup"] > 20        # ~60x on the reference machine; leave room for a loaded CI
+
+
+def test_verify_path_passes_and_agrees_with_the_summary(noisy: tuple[Path, dict],
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """summary.json's worst errors are what verify_path computes from the trace alone:
+    verify passes just above each and fails just below it."""
+    run_dir, s = noisy
+    vp = verifier()
+    code, outp = verify(run_dir)
+    assert code == 0, outp
+    assert outp.strip().splitlines()[-1].startswith("ok: 3/3 formations")
+    loose = {"distance": 1.0, "coordination": 1.0, "orientation": 180.0}
+    for limit, k in KEYS.items():
+        worst = max(f["steady_state"][k] for f in s["formations"])
+        eps = 1e-9 * max(1.0, worst)
+        assert vp.main([str(run_dir), *_flags({**loose, limit: worst + eps})]) == 0, limit
+        assert vp.main([str(run_dir), *_flags({**loose, limit: worst - eps})]) == 1, limit
+    # and formation by formation, as printed (2 decimals)
+    vp.main([str(run_dir)])
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("formation ")][-3:]
+    for ln, f in zip(lines, s["formations"]):
+        ss = f["steady_state"]
+        assert f"distance {ss['distance_max'] * 100:.2f} cm" in ln
+        assert f"coordination {ss['coordination_max'] * 100:.2f} cm" in ln
+        assert f"orientation {ss['orientation_max_deg']:.2f} deg" in ln
+
+
+def _flags(limits: dict[str, float]) -> list[str]:
+    return [a for k, v in limits.items() for a in (f"--{k}", repr(v))]
+
+
+def test_the_trace_header_carries_the_path_and_the_offsets(noisy: tuple[Path, dict]) -> None:
+    run_dir, _ = noisy
+    with open(run_dir / "trace.jsonl") as fh:
+        header = json.loads(fh.readline())
+    pts = header["path"]["points"]
+    steps = [math.dist(a, b) for a, b in zip(pts, pts[1:])]
+    assert max(steps) <= 0.01 + 1e-6 and len(pts) > 1000
+    assert pts[0] == [-0.5, 0.0] and pts[-1] == [13.5, -0.6]          # first and last waypoint
+    assert [f["offsets"] for f in header["formations"]][0] == [[0.0, 0.3], [0.0, 0.0], [0.0, -0.3]]
+
+
+def test_noise_free_run_is_an_order_of_magnitude_better(tmp_path: Path) -> None:
+    sc = from_dict(paper(sensing__position_noise=0.0, sensing__heading_noise=0.0))
+    s = run(sc, seed=2, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path, **CLEAN)
+        assert code == 0, outp
+    for f in s["formations"]:
+        for limit, k in KEYS.items():
+            assert f["steady_state"][k] < CLEAN[limit]
+
+
+def test_same_seed_gives_byte_identical_trace(tmp_path: Path) -> None:
+    sc = from_dict(paper(duration=45.0))
+    a = run(sc, seed=3, out=tmp_path / "a")
+    run(sc, seed=3, out=tmp_path / "b")
+    run(sc, seed=4, out=tmp_path / "c")
+    assert a["formations"][0]["completed_at"] is not None
+    assert (tmp_path / "a" / "trace.jsonl").read_bytes() == (tmp_path / "b" / "trace.jsonl").read_bytes()
+    assert (tmp_path / "a" / "trace.jsonl").read_bytes() != (tmp_path / "c" / "trace.jsonl").read_bytes()
+    assert (tmp_path / "a" / "summary.json").read_text().split('"wall_time"')[0] == \
+        (tmp_path / "b" / "summary.json").read_text().split('"wall_time"')[0]
+
+
+def test_a_schedule_switches_at_its_times(tmp_path: Path) -> None:
+    sc = from_dict(paper(path__schedule=[25.0, 50.0, 75.0]))
+    s = run(sc, seed=1, out=tmp_path)
+    assert s["completed"]
+    assert [f["completed_at"] for f in s["formations"]] == pytest.approx([25.0, 50.0, 75.0], abs=0.11)
+    events = [json.loads(ln) for ln in (tmp_path / "trace.jsonl").read_text().splitlines() if '"switch"' in ln]
+    assert {e["by"] for e in events} <= {"schedule", "follow"}
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path)
+        assert code == 0, outp
+
+
+def test_a_sine_path_with_quick_switches(tmp_path: Path) -> None:
+    """An analytic path and short transition and hold: still verified, still no contact."""
+    data = paper(duration=120.0)
+    data["path"] = {"kind": "sine", "amplitude": 0.5, "wavelength": 5.0, "length": 12.0, "origin": [-0.5, 0.0],
+                    "speed": 0.12, "transition": 6.0, "hold": 10.0}
+    s = run(from_dict(data), seed=5, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path)
+        assert code == 0, outp
+
+
+def test_plot_draws_fig_5_and_the_errors(noisy: tuple[Path, dict], tmp_path: Path) -> None:
+    run_dir, s = noisy
+    from tools.plot import plot_run
+
+    out = plot_run(run_dir, tmp_path / "fig.png")
+    assert out == tmp_path / "fig.png"
+    for p in (out, tmp_path / "fig-errors.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli(["plot", str(run_dir)]) == 0
+    assert (run_dir / "snapshots.png").is_file() and (run_dir / "errors.png").is_file()
+
+
+BAD = {
+    "points-in-path-scenario": ({"formations": [{"name": "x", "points": [[0, 0], [0.3, 0], [0.6, 0]]}]},
+                                "formations[0].offsets"),
+    "too-few-offsets": ({"formations": [{"name": "x", "offsets": [[0, 0.3], [0, 0]]}]}, "formations[0].offsets"),
+    "offsets-too-close": ({"formations": [{"name": "x", "offsets": [[0, 0.05], [0, 0], [0, -0.3]]}]},
+                          "formations[0].offsets"),
+    "too-wide-for-the-bend": ({"formations": [{"name": "x", "offsets": [[0, 2.0], [0, 0], [0, -0.3]]}]},
+                              "formations[0].offsets"),
+    "speed-over-v-max": ({"path__speed": 0.25}, "path.speed"),
+    "zero-gain": ({"path__k3": 0.0}, "path.k3"),
+    "schedule-length": ({"path__schedule": [10.0, 20.0]}, "path.schedule"),
+    "schedule-order": ({"path__schedule": [10.0, 30.0, 20.0]}, "path.schedule"),
+    "one-waypoint": ({"path__waypoints": [[0.0, 0.0]]}, "path.waypoints"),
+    "repeated-waypoint": ({"path__waypoints": [[0.0, 0.0], [0.0, 0.0], [1.0, 0.0]]}, "path"),
+    "waypoints-for-a-sine": ({"path__kind": "sine"}, "path.waypoints"),
+    "unknown-kind": ({"path__kind": "spiral"}, "path.kind"),
+    "unknown-key": ({"path__colour": "red"}, "path.colour"),
+}
+
+
+@pytest.mark.parametrize("over, key", BAD.values(), ids=BAD.keys())
+def test_bad_path_scenario_is_one_line_naming_the_key(over: dict, key: str) -> None:
+    with pytest.raises(ScenarioError) as exc:
+        from_dict(paper(**over), "bad.toml")
+    msg = str(exc.value)
+    assert "\n" not in msg and "bad.toml" in msg and f"'{key}'" in msg, msg
+
+
+def test_offsets_without_a_path_are_an_error() -> None:
+    data = paper()
+    del data["path"]
+    with pytest.raises(ScenarioError, match=r"'formations\[0\].offsets'.*\[path\]"):
+        from_dict(data, "x.toml")
+
+
+def test_run_over_zenoh_completes_and_verifies(tmp_path: Path) -> None:
+    """The same robots as OS processes over Zenoh (a shorter hold to keep it quick; at
+    speed 2, so that a loaded machine's scheduling hiccups stay small in sim time)."""
+    src = PAPER.read_text().replace("hold = 20.0", "hold = 6.0").replace("transition = 10.0", "transition = 5.0")
+    scen = tmp_path / "p.toml"
+    scen.write_text(src)
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", str(scen), "--out", str(out), "--transport", "zenoh", "--speed", "2",
+                               "--wait", "60", "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stdout + res.stderr + (out / "processes.log").read_text()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
+    assert s["stats_from"] == [0, 1, 2]
+    if VERIFY.is_file():
+        code, outp = verify(out)
+        assert code == 0, outp
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(1, 11))
+def test_seeds_1_to_10_meet_the_issue_s_targets(tmp_path: Path, seed: int) -> None:
+    """Done means: every seed passes verify_path's defaults (2 cm, 2 cm, 5 deg), no contact."""
+    s = run(load(PAPER), seed=seed, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    for f in s["formations"]:
+        for limit, k in KEYS.items():
+            assert f["steady_state"][k] < LIMITS[limit], (seed, f["name"], k)
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path)
+        assert code == 0, outp
