@@ -192,3 +192,37 @@ def test_bad_process_flags_are_one_line(tmp_path: Path, scenario: Path,
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "Traceback" not in err[0], (argv, err)
+
+
+def test_crash_and_restart_of_a_real_process(tmp_path: Path) -> None:
+    """[[faults]] over zenoh: the launcher SIGKILLs robot 3's process and starts a new one."""
+    sc = tmp_path / "restart.toml"
+    sc.write_text(SMALL.format(duration=160.0) + """
+[[formations]]
+name = "line"
+points = [[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]
+[[faults]]
+at = 6.0
+kind = "crash"
+robot = 3
+[[faults]]
+at = 20.0
+kind = "restart"
+robot = 3
+""")
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", str(sc), "--out", str(out), "--transport", "zenoh", "--speed", "4",
+                               "--wait", "60"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    log = (out / "processes.log").read_text() if (out / "processes.log").exists() else ""
+    assert res.returncode == 0, res.stdout + res.stderr + log
+    s = json.loads((out / "summary.json").read_text())
+    events = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"event"' in line]
+    faults = [(e["robot"], e["fault"]) for e in events if e["kind"] == "fault"]
+    assert faults == [(3, "robot_down"), (3, "robot_up")]
+    up = next(e["t"] for e in events if e["kind"] == "fault" and e["fault"] == "robot_up")
+    # the new process took part in formations after it came back, and no role was held twice
+    assert any(e["robot"] == 3 and e["kind"] == "role" and e["t"] > up for e in events)
+    for f in s["formations"]:
+        roles = [r for r in f["assignment"] if r is not None]
+        assert len(roles) == len(set(roles))
+    assert s["completed"]
