@@ -36,7 +36,9 @@ class RatioConsensus:
 
     def step(self, out: list[int]) -> dict[int, tuple[list[float], float]]:
         """One consensus step: split the mass over ``out`` and return the running sums
-        to transmit, ``{j: (values, weight)}``."""
+        to transmit, ``{j: (values, weight)}`` — for every link used in this run, not only
+        ``out``: mass parked on a link that was cut (a partition, a robot that went
+        quiet) reaches its receiver when the link comes back."""
         self.steps += 1
         share = 1.0 / (len(out) + 1)
         part = [v * share for v in self.value]
@@ -49,6 +51,7 @@ class RatioConsensus:
             for k, p in enumerate(part):
                 s[k] += p
             s[-1] += wpart
+        for j, s in self.sent.items():
             msgs[j] = (s[:-1], s[-1])
         self.value = part
         self.weight = wpart

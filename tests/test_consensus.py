@@ -127,10 +127,10 @@ def test_step_splits_mass_and_returns_running_sums() -> None:
     assert m1[1] == ([1.0], 1 / 3)
     assert m1[2] == ([1.0], 1 / 3)
     assert c.value == [1.0] and c.weight == pytest.approx(1 / 3)
-    m2 = c.step([1])        # a link that is not used keeps its sum
+    m2 = c.step([1])        # a link that is not used keeps its sum, and it is still sent
     assert m2[1][0] == [pytest.approx(1.5)]
     assert m2[1][1] == pytest.approx(1 / 3 + 1 / 6)
-    assert set(m2) == {1}
+    assert set(m2) == {1, 2} and m2[2] == ([1.0], pytest.approx(1 / 3))
     assert c.resend()[2] == ([1.0], pytest.approx(1 / 3))
 
 

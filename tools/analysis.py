@@ -82,7 +82,10 @@ def analyse(run: Path) -> dict[str, Any]:
         if places:
             first = min(places, key=lambda e: e["t"])
             live = alive_at(first["t"])
-            xy = p[frame_at(t, first["t"]), live, :2]
+            # the robots agree on where they stood when the agreement began (the previous
+            # formation's completion): compare with that, not with where they are later
+            began = float(t[0]) if k == 0 else (summary["formations"][k - 1].get("completed_at") or first["t"])
+            xy = p[frame_at(t, began + 0.3), live, :2]
             true_c = xy.mean(0)
             axis, ratio = axis_of(xy)
             agreed = np.array([first["qx"], first["qy"]])
