@@ -17,15 +17,46 @@ it has heard all its radio neighbours in that round, and its line travels with t
 board of the robot that relayed it, which already held those neighbours' lines; so by
 the time the settled line of every known robot has arrived, every robot of a connected
 team is known.
+
+What goes in a broadcast (``gossip``): a board of up to ``GOSSIP_FULL`` counted lines goes
+whole, as above.  A larger one would make every message O(N) and the team's traffic
+O(N²) per tick, so it carries my line, the lines that advanced since my last broadcast
+(news still travels one hop per broadcast), the lines first heard in the last
+``GOSSIP_NEW_FOR`` seconds, and a rotating slice of the rest (anti-entropy: a line a
+neighbour missed, or a new neighbour, is made up within one rotation).  Every line still
+reaches everyone despite loss: the rotation repeats every counted line, and every
+robot's heartbeat (once a second) is news that floods the team.  A robot new to me goes
+out with everything I pass on while it is new, so in the argument above its line still
+travels with the settled lines I relay; what a lost message fails to bring, the next
+heartbeat's flood brings within a second — far sooner than a consensus round settles.
+
+The questions are asked every tick, so the board keeps a census of the lines it counts
+(by epoch, round, flags, claims) and answers from it without a pass over the lines.
 """
 
 from __future__ import annotations
 
 from transport.messages import Entry
 
+GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole in a broadcast
+GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
+GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
+
+_Round = tuple[int, int, bool, bool]        # (epoch, round, stable, more)
+
+
+def _bump(census: dict, k: object, by: int) -> None:
+    c = census.get(k, 0) + by
+    if c:
+        census[k] = c
+    else:
+        del census[k]
+
 
 class Board:
-    __slots__ = ("me", "entries", "_version", "changed", "gone", "seen", "clock", "stale_after", "ever")
+    __slots__ = ("me", "entries", "_version", "changed", "gone", "seen", "clock", "stale_after", "ever",
+                 "_stale", "_counted_since", "_rounds", "_done", "_epochs", "_claims", "_others",
+                 "_news", "_new", "_ring", "_in_ring", "_cursor")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -38,7 +69,61 @@ class Board:
         self.entries: dict[int, Entry] = {}
         self.ever: set[int] = {me}                # every robot heard of and not known dead
         self.changed = True
-        self.entries[me] = Entry(me, self._version, 0, 0, False, False, -1, False)
+        # which lines count: robots with a line not advanced within stale_after are in
+        # _stale; the others (but me) are in _counted_since, oldest advance first
+        self._stale: set[int] = set()
+        self._counted_since: dict[int, float] = {}
+        # census of the counted lines (mine included), for the questions
+        self._rounds: dict[_Round, int] = {}               # (epoch, round, stable, more) -> lines
+        self._done: dict[tuple[int, bool], int] = {}       # (epoch, done) -> lines
+        self._epochs: dict[int, int] = {}                  # epoch -> lines
+        self._claims: dict[int, dict[int, int]] = {}       # epoch -> {robot: role >= 0}
+        # (epoch, round) of every other robot's line, counted or not (see ``ahead``)
+        self._others: dict[tuple[int, int], int] = {}
+        # gossip: news since my last broadcast, lines first heard lately, the rotation
+        self._news: dict[int, None] = {}
+        self._new: dict[int, float] = {}                   # robot -> my clock when first heard
+        self._ring: list[int] = []
+        self._in_ring: set[int] = set()
+        self._cursor = 0
+        own = Entry(me, self._version, 0, 0, False, False, -1, False)
+        self.entries[me] = own
+        self._count(own, 1)
+
+    # -- the census --
+    def _count(self, e: Entry, by: int) -> None:
+        _bump(self._rounds, (e.epoch, e.round, e.stable, e.more), by)
+        _bump(self._done, (e.epoch, e.done), by)
+        _bump(self._epochs, e.epoch, by)
+        if e.role >= 0:
+            claims = self._claims.setdefault(e.epoch, {})
+            if by > 0:
+                claims[e.robot] = e.role
+            else:
+                del claims[e.robot]
+                if not claims:
+                    del self._claims[e.epoch]
+
+    @staticmethod
+    def _same(a: Entry, b: Entry) -> bool:
+        """Same content (the version aside): a heartbeat changes no answer."""
+        return a.epoch == b.epoch and a.round == b.round and a.stable == b.stable and a.more == b.more \
+            and a.role == b.role and a.done == b.done
+
+    def _replace(self, old: Entry | None, new: Entry, counted: bool) -> None:
+        """``new`` takes the place of ``old`` (None: a robot new to the board); ``counted``:
+        the old line was counted (the new one is: it just advanced)."""
+        r = new.robot
+        self.entries[r] = new
+        if old is not None and counted and self._same(old, new):
+            return
+        if old is not None and counted:
+            self._count(old, -1)
+        self._count(new, 1)
+        if r != self.me:
+            if old is not None:
+                _bump(self._others, (old.epoch, old.round), -1)
+            _bump(self._others, (new.epoch, new.round), 1)
 
     @property
     def own(self) -> Entry:
@@ -52,7 +137,8 @@ class Board:
             return
         self._version += 1
         new["version"] = self._version
-        self.entries[self.me] = Entry(**new)
+        self._replace(e, Entry(**new), True)
+        self._news[self.me] = None
         self.changed = True
 
     def heartbeat(self) -> None:
@@ -60,29 +146,65 @@ class Board:
         self._version += 1
         e = self.own
         self.entries[self.me] = Entry(e.robot, self._version, e.epoch, e.round, e.stable, e.more, e.role, e.done)
+        self._news[self.me] = None
         self.changed = True
 
     def tick(self, now: float) -> None:
+        """My clock moved on: lines not advanced within ``stale_after`` stop counting."""
         self.clock = now
+        if self.stale_after is None:
+            return
+        cutoff = now - self.stale_after
+        since = self._counted_since
+        while since:
+            r = next(iter(since))
+            if since[r] >= cutoff:
+                break
+            del since[r]
+            self._stale.add(r)
+            self._count(self.entries[r], -1)
 
     def merge(self, lines: list[Entry]) -> None:
+        entries, me = self.entries, self.me
         for e in lines:
-            if e.robot == self.me or e.robot in self.gone:
+            r = e.robot
+            cur = entries.get(r)
+            if cur is not None and e.version <= cur.version:
+                continue                   # not news (my own line is always newest here)
+            if r == me or r in self.gone:
                 continue
-            cur = self.entries.get(e.robot)
-            if cur is None or e.version > cur.version:
-                if cur is None:
-                    self.ever.add(e.robot)
-                self.entries[e.robot] = e
-                self.seen[e.robot] = self.clock
-                self.changed = True
+            counted = cur is not None and r not in self._stale
+            if cur is None:
+                self.ever.add(r)
+                self._new[r] = self.clock
+                if r not in self._in_ring:
+                    self._in_ring.add(r)
+                    self._ring.append(r)
+            elif not counted:
+                self._stale.discard(r)     # heard of again: counted again
+            self._replace(cur, e, counted)
+            self.seen[r] = self.clock
+            since = self._counted_since
+            since.pop(r, None)             # re-insert: the newest advance goes last
+            since[r] = self.clock
+            self._news[r] = None
+            self.changed = True
 
     def forget(self, robot: int) -> None:
         """A robot is known to be gone (its process died): stop counting it."""
         if robot != self.me:
             self.gone.add(robot)
             self.ever.discard(robot)
-            self.entries.pop(robot, None)
+            e = self.entries.pop(robot, None)
+            if e is not None:
+                if robot in self._stale:
+                    self._stale.discard(robot)
+                else:
+                    self._count(e, -1)
+                _bump(self._others, (e.epoch, e.round), -1)
+            self._counted_since.pop(robot, None)
+            self._news.pop(robot, None)
+            self._new.pop(robot, None)
             self.changed = True
 
     def readmit(self, robot: int) -> None:
@@ -90,21 +212,54 @@ class Board:
         self.gone.discard(robot)
 
     def lines(self) -> list[Entry]:
-        """What I pass on: my line and every line still counted (stale ones die out)."""
+        """My line and every line still counted (stale ones die out)."""
         return list(self.live())
+
+    def gossip(self) -> list[Entry]:
+        """What I pass on in one broadcast (see the module's docstring)."""
+        news, self._news = self._news, {}
+        if len(self.entries) - len(self._stale) <= GOSSIP_FULL:
+            return self.lines()
+        entries, stale, me = self.entries, self._stale, self.me
+        new = self._new
+        cutoff = self.clock - GOSSIP_NEW_FOR
+        while new:
+            r = next(iter(new))
+            if new[r] >= cutoff:
+                break
+            del new[r]
+        pick = {me: None}
+        for r in (*news, *new):
+            if r in entries and r not in stale:
+                pick[r] = None
+        ring, n = self._ring, len(self._ring)
+        i, taken = self._cursor, 0
+        for _ in range(n):
+            if taken >= GOSSIP_SLICE:
+                break
+            r = ring[i % n]
+            i += 1
+            if r not in pick and r in entries and r not in stale:
+                pick[r] = None
+                taken += 1
+        self._cursor = i % n if n else 0
+        return [entries[r] for r in pick]
 
     def live(self):
         """Lines still counted: mine, and those that advanced within ``stale_after``
         (robots stop counting a robot they have not heard of for a while: crashed, or cut
         off by a partition — they cannot tell which)."""
-        if self.stale_after is None:
+        stale = self._stale
+        if not stale:
             yield from self.entries.values()
             return
-        cutoff = self.clock - self.stale_after
-        seen, me = self.seen, self.me
         for r, e in self.entries.items():
-            if r == me or seen.get(r, self.clock) >= cutoff:
+            if r not in stale:
                 yield e
+
+    def is_live(self, robot: int) -> bool:
+        """Is ``robot``'s line on the board and still counted?"""
+        return robot in self.entries and robot not in self._stale
 
     def quorum(self) -> bool:
         """Do I count a strict majority of the robots I have ever known as live?
@@ -113,7 +268,7 @@ class Board:
         nobody can tell.  Deciding only with a majority means at most one side of a
         partition goes on, so the sides cannot complete the same formation twice with
         different roles; a single crash in a team of three or more keeps a majority."""
-        live = sum(1 for _ in self.live())
+        live = len(self.entries) - len(self._stale)
         return 2 * live > len(self.ever)
 
     def known(self) -> list[int]:
@@ -121,24 +276,27 @@ class Board:
 
     # -- questions (over the lines still counted) --
     def all_settled(self, epoch: int, rnd: int) -> bool:
-        for e in self.live():
-            if e.epoch > epoch:
-                continue
-            if e.epoch < epoch or e.round < rnd or (e.round == rnd and not e.stable):
+        for ep, r, stable, _ in self._rounds:
+            if ep <= epoch and (ep < epoch or r < rnd or (r == rnd and not stable)):
                 return False
         return True
 
     def wants_more(self, epoch: int, rnd: int) -> bool:
         """Does any robot want another power iteration after round ``rnd``?"""
-        return any(e.epoch == epoch and (e.round > rnd or (e.round == rnd and e.more)) for e in self.live())
+        return any(ep == epoch and (r > rnd or (r == rnd and more)) for ep, r, _, more in self._rounds)
 
     def all_done(self, epoch: int) -> bool:
-        return all(e.epoch > epoch or (e.epoch == epoch and e.done) for e in self.live())
+        return all(ep > epoch or (ep == epoch and done) for ep, done in self._done)
 
     def claims(self, epoch: int) -> dict[int, int]:
         """robot -> claimed role, for robots on formation ``epoch`` that claim one."""
-        return {e.robot: e.role for e in self.live() if e.epoch == epoch and e.role >= 0}
+        return dict(self._claims.get(epoch, {}))
 
     def population(self, epoch: int) -> int:
         """Robots known to be on formation ``epoch`` or later (for counting roles)."""
-        return sum(1 for e in self.live() if e.epoch >= epoch)
+        return sum(c for ep, c in self._epochs.items() if ep >= epoch)
+
+    def ahead(self, epoch: int, rnd: int) -> bool:
+        """Is any other robot's line — counted or not — past round ``rnd`` of ``epoch``?"""
+        return any(ep > epoch or (ep == epoch and r > rnd) for ep, r in self._others)
+

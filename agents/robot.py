@@ -9,7 +9,9 @@ state.  Per formation epoch it goes through
 
 and after the last formation it holds its place.  Two tasks: the inbox reader (pose
 observations drive the controller at the camera rate) and the ticker (broadcasts,
-consensus steps, negotiation, eq. 11) at ``rate`` / ``agree_rate``.
+consensus steps, negotiation, eq. 11) at ``rate`` / ``agree_rate``.  On the in-memory
+bus a delayed radio message that finds the reader idle is handled as it arrives, without
+waking the reader (``RobotInbox``): the same order, one wake-up less per message.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from agents import assignment, control, placement
@@ -40,8 +43,80 @@ SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets 
 _KIND_OF_KEY: dict[str, tuple[type, ...]] = {
     "r2r": m.ROBOT_TO_ROBOT, "pose": (m.Pose,), "nbrs": (m.Neighbours,), "control": (m.Control,)}
 
+_KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
+_DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
+_CACHE_MAX = 4096
 
-@dataclass
+
+def _key_info(k: str) -> tuple[tuple[type, ...], int | None]:
+    info = _KEYS.get(k)
+    if info is None:
+        info = (_KIND_OF_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ()), robot_of(k))
+        if len(_KEYS) < _CACHE_MAX:        # anybody can make up keys: stay bounded
+            _KEYS[k] = info
+    return info
+
+
+def _decode_radio(payload: bytes) -> m.Message:
+    """``m.decode``, once per payload: in one process the in-memory bus hands the same
+    bytes of a broadcast to every neighbour, and a decoded message is never changed
+    (frozen; its lists are only read).  Rejected payloads are not kept: each receiver
+    counts its own rejection."""
+    if type(payload) is not bytes:
+        return m.decode(payload)
+    msg = _DECODED.get(payload)
+    if msg is None:
+        msg = m.decode(payload)
+        if len(_DECODED) >= _CACHE_MAX:
+            del _DECODED[next(iter(_DECODED))]      # the oldest: its deliveries are over
+        _DECODED[payload] = msg
+    return msg
+
+
+class RobotInbox(Inbox):
+    """A robot's inbox.  A radio message the in-memory bus delivers from a timer of its
+    own (``deliver``, transport/memory.py) is handled at once when the robot is idle —
+    its reader parked, nothing queued: exactly what waking the reader would do first
+    thing, without the wake-up.  Anything else is queued in order, as by ``put``."""
+
+    def __init__(self, handle: Callable[[str, bytes], None]) -> None:
+        super().__init__()
+        self.handle = handle
+        self.failed: Exception | None = None     # raised by the reader: a robot's bug stays loud
+
+    def deliver(self, k: str, payload: bytes) -> None:
+        w = self._waiter
+        if self._items or w is None or w.done() or self._closed:
+            self.put(k, payload)
+            return
+        try:
+            self.handle(k, payload)
+        except Exception as exc:
+            self.failed = exc
+            self.close()
+
+
+_SUMS: dict[int, tuple[m.State, dict[int, list[m.Sums]]]] = {}     # id(State) -> (it, its sums by receiver)
+
+
+def _sums_to(s: m.State, me: int) -> list[m.Sums]:
+    """The running sums a State carries for ``me``, in order.  A State goes to all the
+    sender's neighbours and carries one entry per neighbour: index it once (decoded
+    messages are shared, ``_decode_radio``), not once per receiver."""
+    if len(s.sums) < 4:
+        return [sm for sm in s.sums if sm.to == me]
+    got = _SUMS.get(id(s))
+    if got is None or got[0] is not s:
+        index: dict[int, list[m.Sums]] = {}
+        for sm in s.sums:
+            index.setdefault(sm.to, []).append(sm)
+        if len(_SUMS) >= _CACHE_MAX:
+            del _SUMS[next(iter(_SUMS))]
+        got = _SUMS[id(s)] = (s, index)
+    return got[1].get(me, [])
+
+
+@dataclass(slots=True)
 class Peer:
     x: float
     y: float
@@ -63,7 +138,7 @@ class Robot:
         self.bus = bus
         self.team = cfg.team
         self.n_formations = len(cfg.formations)
-        self.inbox = Inbox()
+        self.inbox = RobotInbox(self._take)
         self._subs = [
             bus.subscribe(key(self.team, "r2r", None) + "/*", self.inbox, owner=rid),
             bus.subscribe(key(self.team, "pose", rid), self.inbox),
@@ -77,6 +152,7 @@ class Robot:
         self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=5)
         self.nbrs: list[int] | None = None
         self.peers: dict[int, Peer] = {}
+        self._peer_rank: dict[int, int] = {}       # robot -> place in the order first heard
         self.board = Board(rid, incarnation, stale_after=cfg.stale_after)
         self.seq = incarnation << 24          # a restarted robot's broadcasts beat its old ones
         self._beat_at = -math.inf
@@ -137,6 +213,8 @@ class Robot:
                 self._dispatch(k, payload)
                 if self.stopped:
                     break
+            if self.inbox.failed is not None:
+                raise self.inbox.failed
         finally:
             ticker.cancel()
             try:
@@ -149,6 +227,12 @@ class Robot:
                 s.close()
             self.inbox.close()
             self.inbox.drain()
+
+    def _take(self, k: str, payload: bytes) -> None:
+        """A message handled as it arrives (RobotInbox.deliver), as the reader would."""
+        self._dispatch(k, payload)
+        if self.stopped:
+            self.inbox.close()
 
     def stop(self) -> None:
         self.stopped = True
@@ -175,7 +259,7 @@ class Robot:
                 continue
             p = self.peers.get(j)
             if (p is None and now - self.agree_since > stale) or (p is not None and now - p.heard > stale):
-                if all(e.robot != j for e in self.board.live()):
+                if not self.board.is_live(j):
                     self.peer_down(j)
 
     def _check_quorum(self, now: float) -> None:
@@ -189,10 +273,10 @@ class Robot:
             return
         if now - self.no_quorum_since < REGROUP_AFTER:
             return
-        live = {e.robot for e in self.board.live()}
         # the robots not heard lately — cut off, or dead: a dead connector's body lies where
         # the two sides of the cut last met
-        lost = [(p.x, p.y) for j, p in self.peers.items() if j not in live]
+        is_live = self.board.is_live
+        lost = [(p.x, p.y) for j, p in self.peers.items() if not is_live(j)]
         if lost:
             self.regroup = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
 
@@ -209,18 +293,19 @@ class Robot:
         self._count("rejected:" + reason)
 
     def _dispatch(self, k: str, payload: bytes) -> None:
+        kinds, named = _key_info(k)
         try:
-            msg = m.decode(payload)
+            msg = _decode_radio(payload) if kinds is m.ROBOT_TO_ROBOT else m.decode(payload)
         except m.Rejected as exc:
             self._reject(exc.reason)
             return
         now = asyncio.get_running_loop().time()
         # each key carries one kind of message: a "stop" or a pose on a radio key is forged
-        if not isinstance(msg, _KIND_OF_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ())):
+        if not isinstance(msg, kinds):
             self._reject("wrong-key")
             return
         if isinstance(msg, m.ROBOT_TO_ROBOT):
-            if msg.sender != robot_of(k) or msg.sender == self.id:
+            if msg.sender != named or msg.sender == self.id:
                 self._reject("wrong-sender")
                 return
             if msg.team != self.team:
@@ -276,7 +361,7 @@ class Robot:
         sums = [m.Sums(j, v, w) for j, (v, w) in self.out_sums.items()] if self.phase == AGREE else []
         msg = m.State(self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, self.round,
                       sums, list(self.placement) if self.placement else [], self.origin,
-                      self.estimator.z, self.estimator.eta, self.board.lines())
+                      self.estimator.z, self.estimator.eta, self.board.gossip())
         self.bus.publish(self._r2r_key, m.encode(msg))
 
     def _command(self, now: float, v: float, w: float) -> None:
@@ -320,7 +405,6 @@ class Robot:
         board line stale — where they fell silent: the world stops a robot it no longer
         hears, so its body stays there, an obstacle nobody else will report."""
         out = list(self.nearby)
-        live = None
         x, y = self.pose[0], self.pose[1]  # type: ignore[index]
         near = 0.9 * self.cfg.proximity
         for j, p in self.peers.items():
@@ -328,9 +412,7 @@ class Robot:
                 age = min(max(now - p.t, 0.0), 0.5)
                 q = (p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th))
             else:
-                if live is None:
-                    live = {e.robot for e in self.board.live()}
-                if j in live:
+                if self.board.is_live(j):
                     continue
                 q = (p.x, p.y)
             # the proximity sensor already reports robots this close: do not count them twice
@@ -352,6 +434,8 @@ class Robot:
         if s.sender in self.board.gone and not self.filter_range:
             # in-process there is no liveliness: hearing a robot again is its coming back
             self.peer_up(s.sender)
+        if p is None:
+            self._peer_rank[s.sender] = len(self._peer_rank)
         self.peers[s.sender] = Peer(s.x, s.y, s.theta, s.v, min(s.t, now), now, s.epoch, s.z, s.eta, s.seq)
         self.board.merge(s.board)
         if s.epoch > self.epoch and self.phase != WAIT:
@@ -359,9 +443,7 @@ class Robot:
         if s.epoch != self.epoch:
             return
         if self.phase == AGREE:
-            for sm in s.sums:
-                if sm.to != self.id:
-                    continue
+            for sm in _sums_to(s, self.id):
                 if s.round == self.round and self.cons is not None:
                     if self.cons.receive(s.sender, sm.values, sm.weight):
                         self.heard_round.add(s.sender)
@@ -477,7 +559,7 @@ class Robot:
         return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round))
 
     def _team_moved_on(self) -> bool:
-        return any(self._past_round(j) for j in self.board.entries if j != self.id)
+        return self.board.ahead(self.epoch, self.round)
 
     def _want_more(self, est: list[float]) -> bool:
         """Another power iteration?  The power method contracts the angle error by about
@@ -537,9 +619,14 @@ class Robot:
 
     # -- move: roles (Section III, Algorithm 1) and driving (Section IV-B) --
     def _same_epoch_peers(self, now: float) -> dict[int, Peer]:
-        nb = set(self._live_nbrs(now))
-        return {j: p for j, p in self.peers.items()
-                if j in nb and p.epoch == self.epoch and now - p.heard <= self.cfg.peer_timeout}
+        """Live neighbours heard lately on my formation, in the order first heard (eq. 11
+        sums their estimates in this order).  Looked up from the neighbours, not by a pass
+        over every robot ever heard."""
+        peers, epoch, timeout = self.peers, self.epoch, self.cfg.peer_timeout
+        got = [j for j in self._live_nbrs(now)
+               if (p := peers.get(j)) is not None and p.epoch == epoch and now - p.heard <= timeout]
+        got.sort(key=self._peer_rank.__getitem__)
+        return {j: peers[j] for j in got}
 
     def _set_role(self, role: int | None, reason: str, **extra: int | float | str | bool | None) -> None:
         if role == self.role and self.assigned:
@@ -606,11 +693,11 @@ class Robot:
         (any formation: a body stays where it died)."""
         if not self.targets:
             return {}
-        live = {e.robot for e in self.board.live()}
+        is_live = self.board.is_live
         reach = self.cfg.tolerance + self.cfg.diameter
         out: dict[int, int] = {}
         for j, p in sorted(self.peers.items()):
-            if j in live or j == self.id:
+            if j == self.id or is_live(j):
                 continue
             for k, (tx, ty) in enumerate(self.targets):
                 if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
@@ -625,8 +712,9 @@ class Robot:
     def _negotiate(self, now: float, peers: dict[int, Peer]) -> None:
         if self.role is None:
             return
-        nbr_claims = {j: e.role for j, e in self.board.entries.items()
-                      if j in peers and e.epoch == self.epoch and e.role >= 0}
+        entries = self.board.entries
+        nbr_claims = {j: e.role for j in peers
+                      if (e := entries.get(j)) is not None and e.epoch == self.epoch and e.role >= 0}
         queue = assignment.conflict_queue(self.id, self.role, nbr_claims)
         # a request whose conflict is gone is settled, whether or not its verdict arrived
         for k in [k for k in self.pending if k not in queue]:
@@ -683,8 +771,8 @@ class Robot:
         if self.role is not None:
             if self._dist_to_role() > self.cfg.tolerance or self.pending:
                 return
-            if any(e.role == self.role for j, e in self.board.entries.items()
-                   if j in peers and e.epoch == self.epoch):
+            entries = self.board.entries
+            if any(e.role == self.role and e.epoch == self.epoch for j in peers if (e := entries.get(j)) is not None):
                 return
         else:
             claims = self._claims()

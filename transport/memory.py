@@ -8,6 +8,17 @@ never the sender's claims), then lost with probability ``loss``, delayed by
 duplicated with probability ``duplicate``.  Local links (world <-> robot) are reliable
 and immediate.  One ``random.Random`` seeded by the run drives every draw, so a run is
 reproducible byte for byte.
+
+A broadcast should cost its neighbourhood, not the team: when ``in_range`` also has a
+``near(sender)`` method — the robots that may be in range, a superset, or None for "ask
+about everyone" — only those are checked; the others are counted as sent and dropped
+(out of range) without a call, and the draws of the network model (made only for
+receivers in range, in subscription order) are the same as when every receiver is asked.
+
+Every delivery calls the inbox's ``put``, except a delayed one to an inbox that also has
+``deliver(k, payload)``: that is called instead, from the bus's timer at the top of the
+loop — never from inside a publish, so never inside another actor's code — and the
+receiver may handle the message there and then rather than wake a task to do it.
 """
 
 from __future__ import annotations
@@ -33,14 +44,40 @@ class NetworkModel:
 
 
 class _Sub:
-    __slots__ = ("pattern", "inbox", "owner", "bus", "exact")
+    __slots__ = ("pattern", "inbox", "owner", "bus", "exact", "deliver")
 
     def __init__(self, bus: MemoryBus, pattern: str, inbox: Inbox, owner: int | None) -> None:
         self.bus, self.pattern, self.inbox, self.owner = bus, pattern, inbox, owner
         self.exact = "*" not in pattern
+        # a delayed delivery comes from a timer of the bus's own, never from inside a
+        # publish: an inbox with ``deliver`` may then take the message at once
+        self.deliver: Callable[[str, bytes], None] = getattr(inbox, "deliver", None) or inbox.put
 
     def close(self) -> None:
         self.bus._remove(self)
+
+
+_NEAR_MIN = 32     # receivers on a key from which asking ``near`` beats asking about each one
+
+
+class _Route:
+    """Who receives on one key: the subscriptions in order, and for a radio key the
+    sender and the subscriptions by owner (to pick a neighbourhood out of the team)."""
+
+    __slots__ = ("subs", "r2r", "sender", "owned", "unowned", "own_count")
+
+    def __init__(self, k: str, subs: list[_Sub]) -> None:
+        self.subs = subs
+        self.r2r = is_r2r(k)
+        self.sender = robot_of(k) if self.r2r else None
+        self.owned: dict[int, list[tuple[int, _Sub]]] = {}
+        self.unowned: list[tuple[int, _Sub]] = []
+        for i, s in enumerate(subs):
+            if s.owner is None:
+                self.unowned.append((i, s))
+            else:
+                self.owned.setdefault(s.owner, []).append((i, s))
+        self.own_count = len(self.owned.get(self.sender, ())) if self.sender is not None else 0
 
 
 class MemoryBus:
@@ -51,9 +88,18 @@ class MemoryBus:
         self.in_range = in_range
         self.counters = Counters()
         self._subs: list[_Sub] = []
-        self._route_cache: dict[str, list[_Sub]] = {}
+        self._route_cache: dict[str, _Route] = {}
         self._closed = False
         self._link_due: dict[tuple[int | None, int], float] = {}   # (sender, subscription) -> last deadline
+
+    @property
+    def in_range(self) -> Callable[[int, int], bool] | None:
+        return self._in_range
+
+    @in_range.setter
+    def in_range(self, fn: Callable[[int, int], bool] | None) -> None:
+        self._in_range = fn
+        self._near: Callable[[int], list[int] | None] | None = getattr(fn, "near", None)
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
         sub = _Sub(self, pattern, inbox, owner)
@@ -66,33 +112,46 @@ class MemoryBus:
             self._subs.remove(sub)
             self._route_cache.clear()
 
-    def _routes(self, k: str) -> list[_Sub]:
-        subs = self._route_cache.get(k)
-        if subs is None:
+    def _route(self, k: str) -> _Route:
+        route = self._route_cache.get(k)
+        if route is None:
             subs = [s for s in self._subs if (s.pattern == k if s.exact else matches(s.pattern, k))]
-            self._route_cache[k] = subs
-        return subs
+            route = self._route_cache[k] = _Route(k, subs)
+        return route
 
     def publish(self, k: str, payload: bytes) -> None:
         if self._closed:
             return
-        subs = self._routes(k)
-        if not is_r2r(k):
+        route = self._route(k)
+        subs: list[_Sub] = route.subs
+        if not route.r2r:
             for s in subs:
                 s.inbox.put(k, payload)
             return
-        sender = robot_of(k)
+        sender = route.sender
         net, rng, c = self.network, self.rng, self.counters
+        if self._near is not None and sender is not None and len(subs) > _NEAR_MIN:
+            cand = self._near(sender)
+            if cand is not None:
+                owned = route.owned
+                picked = sorted([*route.unowned, *(x for j in cand if j != sender for x in owned.get(j, ()))])
+                # the receivers left out are out of range: sent, and dropped there
+                skipped = len(subs) - route.own_count - len(picked)
+                c.sent += skipped
+                c.dropped += skipped
+                subs = [s for _, s in picked]
         loop = None
+        in_range = self._in_range if sender is not None else None
+        ideal = net.ideal
         for s in subs:
-            if s.owner == sender:
+            owner = s.owner
+            if owner == sender:
                 continue
             c.sent += 1
-            if s.owner is not None and self.in_range is not None and sender is not None \
-                    and not self.in_range(sender, s.owner):
+            if owner is not None and in_range is not None and not in_range(sender, owner):
                 c.dropped += 1
                 continue
-            if net.ideal:
+            if ideal:
                 c.delivered += 1
                 s.inbox.put(k, payload)
                 continue
@@ -108,6 +167,7 @@ class MemoryBus:
                     continue
                 if loop is None:
                     loop = asyncio.get_running_loop()
+                    post = getattr(loop, "post_at", loop.call_at)     # transport/vtime.py: no handle
                 due = loop.time() + d
                 if not net.jitter:
                     # a constant delay keeps each link FIFO: equal deadlines would fire in
@@ -117,7 +177,7 @@ class MemoryBus:
                     if last is not None and due <= last:
                         due = last + 1e-9
                     self._link_due[link] = due
-                loop.call_at(due, s.inbox.put, k, payload)
+                post(due, s.deliver, k, payload)
 
     async def close(self) -> None:
         self._closed = True

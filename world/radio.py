@@ -8,7 +8,25 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-_DENSE_MAX = 48
+DENSE_MAX = 48      # up to this many robots: one dense distance matrix
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every index pair i < j of n robots, row by row (cached: the world asks each step)."""
+    p = _PAIRS.get(n)
+    if p is None:
+        p = _PAIRS[n] = np.triu_indices(n, 1)
+    return p
+
+
+def _pair_d2(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Squared distances of every pair i < j (dense: for small teams)."""
+    i, j = _all_pairs(len(xy))
+    d = xy[i] - xy[j]
+    return i, j, (d * d).sum(-1)
 
 
 def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
@@ -16,10 +34,10 @@ def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
     n = len(xy)
     if n < 2:
         return np.empty((0, 2), dtype=int)
-    if n <= _DENSE_MAX:
-        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-        i, j = np.nonzero(np.triu(d2 < radius * radius, 1))
-        return np.column_stack([i, j])
+    if n <= DENSE_MAX:
+        i, j, d2 = _pair_d2(xy)
+        near = d2 < radius * radius
+        return np.column_stack([i[near], j[near]])
     p = cKDTree(xy).query_pairs(radius * (1 - 1e-12), output_type="ndarray")
     return p if len(p) else np.empty((0, 2), dtype=int)
 
@@ -35,14 +53,26 @@ def neighbour_lists(xy: np.ndarray, radius: float) -> list[list[int]]:
     return out
 
 
+def close_pairs(xy: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i < j) closer than ``within``, K x 2, and their centre distances."""
+    n = len(xy)
+    if 2 <= n <= DENSE_MAX:
+        i, j, d2 = _pair_d2(xy)
+        near = d2 < within * within
+        if not near.any():
+            return np.empty((0, 2), dtype=int), np.empty(0)
+        return np.column_stack([i[near], j[near]]), np.sqrt(d2[near])
+    close = pairs_within(xy, within)
+    if not len(close):
+        return close, np.empty(0)
+    return close, np.linalg.norm(xy[close[:, 0]] - xy[close[:, 1]], axis=1)
+
+
 def min_separation(xy: np.ndarray, within: float) -> tuple[float, np.ndarray]:
     """Smallest centre distance among pairs closer than ``within`` (inf if none), and
     those close pairs."""
-    close = pairs_within(xy, within)
-    if not len(close):
-        return float("inf"), close
-    d = np.linalg.norm(xy[close[:, 0]] - xy[close[:, 1]], axis=1)
-    return float(d.min()), close
+    close, d = close_pairs(xy, within)
+    return (float(d.min()) if len(d) else float("inf")), close
 
 
 def nearest_distance(xy: np.ndarray) -> float:
@@ -50,8 +80,7 @@ def nearest_distance(xy: np.ndarray) -> float:
     n = len(xy)
     if n < 2:
         return float("inf")
-    if n <= _DENSE_MAX:
-        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-        return float(np.sqrt(d2[np.triu_indices(n, 1)].min()))
+    if n <= DENSE_MAX:
+        return float(np.sqrt(_pair_d2(xy)[2].min()))
     d, _ = cKDTree(xy).query(xy, k=2)
     return float(d[:, 1].min())

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from scenarios.schema import Scenario
 from transport import messages as m
@@ -24,6 +25,48 @@ from transport.bus import Bus, Inbox, key, robot_of
 from world import dynamics, radio
 from world.pathmetrics import PathLog
 from world.trace import TraceWriter
+
+
+class RadioRange:
+    """The radio model the in-memory bus asks (transport/memory.py), from the true
+    positions at send time: ``in_range(a, b)`` — does robot b hear robot a?  And
+    ``in_range.near(a)`` — the robots that may: a superset, from a k-d tree of this
+    step's positions with a hair of margin (None for a small team, where asking about
+    each robot is cheaper), so that a broadcast costs its neighbourhood, not the team."""
+
+    __slots__ = ("world", "_xy", "_tree")
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self._xy: list[list[float]] | None = None
+        self._tree: cKDTree | None = None
+
+    def moved(self) -> None:
+        """The robots moved: forget what was computed from the old positions."""
+        self._xy = self._tree = None
+
+    def __call__(self, a: int, b: int) -> bool:
+        w = self.world
+        xy = self._xy
+        if xy is None:
+            xy = self._xy = w.poses[:, :2].tolist()
+        if not (0 <= a < w.n and 0 <= b < w.n):
+            return False
+        cut = w._cut_now
+        if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
+            return False
+        (xa, ya), (xb, yb) = xy[a], xy[b]
+        r = w.sc.radio.range
+        return (xa - xb) ** 2 + (ya - yb) ** 2 < r * r
+
+    def near(self, a: int) -> list[int] | None:
+        w = self.world
+        if w.n <= radio.DENSE_MAX or not 0 <= a < w.n:
+            return None
+        tree = self._tree
+        if tree is None:
+            tree = self._tree = cKDTree(w.poses[:, :2])
+        return tree.query_ball_point(w.poses[a, :2], w.sc.radio.range * (1.0 + 1e-9))
 
 
 @dataclass
@@ -43,12 +86,15 @@ class World:
         self.v = np.zeros(self.n)
         self.omega = np.zeros(self.n)
         self.last_cmd = np.full(self.n, -math.inf)
+        self._cmd_floor = -math.inf       # no robot's last command is older (see _apply_timeouts)
         self.dt = dt
         self.frame_every = max(1, round(1.0 / (frame_rate * dt)))
         self.sense_every = max(1, round(1.0 / (sc.sensing.rate * dt)))
         self.topo_every = max(1, round(1.0 / (topology_rate * dt)))
         self.linger = linger
         self.team = sc.team
+        self._pose_keys = [key(self.team, "pose", i) for i in range(self.n)]
+        self._nbrs_keys = [key(self.team, "nbrs", i) for i in range(self.n)]
         self.min_separation = math.inf
         self.contacts = 0
         self._touching: set[tuple[int, int]] = set()
@@ -58,7 +104,7 @@ class World:
         self.done_robots: list[set[int]] = [set() for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
-        self._xy_cache: list[list[float]] | None = None
+        self.in_range = RadioRange(self)      # tools/run.py hands it to the in-memory bus
         self._nbrs: list[list[int]] = [[] for _ in range(self.n)]
         self._nbr_sent_at = -math.inf
         self._done_at: float | None = None
@@ -82,19 +128,6 @@ class World:
         self.expect_stats = False
         self._stats_in = asyncio.Event()
 
-    # -- the radio model the in-memory bus asks (true positions, at send time) --
-    def in_range(self, a: int, b: int) -> bool:
-        xy = self._xy_cache
-        if xy is None:
-            xy = self._xy_cache = self.poses[:, :2].tolist()
-        if not (0 <= a < self.n and 0 <= b < self.n):
-            return False
-        cut = self._cut_now
-        if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
-            return False
-        (xa, ya), (xb, yb) = xy[a], xy[b]
-        r = self.sc.radio.range
-        return (xa - xb) ** 2 + (ya - yb) ** 2 < r * r
 
     def _update_partition(self, t: float) -> None:
         cut = None
@@ -195,20 +228,24 @@ class World:
             self.trace.close()
 
     def _apply_timeouts(self, now: float) -> None:
-        stale = now - self.last_cmd > self.sc.protocol.command_timeout
+        timeout = self.sc.protocol.command_timeout
+        if not now - self._cmd_floor > timeout:
+            return            # every robot was commanded since the floor: none is stale
+        stale = now - self.last_cmd > timeout
         if stale.any():
             self.v[stale] = 0.0
             self.omega[stale] = 0.0
+        else:
+            self._cmd_floor = float(self.last_cmd.min())
 
     def _step(self) -> None:
         self.poses = dynamics.step(self.poses, self.v, self.omega, self.dt)
-        self._xy_cache = None
+        self.in_range.moved()
         d = self.sc.robots.diameter
-        sep, close = radio.min_separation(self.poses[:, :2], 2.0 * d)
-        self.min_separation = min(self.min_separation, sep)
+        close, dist = radio.close_pairs(self.poses[:, :2], 2.0 * d)
         if len(close):
-            dist = np.linalg.norm(self.poses[close[:, 0], :2] - self.poses[close[:, 1], :2], axis=1)
-            touching = {(int(a), int(b)) for (a, b), dd in zip(close.tolist(), dist) if dd < d}
+            self.min_separation = min(self.min_separation, float(dist.min()))
+            touching = {(int(a), int(b)) for (a, b), dd in zip(close.tolist(), dist.tolist()) if dd < d}
         else:
             touching = set()
         for pair in sorted(touching - self._touching):
@@ -230,7 +267,7 @@ class World:
                 near[a].append(xy[b])
                 near[b].append(xy[a])
         for i, (x, y, th) in enumerate(obs.tolist()):
-            self.bus.publish(key(self.team, "pose", i), m.encode(m.Pose(i, now, x, y, th, near[i])))
+            self.bus.publish(self._pose_keys[i], m.encode(m.Pose(i, now, x, y, th, near[i])))
 
     def _publish_topology(self, now: float, force: bool = False) -> None:
         nbrs = radio.neighbour_lists(self.poses[:, :2], self.sc.radio.range)
@@ -240,7 +277,7 @@ class World:
         refresh = force or now - self._nbr_sent_at >= 1.0
         for i, ids in enumerate(nbrs):
             if refresh or ids != self._nbrs[i]:
-                self.bus.publish(key(self.team, "nbrs", i), m.encode(m.Neighbours(i, now, ids)))
+                self.bus.publish(self._nbrs_keys[i], m.encode(m.Neighbours(i, now, ids)))
         if refresh:
             self._nbr_sent_at = now
         self._nbrs = nbrs
