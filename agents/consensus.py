@@ -16,8 +16,6 @@ range waits in the running sum until the link comes back.
 
 from __future__ import annotations
 
-import operator
-
 
 class RatioConsensus:
     __slots__ = ("value", "weight", "sent", "recv", "steps")
@@ -45,14 +43,19 @@ class RatioConsensus:
         share = 1.0 / (len(out) + 1)
         part = [v * share for v in self.value]
         wpart = self.weight * share
-        add = [*part, wpart]
-        sent = self.sent
+        msgs: dict[int, tuple[list[float], float]] = {}
         for j in out:
-            s = sent.get(j)
-            sent[j] = list(map(operator.add, s, add)) if s is not None else [0.0 + a for a in add]
+            s = self.sent.get(j)
+            if s is None:
+                s = self.sent[j] = [0.0] * (len(part) + 1)
+            for k, p in enumerate(part):
+                s[k] += p
+            s[-1] += wpart
+        for j, s in self.sent.items():
+            msgs[j] = (s[:-1], s[-1])
         self.value = part
         self.weight = wpart
-        return {j: (s[:-1], s[-1]) for j, s in sent.items()}
+        return msgs
 
     def resend(self) -> dict[int, tuple[list[float], float]]:
         """The current running sums on every link (no new mass), for a re-broadcast."""
@@ -65,12 +68,14 @@ class RatioConsensus:
             last_w = 0.0
             if weight <= 0.0 or len(values) != len(self.value):
                 return False
-            self.value = list(map(operator.add, self.value, values))
+            for k, v in enumerate(values):
+                self.value[k] += v
         else:
             last_w = last[-1]
             if weight <= last_w or len(values) != len(self.value):
                 return False
-            self.value = list(map(operator.add, self.value, map(operator.sub, values, last)))
+            for k, v in enumerate(values):
+                self.value[k] += v - last[k]
         self.weight += weight - last_w
         self.recv[sender] = [*values, weight]
         return True

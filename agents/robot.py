@@ -96,26 +96,6 @@ class RobotInbox(Inbox):
             self.close()
 
 
-_SUMS: dict[int, tuple[m.State, dict[int, list[m.Sums]]]] = {}     # id(State) -> (it, its sums by receiver)
-
-
-def _sums_to(s: m.State, me: int) -> list[m.Sums]:
-    """The running sums a State carries for ``me``, in order.  A State goes to all the
-    sender's neighbours and carries one entry per neighbour: index it once (decoded
-    messages are shared, ``_decode_radio``), not once per receiver."""
-    if len(s.sums) < 4:
-        return [sm for sm in s.sums if sm.to == me]
-    got = _SUMS.get(id(s))
-    if got is None or got[0] is not s:
-        index: dict[int, list[m.Sums]] = {}
-        for sm in s.sums:
-            index.setdefault(sm.to, []).append(sm)
-        if len(_SUMS) >= _CACHE_MAX:
-            del _SUMS[next(iter(_SUMS))]
-        got = _SUMS[id(s)] = (s, index)
-    return got[1].get(me, [])
-
-
 @dataclass(slots=True)
 class Peer:
     x: float
@@ -443,7 +423,9 @@ class Robot:
         if s.epoch != self.epoch:
             return
         if self.phase == AGREE:
-            for sm in _sums_to(s, self.id):
+            for sm in s.sums:
+                if sm.to != self.id:
+                    continue
                 if s.round == self.round and self.cons is not None:
                     if self.cons.receive(s.sender, sm.values, sm.weight):
                         self.heard_round.add(s.sender)

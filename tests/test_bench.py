@@ -18,6 +18,7 @@ from tools import bench
 @pytest.mark.parametrize("shape", bench.SHAPES)
 def test_scale_scenarios_load_and_place(n: int, shape: str) -> None:
     data = bench.scale_scenario(n, seed=3, shape=shape)
+    assert bench.scale_scenario(n, seed=3, shape=shape, spacing=0.4)["formations"] != data["formations"]
     sc = from_dict(data, "<test>")
     assert sc.robots.count == n and sc.duration > 0
     xy = starts(sc, 3)[:, :2]
@@ -28,15 +29,16 @@ def test_scale_scenarios_load_and_place(n: int, shape: str) -> None:
         assert m == n if f.name in ("grid", "ring") else 2 <= m <= max(2, n - 1)
         if m > 1:
             d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(m, 1)]
-            assert d.min() >= 0.35
-            assert m < 6 or d.min() <= 0.46          # about the spacing asked for, not sparser
+            assert d.min() >= 0.9 * bench.SPACING - 1e-9
+            assert m < 6 or d.min() <= 1.05 * bench.SPACING      # about the spacing asked for, not sparser
     names = [f.name for f in sc.formations]
     assert names == (["grid", "random", "ring"] if shape == "mix" else [shape])
 
 
 def test_scale_scenario_is_seeded() -> None:
-    assert bench.scale_scenario(40, 5) == bench.scale_scenario(40, 5)
-    assert bench.scale_scenario(40, 5)["formations"] != bench.scale_scenario(40, 6)["formations"]
+    assert bench.scale_scenario(40, 5, "mix") == bench.scale_scenario(40, 5, "mix")
+    assert bench.scale_scenario(40, 5, "mix")["formations"] != bench.scale_scenario(40, 6, "mix")["formations"]
+    assert bench.scale_scenario(40, 5)["seed"] == 5
 
 
 def test_bad_shape_or_size() -> None:

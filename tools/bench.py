@@ -1,6 +1,7 @@
 """Scale benchmark of the in-memory run: how wall time grows with the team size.
 
-    python -m tools.bench [--sizes 6,25,100,250] [--shape mix] [--seed 1] [--duration S]
+    python -m tools.bench [--sizes 6,25,100,250] [--shape grid|ring|random|mix] [--seed 1]
+                          [--duration S] [--spacing M] [--in-process] [--json] [--profile FILE]
 
 Each size runs once, in a fresh process of its own (so that its peak memory is its own),
 on a generated scenario (``scale_scenario``): N robots spawned at a density that keeps
@@ -27,8 +28,9 @@ from typing import Any
 import numpy as np
 
 SHAPES = ("grid", "ring", "random", "mix")
-SPACING = 0.45              # m between neighbouring formation points (at 0.4 m, robots
-                            # late to a big grid find no way in between the others)
+SPACING = 0.6               # m between neighbouring formation points.  At 0.4-0.45 m a
+                            # big grid locks out a few late robots: they find no way in
+                            # between the others (potential fields, agents/control.py)
 DENSITY_SIDE = 0.45         # m: the spawn area is (this times sqrt(N)) squared ...
 ASPECT = 2.0                # ... twice as wide as high (see grid_points)
 
@@ -90,13 +92,13 @@ def formations(n: int, shape: str, rng: np.random.Generator, spacing: float = SP
 
 
 def default_duration(n: int, shape: str) -> float:
-    """Sim seconds allowed: generous for the size (travel and gossip grow with sqrt(N)),
-    and bounded, so that a run that cannot finish still ends."""
-    per = 40.0 + 12.0 * math.sqrt(n)
+    """Sim seconds allowed: generous for the size (agreement, travel and gossip grow with
+    sqrt(N)), and bounded, so that a run that cannot finish still ends."""
+    per = 60.0 + 20.0 * math.sqrt(n)
     return round(per * (3 if shape == "mix" else 1), 1)
 
 
-def scale_scenario(n: int, seed: int = 1, shape: str = "mix", duration: float | None = None,
+def scale_scenario(n: int, seed: int = 1, shape: str = "grid", duration: float | None = None,
                    spacing: float = SPACING) -> dict[str, Any]:
     """A scenario dict (``scenarios.load.from_dict``) with ``n`` robots.
 
@@ -146,15 +148,15 @@ def _peak_mb() -> float:
     return kb / 1024.0
 
 
-def run_one(n: int, seed: int = 1, shape: str = "mix", duration: float | None = None,
-            profile: str | None = None) -> Result:
+def run_one(n: int, seed: int = 1, shape: str = "grid", duration: float | None = None,
+            profile: str | None = None, spacing: float = SPACING) -> Result:
     """Run one scale scenario in this process (no files written) and measure it.
 
     ``profile``: write cProfile statistics of the run to this file."""
     from scenarios.load import from_dict
     from tools.run import run
 
-    sc = from_dict(scale_scenario(n, seed, shape, duration), f"<scale {shape} {n}>")
+    sc = from_dict(scale_scenario(n, seed, shape, duration, spacing), f"<scale {shape} {n}>")
     t0 = time.perf_counter()
     if profile:
         import cProfile
@@ -174,9 +176,11 @@ def run_one(n: int, seed: int = 1, shape: str = "mix", duration: float | None = 
                   collisions=int(s["collisions"]))
 
 
-def run_isolated(n: int, seed: int, shape: str, duration: float | None, timeout: float | None = None) -> Result:
+def run_isolated(n: int, seed: int, shape: str, duration: float | None, spacing: float = SPACING,
+                 timeout: float | None = None) -> Result:
     """``run_one`` in a fresh interpreter: its peak memory is the run's alone."""
-    cmd = [sys.executable, "-m", "tools.bench", "--one", str(n), "--seed", str(seed), "--shape", shape]
+    cmd = [sys.executable, "-m", "tools.bench", "--one", str(n), "--seed", str(seed), "--shape", shape,
+           "--spacing", str(spacing)]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -213,9 +217,10 @@ def parse_sizes(text: str) -> list[int]:
     return sizes
 
 
-def bench(sizes: list[int], seed: int = 1, shape: str = "mix", duration: float | None = None,
-          isolated: bool = True) -> dict[str, Any]:
-    rows = [(run_isolated if isolated else run_one)(n, seed, shape, duration) for n in sizes]
+def bench(sizes: list[int], seed: int = 1, shape: str = "grid", duration: float | None = None,
+          isolated: bool = True, spacing: float = SPACING) -> dict[str, Any]:
+    rows = [run_isolated(n, seed, shape, duration, spacing) if isolated
+            else run_one(n, seed, shape, duration, spacing=spacing) for n in sizes]
     ran = [r for r in rows if r.sim > 0]
     return {"rows": rows, "exponent": fit_exponent([r.n for r in rows], [r.wall for r in rows]),
             "exponent_per_sim_s": fit_exponent([r.n for r in ran], [r.wall / r.sim for r in ran])}
@@ -224,7 +229,8 @@ def bench(sizes: list[int], seed: int = 1, shape: str = "mix", duration: float |
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--sizes", default="6,25,100,250", help="team sizes, e.g. 6,25,100,250")
-    p.add_argument("--shape", choices=SHAPES, default="mix", help="formations (mix: grid -> random -> ring)")
+    p.add_argument("--shape", choices=SHAPES, default="grid", help="formations (mix: grid -> random -> ring)")
+    p.add_argument("--spacing", type=float, default=SPACING, help=f"m between formation points ({SPACING})")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
     p.add_argument("--in-process", action="store_true", help="run every size in this process (peak memory is "
@@ -234,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", default=None, metavar="FILE", help="with one size: cProfile statistics to FILE")
     args = p.parse_args(argv)
     if args.one is not None:
-        print(json.dumps(asdict(run_one(args.one, args.seed, args.shape, args.duration))))
+        print(json.dumps(asdict(run_one(args.one, args.seed, args.shape, args.duration, spacing=args.spacing))))
         return 0
     try:
         sizes = parse_sizes(args.sizes)
@@ -245,10 +251,10 @@ def main(argv: list[str] | None = None) -> int:
         if len(sizes) != 1:
             print("--profile: give one size", file=sys.stderr)
             return 2
-        r = run_one(sizes[0], args.seed, args.shape, args.duration, profile=args.profile)
+        r = run_one(sizes[0], args.seed, args.shape, args.duration, profile=args.profile, spacing=args.spacing)
         print(table([r]))
         return 0
-    report = bench(sizes, args.seed, args.shape, args.duration, isolated=not args.in_process)
+    report = bench(sizes, args.seed, args.shape, args.duration, isolated=not args.in_process, spacing=args.spacing)
     rows = report["rows"]
     if args.json:
         print(json.dumps({**report, "rows": [asdict(r) for r in rows]}))

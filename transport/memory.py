@@ -140,44 +140,52 @@ class MemoryBus:
                 c.sent += skipped
                 c.dropped += skipped
                 subs = [s for _, s in picked]
-        loop = None
         in_range = self._in_range if sender is not None else None
         ideal = net.ideal
-        for s in subs:
-            owner = s.owner
-            if owner == sender:
-                continue
-            c.sent += 1
-            if owner is not None and in_range is not None and not in_range(sender, owner):
-                c.dropped += 1
-                continue
-            if ideal:
-                c.delivered += 1
-                s.inbox.put(k, payload)
-                continue
-            if net.loss and rng.random() < net.loss:
-                c.dropped += 1
-                continue
-            copies = 2 if (net.duplicate and rng.random() < net.duplicate) else 1
-            for _ in range(copies):
-                d = net.delay + (net.jitter * rng.gauss(0.0, 1.0) if net.jitter else 0.0)
-                c.delivered += 1
-                if d <= 0.0:
+        loss, duplicate, delay, jitter = net.loss, net.duplicate, net.delay, net.jitter
+        sent = dropped = delivered = 0
+        now = post = None
+        try:
+            for s in subs:
+                owner = s.owner
+                if owner == sender:
+                    continue
+                sent += 1
+                if owner is not None and in_range is not None and not in_range(sender, owner):
+                    dropped += 1
+                    continue
+                if ideal:
+                    delivered += 1
                     s.inbox.put(k, payload)
                     continue
-                if loop is None:
-                    loop = asyncio.get_running_loop()
-                    post = getattr(loop, "post_at", loop.call_at)     # transport/vtime.py: no handle
-                due = loop.time() + d
-                if not net.jitter:
-                    # a constant delay keeps each link FIFO: equal deadlines would fire in
-                    # heap order, so nudge each one just past the link's previous one
-                    link = (sender, id(s))
-                    last = self._link_due.get(link)
-                    if last is not None and due <= last:
-                        due = last + 1e-9
-                    self._link_due[link] = due
-                post(due, s.deliver, k, payload)
+                if loss and rng.random() < loss:
+                    dropped += 1
+                    continue
+                copies = 2 if (duplicate and rng.random() < duplicate) else 1
+                for _ in range(copies):
+                    d = delay + (jitter * rng.gauss(0.0, 1.0) if jitter else 0.0)
+                    delivered += 1
+                    if d <= 0.0:
+                        s.inbox.put(k, payload)
+                        continue
+                    if post is None:
+                        loop = asyncio.get_running_loop()
+                        now = loop.time()
+                        post = getattr(loop, "post_at", loop.call_at)     # transport/vtime.py: no handle
+                    due = now + d
+                    if not jitter:
+                        # a constant delay keeps each link FIFO: equal deadlines would fire in
+                        # heap order, so nudge each one just past the link's previous one
+                        link = (sender, id(s))
+                        last = self._link_due.get(link)
+                        if last is not None and due <= last:
+                            due = last + 1e-9
+                        self._link_due[link] = due
+                    post(due, s.deliver, k, payload)
+        finally:
+            c.sent += sent
+            c.dropped += dropped
+            c.delivered += delivered
 
     async def close(self) -> None:
         self._closed = True
