@@ -198,7 +198,11 @@ class PathRobot:
             self._reject(exc.reason)
             return
         now = asyncio.get_running_loop().time()
-        if isinstance(msg, (m.PathState, *m.ROBOT_TO_ROBOT)):
+        # each key carries one kind of message: a "stop" or a pose on a radio key is forged
+        if not isinstance(msg, m.kinds_on(k)):
+            self._reject("wrong-key")
+            return
+        if isinstance(msg, m.RADIO):
             if msg.sender != robot_of(k) or msg.sender == self.id:
                 self._reject("wrong-sender")
                 return

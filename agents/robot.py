@@ -40,9 +40,6 @@ REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejo
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
 
 
-_KIND_OF_KEY: dict[str, tuple[type, ...]] = {
-    "r2r": m.ROBOT_TO_ROBOT, "pose": (m.Pose,), "nbrs": (m.Neighbours,), "control": (m.Control,)}
-
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
 _CACHE_MAX = 4096
@@ -51,7 +48,7 @@ _CACHE_MAX = 4096
 def _key_info(k: str) -> tuple[tuple[type, ...], int | None]:
     info = _KEYS.get(k)
     if info is None:
-        info = (_KIND_OF_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ()), robot_of(k))
+        info = (m.kinds_on(k), robot_of(k))
         if len(_KEYS) < _CACHE_MAX:        # anybody can make up keys: stay bounded
             _KEYS[k] = info
     return info
@@ -275,7 +272,7 @@ class Robot:
     def _dispatch(self, k: str, payload: bytes) -> None:
         kinds, named = _key_info(k)
         try:
-            msg = _decode_radio(payload) if kinds is m.ROBOT_TO_ROBOT else m.decode(payload)
+            msg = _decode_radio(payload) if kinds is m.RADIO else m.decode(payload)
         except m.Rejected as exc:
             self._reject(exc.reason)
             return

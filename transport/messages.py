@@ -163,6 +163,15 @@ class PathState(msgspec.Struct, frozen=True, tag="path_state", array_like=True):
 
 Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Hello | Control | PathState
 ROBOT_TO_ROBOT = (State, Negotiate, Verdict)
+RADIO = (*ROBOT_TO_ROBOT, PathState)          # what may travel on formation/<team>/r2r/<id>
+# each key kind carries its own message types: anything else on it is forged ("wrong-key")
+KINDS_ON_KEY: dict[str, tuple[type, ...]] = {
+    "r2r": RADIO, "pose": (Pose,), "nbrs": (Neighbours,), "control": (Control,)}
+
+
+def kinds_on(k: str) -> tuple[type, ...]:
+    """The message types a robot accepts on key ``k`` (empty: none)."""
+    return KINDS_ON_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ())
 
 _encoder = msgspec.msgpack.Encoder()
 _decoder = msgspec.msgpack.Decoder(Message)
