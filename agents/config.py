@@ -18,6 +18,9 @@ class RobotConfig:
     confirm: bool = True            # switch also needs word that every known robot is done
     method: str = "power"           # placement: "power" (eqs. 7-8) or "moments"
     max_iterations: int = 30        # power iterations at most
+    candidates: int = 0             # placement: 0 = the paper's; K = best of K turns (agents/placement.py)
+    rule: str = "negotiate"         # roles: "negotiate" (Algorithm 1), "nearest" (baseline), "optimal"
+                                    # (baseline: a central planner's placement and roles, in-process only)
     angle_tolerance: float = 1e-3   # rad
     k_c: float = 1.0                # eq. 10
     length_scale: float = 1.0       # m, eq. 10's tanh(e / L)

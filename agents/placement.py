@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 Q0 = (1.0, 0.0)     # every robot starts the power method from the same vector
 
@@ -98,18 +99,104 @@ def template_frame(points: list[list[float]]) -> tuple[tuple[float, float], tupl
 
 def place(points: list[list[float]], centre: tuple[float, float],
           axis: tuple[float, float]) -> list[tuple[float, float]]:
-    """The template's points in the world: template axis turned onto ``axis`` (canonical
-    sign), template centroid on ``centre``."""
+    """The template's points in the world: template reference direction turned onto
+    ``axis`` (as given: q and -q give the two mirror-turned placements; the paper's
+    placement passes a canonical axis), template centroid on ``centre``."""
     (tcx, tcy), (tax, tay) = template_frame(points)
-    ax, ay = canonical(*axis)
-    th = math.atan2(ay, ax) - math.atan2(tay, tax)
+    th = math.atan2(axis[1], axis[0]) - math.atan2(tay, tax)
     c, s = math.cos(th), math.sin(th)
     return [(centre[0] + c * (px - tcx) - s * (py - tcy), centre[1] + s * (px - tcx) + c * (py - tcy))
             for px, py in points]
 
 
 def rotation_of(points: list[list[float]], axis: tuple[float, float]) -> float:
-    """theta_f of eq. 2 for this template and agreed axis, rad."""
+    """theta_f of eq. 2 for this template and placement axis, rad."""
     (_, _), (tax, tay) = template_frame(points)
-    ax, ay = canonical(*axis)
-    return math.atan2(ay, ax) - math.atan2(tay, tax)
+    return math.atan2(axis[1], axis[0]) - math.atan2(tay, tax)
+
+
+# ---------------------------------------------------------------------- candidates
+# The paper's placement (centroid of all robots, first PCA axis) is cheap but can be far
+# from the best: the axis is a line, so half the time the template is turned the costly
+# way round; a template with no axis of its own (circle, X) gets an arbitrary turn; with
+# surplus robots the centroid of all of them is the wrong centre.  The team can do
+# better with one more consensus round: K candidate turns of the agreed axis, and for
+# each, every robot's share of its cost — its squared distance to the point its local
+# Hungarian gives it, whether it got one, and its displacement from that point.  The
+# averages give each candidate's cost per robot, and the mean displacement of the
+# robots that hold a point, which is the translation that makes that cost least (one
+# step of the alternation in the centralised optimum).  Every robot then picks the
+# cheapest candidate, shifted.
+
+def candidate_axis(axis: tuple[float, float], k: int, count: int) -> tuple[float, float]:
+    """The k-th of ``count`` candidate turns of ``axis`` (k = 0 is the axis itself)."""
+    a = math.atan2(axis[1], axis[0]) + 2.0 * math.pi * k / count
+    return math.cos(a), math.sin(a)
+
+
+SHARE = 8           # values per candidate in a robot's share
+
+
+def candidate_shares(me: int, positions: dict[int, tuple[float, float]], points: list[list[float]],
+                     centre: tuple[float, float], axis: tuple[float, float], count: int) -> list[float]:
+    """Robot ``me``'s share of each candidate's cost, ``SHARE`` values per candidate:
+    [d^2, holds, tx, ty, x, y, t.x, t x x] with t its point and x its position, both
+    relative to ``centre`` (all 0 when its local Hungarian leaves it without a point)."""
+    ids = sorted(positions)
+    mine = ids.index(me)
+    p = np.array([positions[i] for i in ids], dtype=float)
+    x, y = p[mine, 0] - centre[0], p[mine, 1] - centre[1]
+    out: list[float] = []
+    for k in range(count):
+        t = np.array(place(points, centre, candidate_axis(axis, k, count)), dtype=float)
+        diff = p[:, None, :] - t[None, :, :]
+        rows, cols = linear_sum_assignment((diff ** 2).sum(-1))
+        hit = np.flatnonzero(rows == mine)
+        if hit.size:
+            c = int(cols[hit[0]])
+            tx, ty = float(t[c, 0] - centre[0]), float(t[c, 1] - centre[1])
+            out.extend([(x - tx) ** 2 + (y - ty) ** 2, 1.0, tx, ty, x, y, tx * x + ty * y, tx * y - ty * x])
+        else:
+            out.extend([0.0] * SHARE)
+    return out
+
+
+def choose_candidate(avg: list[float], centre: tuple[float, float], axis: tuple[float, float],
+                     count: int, surplus: bool = True) -> tuple[int, tuple[float, float], tuple[float, float], float]:
+    """From the team's averaged shares: (k, centre, axis, cost per robot) of the cheapest
+    candidate after the best rigid fit of its points onto the robots that hold them —
+    Kabsch from the averaged sums: turn by atan2(cross, dot) of the centred pairs, then
+    shift the points' centroid onto the robots'.  Every average is a sum over the robots
+    divided by N, so ratios and the comparison between candidates need no N.
+
+    ``surplus``: more robots than points.  Without, every robot holds a point and the
+    agreed centroid is already the best translation for any turn: the held pairs'
+    centroids are taken as exactly the centre (the shares' own, from local Hungarians
+    that see only neighbours, may pick a point twice and miss another)."""
+    best: tuple[float, int, float, tuple[float, float]] | None = None
+    for k in range(count):
+        d2, h, tx, ty, x, y, dot, cross = avg[SHARE * k: SHARE * k + SHARE]
+        if h <= 1e-9:
+            continue
+        if not surplus:
+            tx = ty = x = y = 0.0
+        # centred on the held pairs' own centroids (per robot: sums / N)
+        dot_c = dot - (tx * x + ty * y) / h
+        cross_c = cross - (tx * y - ty * x) / h
+        turn = math.atan2(cross_c, dot_c) if abs(cross_c) + abs(dot_c) > 1e-15 else 0.0
+        # the cost falls by 2 (|H| - dot_c) for the turn and by |mean(x) - mean(t)|^2 h for the shift
+        mx, my = (x - tx) / h, (y - ty) / h
+        score = d2 - 2.0 * (math.hypot(cross_c, dot_c) - dot_c) - h * (mx * mx + my * my)
+        if best is None or score < best[0] - 1e-12:
+            c, s = math.cos(turn), math.sin(turn)
+            # points p -> R (p - tbar) + xbar, tbar = mean of held t: the template centroid
+            # (at centre + 0) goes to centre + xbar - R tbar
+            tbx, tby = tx / h, ty / h
+            shift = (x / h - (c * tbx - s * tby), y / h - (s * tbx + c * tby))
+            best = (score, k, turn, shift)
+    if best is None:
+        return 0, centre, axis, math.inf
+    score, k, turn, (sx, sy) = best
+    ax = candidate_axis(axis, k, count)
+    a = math.atan2(ax[1], ax[0]) + turn
+    return k, (centre[0] + sx, centre[1] + sy), (math.cos(a), math.sin(a)), score

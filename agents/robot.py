@@ -3,7 +3,8 @@
 It knows its own observations and its neighbours' messages, never N or the world's
 state.  Per formation epoch it goes through
 
-    agree   (consensus on centroid and axis, agents/consensus.py + placement.py)
+    agree   (consensus on centroid and axis, agents/consensus.py + placement.py; with
+            ``candidates`` one more round picks the cheapest of K turns of the axis)
     move    (claim a role, negotiate, drive there: assignment.py, control.py)
     ...     (eq. 11 and the board say the formation is complete: next epoch)
 
@@ -34,6 +35,9 @@ WAIT, AGREE, MOVE, FINISHED = "wait", "agree", "move", "finished"
 SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold
 EPS_POS = 2e-5              # m: centroid settled
 EPS_DIR = 2e-5              # rad: power-iteration direction settled
+EPS_COST = 1e-5             # m^2 (and m): candidate shares settled
+CHOOSE = 4096               # the candidates round's number: past any power iteration, so a
+                            # robot still iterating sees the team has moved on to choosing
 NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
@@ -107,9 +111,17 @@ class Peer:
     seq: int
 
 
+# a central planner, for the "optimal" baseline only: epoch -> (placement, robot -> role)
+Oracle = Callable[[int], tuple[tuple[float, float, float, float], dict[int, int]]]
+
+
 class Robot:
-    def __init__(self, rid: int, cfg: RobotConfig, bus: Bus, incarnation: int = 0) -> None:
+    def __init__(self, rid: int, cfg: RobotConfig, bus: Bus, incarnation: int = 0,
+                 oracle: Oracle | None = None) -> None:
+        if cfg.rule == "optimal" and oracle is None:
+            raise ValueError("the optimal baseline needs a central planner (in-process runs only)")
         self.id = rid
+        self.oracle = oracle
         self.incarnation = incarnation
         self.cfg = cfg
         self.bus = bus
@@ -163,6 +175,9 @@ class Robot:
         self.stable_est: list[float] | None = None
         self.centre: tuple[float, float] | None = None
         self.q: tuple[float, float] = placement.Q0
+        self.choosing = False         # the candidates round (after the axis is agreed)
+        self.iterations = 0           # power iterations before it
+        self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
         self.last_step: float | None = None
         self.placement: tuple[float, float, float, float] | None = None
         self.origin = -1
@@ -474,9 +489,22 @@ class Robot:
         ys = [p[1] for p in self.recent]
         self.snapshot = (sum(xs) / len(xs), sum(ys) / len(ys))
         self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=False)
+        if self.oracle is not None:            # the optimal baseline: told, not agreed
+            pl, roles = self.oracle(self.epoch)
+            self._set_placement(pl, 0)
+            self.report("placement", cx=pl[0], cy=pl[1], qx=pl[2], qy=pl[3], rounds=0, adopted=False)
+            role = roles.get(self.id)
+            self._set_role(role, "planner")
 
     def _round_values(self) -> list[float]:
         sx, sy = self.snapshot  # type: ignore[misc]
+        if self.choosing:
+            now = asyncio.get_running_loop().time()
+            known = {j: (p.x, p.y) for j in self._live_nbrs(now)
+                     if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
+            known[self.id] = (sx, sy)
+            return placement.candidate_shares(self.id, known, self.template, self.centre,  # type: ignore[arg-type]
+                                              self.q, self.cfg.candidates)
         if self.cfg.method == "moments":
             return placement.moments_input(sx, sy)
         if self.round == 0:
@@ -497,6 +525,8 @@ class Robot:
     def _settled_delta(self, a: list[float], b: list[float]) -> float:
         """How far apart two estimates of this round are, in the round's own units
         (metres for the centroid, radians for a power-iteration direction)."""
+        if self.choosing:
+            return max(abs(x - y) for x, y in zip(a, b)) / EPS_COST
         if self.cfg.method == "moments" or self.round == 0:
             return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
         qa = placement.power_step(a, self.q)
@@ -544,7 +574,7 @@ class Robot:
         """Another power iteration?  The power method contracts the angle error by about
         r = lambda2 / lambda1 per iteration; with r estimated from the last two steps the
         error left is about step * r / (1 - r).  Iterate until that is under tolerance."""
-        if self.cfg.method == "moments":
+        if self.cfg.method == "moments" or self.choosing:
             return False
         if self.round == 0:
             return True
@@ -560,6 +590,12 @@ class Robot:
 
     def _end_round(self, now: float) -> None:
         est = self.cons.estimate  # type: ignore[union-attr]
+        if self.choosing:
+            surplus = len(self.template) < len(self.board.entries)      # the robots known, hop by hop
+            k, centre, axis, _ = placement.choose_candidate(est, self.centre, self.q,  # type: ignore[arg-type]
+                                                            self.cfg.candidates, surplus)
+            self._finalize(centre, axis, now, candidate=k)
+            return
         if self.cfg.method == "moments":
             centre, axis = placement.axis_from_moments(est)
             self._finalize(centre, axis, now)
@@ -571,16 +607,32 @@ class Robot:
             self._start_round()
             return
         q_new = placement.power_step(est, self.q)
-        if self.board.wants_more(self.epoch, self.round):
+        choosing = self.cfg.candidates > 0 and self.board.ahead(self.epoch, CHOOSE - 1)
+        if self.board.wants_more(self.epoch, self.round) and not choosing:
             self.q = q_new
             self.round += 1
             self._start_round()
         else:
             self._finalize(self.centre, q_new, now)  # type: ignore[arg-type]
 
-    def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], now: float) -> None:
-        ax, ay = placement.canonical(*axis)
-        self.report("placement", cx=centre[0], cy=centre[1], qx=ax, qy=ay, rounds=self.round, adopted=False)
+    def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], now: float,
+                  candidate: int | None = None) -> None:
+        if self.cfg.candidates > 0 and candidate is None:
+            # the axis and centroid are agreed: one more round to choose among its turns
+            self.centre, self.q = centre, placement.canonical(*axis)
+            self.agreed = (centre[0], centre[1], self.q[0], self.q[1])
+            self.choosing = True
+            self.iterations = self.round
+            self.round = CHOOSE
+            self._start_round()
+            return
+        ax, ay = placement.canonical(*axis) if candidate is None else axis
+        extra: dict[str, int | float | str | bool | None] = {}
+        if candidate is not None:      # what the consensus agreed, before the choice
+            extra = {"candidate": candidate, "centroid_x": self.agreed[0], "centroid_y": self.agreed[1],
+                     "axis_x": self.agreed[2], "axis_y": self.agreed[3]}
+        self.report("placement", cx=centre[0], cy=centre[1], qx=ax, qy=ay, adopted=False,
+                    rounds=self.iterations if candidate is not None else self.round, **extra)
         self._set_placement((centre[0], centre[1], ax, ay), self.id)
 
     def _adopt(self, pl: tuple[float, float, float, float], origin: int, now: float) -> None:
@@ -632,7 +684,12 @@ class Robot:
         pos = (self.pose[0], self.pose[1])  # type: ignore[index]
         peers = self._same_epoch_peers(now)
         m_roles = len(self.targets)
-        if not self.assigned:
+        rule = self.cfg.rule
+        if rule == "nearest":
+            self._nearest_rule(pos)
+        elif rule == "optimal":
+            pass                                   # the planner's roles stand
+        elif not self.assigned:
             known = {j: (p.x, p.y) for j, p in peers.items()}
             known[self.id] = pos
             role = assignment.local_hungarian(self.id, known, self.targets)
@@ -646,15 +703,27 @@ class Robot:
             if body is not None:                   # a dead robot's body stands on my point
                 self._lose(self.role, body)
                 claims = self._claims()
-        if self.role is None:
+        if self.role is None and rule == "negotiate":
             free = assignment.available(m_roles, claims, self.id)
             if free:
                 self._set_role(assignment.nearest(pos, self.targets, free), "available")
-        self._negotiate(now, peers)
+        if rule == "negotiate":
+            self._negotiate(now, peers)
         if self.role is None:
             self.goal = control.surplus_goal(pos[0], pos[1], self.targets, (self.placement[0], self.placement[1]),
                                              self.cfg.clearance, self._keep_radius())
         self._check_done(now, pos, peers)
+
+    def _nearest_rule(self, pos: tuple[float, float]) -> None:
+        """The naive baseline: head for the nearest point that no lower id claims (the
+        board's claims, hop by hop); none left: surplus.  No negotiation."""
+        lower = {r for j, r in self._claims().items() if j < self.id and r >= 0}
+        if self.assigned and self.role is not None and self.role not in lower:
+            return                                 # nobody with priority wants my point
+        free = [k for k in range(len(self.targets)) if k not in lower]
+        role = assignment.nearest(pos, self.targets, free) if free else None
+        if not self.assigned or role != self.role:
+            self._set_role(role, "nearest-free")
 
     def _claims(self) -> dict[int, int]:
         """robot -> role it holds on this formation: the board's live claims, and the roles

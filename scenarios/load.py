@@ -97,6 +97,11 @@ def check(sc: Scenario, source: str) -> None:
         _fail(source, "sequencing.threshold", f"expected a number in (0, 1), got {sc.sequencing.threshold}")
     if sc.placement.max_iterations < 1:
         _fail(source, "placement.max_iterations", "expected at least 1")
+    if sc.placement.candidates == 1 or not 0 <= sc.placement.candidates <= 64:
+        _fail(source, "placement.candidates", f"expected 0 (the paper's placement) or 2..64, "
+                                              f"got {sc.placement.candidates}")
+    if sc.placement.rule != "negotiate" and sc.path is not None:
+        _fail(source, "placement.rule", "the baselines are for formation switching, not path following")
     if not re.fullmatch(r"[A-Za-z0-9_-]+", sc.team):
         _fail(source, "team", f"expected letters, digits, '-' or '_', got {sc.team!r}")
     if (r.start is None) == (r.spawn is None):

@@ -54,6 +54,10 @@ class Sequencing(_Strict, kw_only=True):
 
 class Placement(_Strict, kw_only=True):
     method: Literal["power", "moments"] = "power"   # eqs. 7-8, or consensus on second moments
+    candidates: int = 0               # 0: the paper's placement; K >= 2: the team picks the cheapest of
+                                      # K turns of the agreed axis, shifted (agents/placement.py)
+    rule: Literal["negotiate", "nearest", "optimal"] = "negotiate"   # roles: Algorithm 1; or the
+                                      # baselines: nearest point, conflicts by id; a central planner
     max_iterations: int = 30          # power iterations at most
     angle_tolerance: float = 1e-3     # rad: stop iterating once q moves less than this
 

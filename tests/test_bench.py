@@ -1,51 +1,71 @@
-"""The scale benchmark (tools/bench.py): its scenarios load and place, and a tiny run gives
-sane figures.  No timing is asserted: timings are figures to read, not to test."""
+"""``formation bench --quick``: it runs every variant at small sizes and its figures are
+sane.  No timing is asserted: timings are figures to read, not to test."""
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
+from pathlib import Path
 
-import numpy as np
 import pytest
 
-from scenarios.load import connected, from_dict, starts
 from tools import bench
+from tools.cli import main
 
 
-@pytest.mark.parametrize("n", [2, 6, 25, 100, 250])
-@pytest.mark.parametrize("shape", bench.SHAPES)
-def test_scale_scenarios_load_and_place(n: int, shape: str) -> None:
-    data = bench.scale_scenario(n, seed=3, shape=shape)
-    assert bench.scale_scenario(n, seed=3, shape=shape, spacing=0.4)["formations"] != data["formations"]
-    sc = from_dict(data, "<test>")
-    assert sc.robots.count == n and sc.duration > 0
-    xy = starts(sc, 3)[:, :2]
-    assert connected(xy, sc.radio.range)
-    for f in sc.formations:
-        pts = np.asarray(f.points)
-        m = len(pts)
-        assert m == n if f.name in ("grid", "ring") else 2 <= m <= max(2, n - 1)
-        if m > 1:
-            d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(m, 1)]
-            assert d.min() >= 0.9 * bench.SPACING - 1e-9
-            assert m < 6 or d.min() <= 1.05 * bench.SPACING      # about the spacing asked for, not sparser
-    names = [f.name for f in sc.formations]
-    assert names == (["grid", "random", "ring"] if shape == "mix" else [shape])
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, dict, str]:
+    out = tmp_path_factory.mktemp("bench")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["bench", "--quick", "--out", str(out)])
+    return code, json.loads((out / "results.json").read_text()) | {"_out": str(out)}, buf.getvalue()
 
 
-def test_scale_scenario_is_seeded() -> None:
-    assert bench.scale_scenario(40, 5, "mix") == bench.scale_scenario(40, 5, "mix")
-    assert bench.scale_scenario(40, 5, "mix")["formations"] != bench.scale_scenario(40, 6, "mix")["formations"]
-    assert bench.scale_scenario(40, 5)["seed"] == 5
+def test_quick_bench_runs_every_variant_and_size(quick: tuple[int, dict, str]) -> None:
+    code, res, text = quick
+    assert code == 0
+    got = {(r["n"], r["variant"]) for r in res["rows"]}
+    assert got == {(n, v) for n in bench.QUICK_SIZES for v in bench.VARIANTS}
+    assert (Path(res["_out"]) / "bench.png").stat().st_size > 10_000
+    for r in res["rows"]:
+        assert r["completed"] and r["formations_done"] == r["formations_total"] == 3
+        assert r["collisions"] == 0 and r["min_separation"] >= 0.12
+        assert r["sim"] > 0 and r["wall"] > 0 and r["peak_mb"] > 10 and r["msgs_per_robot_s"] > 0
+    # the table carries a line per run, the paper scenario and the machine
+    assert sum(line.split()[:1] in (["6"], ["12"]) for line in text.splitlines()) >= 2 * len(bench.VARIANTS)
+    assert "paper scenario in-memory" in text and "machine:" in text
+    assert res["paper_scenario"]["ratio_median"] > 0 and math.isfinite(res["exponent_wall_per_sim_s"])
 
 
-def test_bad_shape_or_size() -> None:
-    with pytest.raises(ValueError, match="shape"):
-        bench.scale_scenario(6, shape="star")
-    with pytest.raises(ValueError, match="at least 2"):
-        bench.scale_scenario(1)
+def test_quick_bench_figures_are_sane(quick: tuple[int, dict, str]) -> None:
+    _, res, _ = quick
+    for run in res["runs"]:
+        for f in run["formations"]:
+            # no robot outruns v_max: completion can never beat the bottleneck bound
+            assert f["time_ratio"] >= 1.0
+            # robots stop within the tolerance short of their points, so a little under 1 is possible
+            assert 0.6 < f["cost_ratio"] < 10.0
+            if run["variant"] != "optimal":
+                assert f["agree_time"] > 0 and f["agree_broadcasts"] > 0
+                assert f["centroid_error"] < 0.05 and f["axis_error_deg"] < 5.0
+    rows = {(r["n"], r["variant"]): r for r in res["rows"]}
+    for n in bench.QUICK_SIZES:
+        # the all-knowing planner is the floor, and agreeing on moments is quicker than iterating
+        # (up to how far short of their points, within the tolerance, the robots stopped)
+        assert rows[n, "optimal"]["cost_ratio"] <= min(rows[n, v]["cost_ratio"] for v in bench.VARIANTS) + 0.05
+        assert rows[n, "moments"]["agree_time"] < rows[n, "paper"]["agree_time"]
+
+
+@pytest.mark.parametrize("argv", [["--sizes", "6,x"], ["--sizes", "2"], ["--variants", "paper,magic"],
+                                  ["--jobs", "0"], ["--bogus"]])
+def test_bad_bench_flags_are_one_line(argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--out", str(tmp_path / "b"), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("formation")
 
 
 def test_fit_exponent() -> None:
@@ -53,40 +73,3 @@ def test_fit_exponent() -> None:
     assert bench.fit_exponent(ns, [3.0 * n**1.25 for n in ns]) == pytest.approx(1.25)
     assert bench.fit_exponent([10], [1.0]) is None
     assert bench.fit_exponent([10, 10], [1.0, 2.0]) is None
-
-
-def test_a_small_run_completes_with_sane_figures() -> None:
-    r = bench.run_one(6, seed=1, shape="grid", duration=120.0)
-    assert r.completed and r.formations_done == r.formations == 1
-    assert 0 < r.sim <= 120.0 and r.wall > 0 and r.ratio > 0
-    assert r.peak_mb > 0 and r.msgs_per_robot_s > 0 and r.collisions == 0
-
-
-def test_main_runs_sizes_and_fits_an_exponent(capsys: pytest.CaptureFixture[str]) -> None:
-    assert bench.main(["--sizes", "6,12", "--duration", "15", "--in-process", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert [r["n"] for r in out["rows"]] == [6, 12]
-    assert all(r["sim"] == 15.0 and r["ratio"] > 0 and r["msgs_per_robot_s"] > 0 for r in out["rows"])
-    assert math.isfinite(out["exponent"]) and math.isfinite(out["exponent_per_sim_s"])
-
-
-def test_main_table_from_fresh_processes(capsys: pytest.CaptureFixture[str]) -> None:
-    assert bench.main(["--sizes", "6", "--duration", "5"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].split()[:2] == ["N", "wall"]
-    assert lines[1].split()[0] == "6"
-
-
-@pytest.mark.parametrize("sizes", ["", "6,x", "1,6"])
-def test_bad_sizes_are_one_line(sizes: str, capsys: pytest.CaptureFixture[str]) -> None:
-    assert bench.main(["--sizes", sizes]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("--sizes") and len(err.splitlines()) == 1
-
-
-def test_shapes_keep_their_spacing() -> None:
-    for m in (6, 30, 77):
-        for pts in (bench.grid_points(m), bench.ring_points(m)):
-            assert len(pts) == m
-            d = min(math.dist(a, b) for a, b in itertools.combinations(pts, 2))
-            assert d == pytest.approx(bench.SPACING, rel=0.05) or d > bench.SPACING

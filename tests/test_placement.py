@@ -149,18 +149,22 @@ def test_place_puts_centroid_on_centre_and_axis_along_axis(template: list[list[f
     d_out = np.linalg.norm(out[:, None] - out[None], axis=-1)
     assert d_out == pytest.approx(d_in, abs=1e-12)
     assert tuple(out.mean(0)) == pytest.approx(centre)
-    # the template's reference direction lands exactly on the canonical agreed axis
+    # the template's reference direction lands exactly on the axis, as given
     (_, _), ref = pl.template_frame(out.tolist())
     (_, _), tref = pl.template_frame(template)
     th = pl.rotation_of(template, axis)
-    assert tuple(rot(th) @ np.array(tref)) == pytest.approx(pl.canonical(*axis))
+    n = math.hypot(*axis)
+    assert tuple(rot(th) @ np.array(tref)) == pytest.approx((axis[0] / n, axis[1] / n))
     assert pl.angle_between_lines(ref, axis) < 1e-6     # acos resolves ~1e-8
-    # and it is the same placement whichever sign of the axis a robot found
-    minus = pl.place(template, centre, (-axis[0], -axis[1]))
-    assert np.array(minus) == pytest.approx(out)
+    # the other sign is the half-turn about the centre ...
+    minus = np.array(pl.place(template, centre, (-axis[0], -axis[1])))
+    assert minus == pytest.approx(2 * np.array(centre) - out)
+    # ... and the paper's placement, on the canonical axis, is the same whichever sign a robot found
+    assert np.array(pl.place(template, centre, pl.canonical(-axis[0], -axis[1]))) == \
+        pytest.approx(np.array(pl.place(template, centre, pl.canonical(*axis))))
 
 
 def test_place_isotropic_x_puts_its_first_arm_along_the_axis() -> None:
-    out = pl.place(X, (1.0, 1.0), (0.0, -2.0))      # canonical: (0, 1)
+    out = pl.place(X, (1.0, 1.0), pl.canonical(0.0, -2.0))      # canonical: (0, 1)
     assert out[0] == pytest.approx((1.0, 1.0))      # the centre point stays at the centre
     assert out[1] == pytest.approx((1.0, 1.0 + 0.35 * math.sqrt(2)))

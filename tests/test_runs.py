@@ -180,3 +180,32 @@ def test_trace_is_identical_across_processes(tmp_path: Path) -> None:
         assert res.returncode in (0, 1), res.stderr
         outs.append((out / "trace.jsonl").read_bytes())
     assert outs[0] == outs[1]
+
+
+def _with_placement(**placement_keys: object) -> object:
+    import msgspec
+
+    data = msgspec.to_builtins(load(ROOT / "scenarios" / "paper_switching.toml"))
+    data["placement"].update(placement_keys)
+    return from_dict(data, "<paper variant>")
+
+
+def test_the_team_choice_of_placement_and_the_baselines_on_the_paper_scenario(tmp_path: Path) -> None:
+    """The same starts, four ways: the paper's placement, the team's choice among 12 turns
+    (agents/placement.py), and the two baselines.  All complete without contact; the
+    team's choice costs about what the all-knowing planner's does, the paper's more."""
+    from tools.bench import measure
+
+    cost = {}
+    for name, keys in {"paper": {}, "best": {"candidates": 12}, "optimal": {"rule": "optimal"},
+                       "nearest": {"rule": "nearest"}}.items():
+        out = tmp_path / name
+        s = run(_with_placement(**keys), seed=1, out=out)
+        assert s["completed"] and s["collisions"] == 0, name
+        for f, m in zip(s["formations"], (6, 5, 6)):          # triangle, X (one robot surplus), circle
+            roles = [r for r in f["assignment"] if r is not None]
+            assert len(roles) == len(set(roles)) == m, name
+        cost[name] = float(np.mean([f["cost_ratio"] for f in measure(out, 20.0)["formations"]]))
+    # (robots stop anywhere within the 5 cm tolerance of their points: costs at the optimum differ a little)
+    assert cost["optimal"] <= min(cost.values()) + 0.05
+    assert cost["best"] <= 1.1 * cost["optimal"] < cost["paper"]

@@ -103,6 +103,9 @@ MALFORMED = {
     "missing-formation-name": (BASE.replace('name = "line"\n', ""), "formations[0].name"),
     "zero-robots": (BASE.replace("count = 3", "count = 0"), "robots.count"),
     "threshold-one": (BASE.replace("confirm = true", "threshold = 1.0"), "sequencing.threshold"),
+    "one-candidate": (BASE + "[placement]\ncandidates = 1\n", "placement.candidates"),
+    "negative-candidates": (BASE + "[placement]\ncandidates = -3\n", "placement.candidates"),
+    "unknown-rule": (BASE + '[placement]\nrule = "auction"\n', "placement.rule"),
 }
 
 
@@ -229,3 +232,19 @@ def test_connected() -> None:
     assert connected(xy, 1.1)
     assert not connected(xy, 0.9)
     assert connected(xy[:1], 0.1)
+
+
+@pytest.mark.parametrize("command", [["run", "--transport", "zenoh", "--out", "OUT"], ["world", "--out", "OUT"],
+                                     ["agent", "--id", "0"]])
+def test_the_central_planner_baseline_is_refused_across_processes(tmp_path: Path, command: list[str],
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A central planner needs the whole world in one process: over zenoh it is a usage
+    error, said in one line, before anything starts."""
+    from tools.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + '[placement]\nrule = "optimal"\n')
+    argv = [command[0], str(path), *[str(tmp_path / "o") if a == "OUT" else a for a in command[1:]]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "in-process only" in err

@@ -1,15 +1,28 @@
-"""Scale benchmark of the in-memory run: how wall time grows with the team size.
+"""``formation bench``: how the distributed method scales, and how far it is from the best.
 
-    python -m tools.bench [--sizes 6,25,100,250] [--shape grid|ring|random|mix] [--seed 1]
-                          [--duration S] [--spacing M] [--in-process] [--json] [--profile FILE]
+    formation bench --out runs/bench [--quick] [--sizes 6,25,100,250] [--variants ...]
+                    [--seed 1] [--jobs 2] [--paper-repeats 3]
 
-Each size runs once, in a fresh process of its own (so that its peak memory is its own),
-on a generated scenario (``scale_scenario``): N robots spawned at a density that keeps
-the radio graph connected, formations generated at that size.  Printed per size: wall
-time, sim time, their ratio (times real time), whether every formation completed, peak
-resident memory, robot-to-robot messages delivered per robot per sim second; and at the
-end the exponent of wall time against N (least squares on log-log), and of wall time
-per sim second (the cost of running the team, whatever time it takes to finish).
+For each team size N a generated scenario (tools/scale.py: N robots, formations grid ->
+random (M < N) -> rings) is run by every variant, on the same starts:
+
+    paper     eqs. 7-8 (power method) placement, local Hungarian + Algorithm 1
+    moments   the same, placement by direct consensus on the 2x2 second-moment matrix
+    best      moments, then the team picks the cheapest of 12 turns of the axis, shifted
+              (agents/placement.py, "candidates")
+    optimal   baseline: a central planner's optimum placement and roles (tools/optimum.py)
+    nearest   baseline: the paper's placement, each robot heads for its nearest point,
+              conflicts settled by id
+
+Each run is a fresh process (its peak memory is its own; ``--jobs`` run side by side)
+writing its run folder under OUT/runs/.  Measured per run: wall and sim time and their
+ratio, peak resident memory, radio messages delivered per robot per sim second; per
+formation: time to agree on the placement and its accuracy (centroid and axis against
+the true ones of where the robots stood), State broadcasts spent agreeing, completion
+time against the lower bound (bottleneck assignment / v_max, tools/optimum.py), and the
+displacement cost against the centralised optimum (eq. 1).  Plus the paper scenario's
+times real time (median of ``--paper-repeats``) and the exponent of wall time per sim
+second against N.  Written: OUT/results.json, OUT/bench.png; the table goes to stdout.
 Timings are figures to read, never something a test asserts.
 """
 
@@ -18,193 +31,277 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-SHAPES = ("grid", "ring", "random", "mix")
-SPACING = 0.6               # m between neighbouring formation points.  At 0.4-0.45 m a
-                            # big grid locks out a few late robots: they find no way in
-                            # between the others (potential fields, agents/control.py)
-DENSITY_SIDE = 0.45         # m: the spawn area is (this times sqrt(N)) squared ...
-ASPECT = 2.0                # ... twice as wide as high (see grid_points)
+from tools.scale import scale_scenario
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "paper": {"method": "power"},
+    "moments": {"method": "moments"},
+    "best": {"method": "moments", "candidates": 12},
+    "optimal": {"rule": "optimal"},
+    "nearest": {"rule": "nearest"},
+}
+SIZES = (6, 25, 100, 250)
+QUICK_SIZES = (6, 12)
+PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper_switching.toml"
 
 
-# ---------------------------------------------------------------------- scenarios
-def grid_points(m: int, spacing: float = SPACING) -> list[list[float]]:
-    """M points on a grid about twice as wide as high, row by row (the last row may be
-    short).  Not square: the next formation's placement takes its axis from the robots'
-    spread (eqs. 7-8), and an isotropic spread has none — the power iteration would run
-    to its limit of rounds."""
-    cols = math.ceil(math.sqrt(ASPECT * m))
-    return [[(k % cols) * spacing, (k // cols) * spacing] for k in range(m)]
+def variant_scenario(n: int, variant: str, seed: int, duration: float | None = None) -> dict[str, Any]:
+    if variant not in VARIANTS:
+        raise ValueError(f"variant: expected one of {', '.join(VARIANTS)}, got {variant!r}")
+    data = scale_scenario(n, seed, "mix", duration)
+    data["name"] = f"bench-{variant}-{n}"
+    data["placement"] = dict(VARIANTS[variant])
+    return data
 
 
-def ring_points(m: int, spacing: float = SPACING) -> list[list[float]]:
-    """M points on concentric rings ``spacing`` apart, about ``spacing`` apart along each
-    ring, innermost first; the outermost ring takes what is left, spread evenly.  Up to
-    six points this is one ring.  (A single ring of 100 robots would be 13 m across, a
-    chain of radio hops: concentric rings keep the density of the other shapes.)"""
-    pts: list[list[float]] = []
-    ring = 1
-    while len(pts) < m:
-        r = ring * spacing
-        cap = max(1, int(2 * math.pi * r / spacing))
-        k = min(cap, m - len(pts))
-        off = 0.5 * ring           # rotate each ring a little: no radial spokes
-        pts.extend([r * math.cos(2 * math.pi * j / k + off), r * math.sin(2 * math.pi * j / k + off)]
-                   for j in range(k))
-        ring += 1
-    return pts
+# ---------------------------------------------------------------------- measuring
+def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
+    """Per-formation figures of one run, from its files (tools/analysis.py reads them)."""
+    from tools.analysis import axis_of, frame_at, load
+    from tools.optimum import bottleneck, optimum
 
-
-def random_points(m: int, rng: np.random.Generator, spacing: float = SPACING) -> list[list[float]]:
-    """M seeded random points, no two closer than 0.9 ``spacing`` (the other shapes have
-    ``spacing``), in a 2:1 rectangle that holds them at about the grid's density."""
-    min_d = 0.9 * spacing
-    side = spacing * math.sqrt(m) * 1.15
-    for _ in range(100):
-        w, h = side * math.sqrt(ASPECT), side / math.sqrt(ASPECT)      # 2:1, as the grid
-        pts: list[np.ndarray] = []
-        for _ in range(500 * m):
-            p = rng.uniform((0.0, 0.0), (w, h))
-            if all(math.hypot(*(p - q)) >= min_d for q in pts):
-                pts.append(p)
-                if len(pts) == m:
-                    return [[float(x), float(y)] for x, y in pts]
-        side *= 1.1
-    raise ValueError(f"cannot place {m} random points")      # not reached for sane sizes
-
-
-def formations(n: int, shape: str, rng: np.random.Generator, spacing: float = SPACING) -> list[dict[str, Any]]:
-    """The formations of a scale scenario: grid and ring with M = N, random with M < N
-    (about 0.8 N: the surplus robots stand aside); ``mix`` switches grid -> random -> ring."""
-    m_random = max(2, min(n - 1, round(0.8 * n))) if n > 2 else n
-    make = {"grid": lambda: grid_points(n, spacing), "ring": lambda: ring_points(n, spacing),
-            "random": lambda: random_points(m_random, rng, spacing)}
-    order = ["grid", "random", "ring"] if shape == "mix" else [shape]
-    return [{"name": s, "points": make[s]()} for s in order]
-
-
-def default_duration(n: int, shape: str) -> float:
-    """Sim seconds allowed: generous for the size (agreement, travel and gossip grow with
-    sqrt(N)), and bounded, so that a run that cannot finish still ends."""
-    per = 60.0 + 20.0 * math.sqrt(n)
-    return round(per * (3 if shape == "mix" else 1), 1)
-
-
-def scale_scenario(n: int, seed: int = 1, shape: str = "grid", duration: float | None = None,
-                   spacing: float = SPACING) -> dict[str, Any]:
-    """A scenario dict (``scenarios.load.from_dict``) with ``n`` robots.
-
-    They spawn in a rectangle of the area of a square of side 0.45 sqrt(N) m, twice as
-    wide as high (about 5 robots per m²: with a 1.2 m radio range each has some twenty
-    neighbours, so ``scenarios.load.starts`` finds a connected placement with two
-    diameters between robots at once).  The network is the paper scenario's (20 ms
-    delay, 5 ms jitter) and so is sensing."""
-    if shape not in SHAPES:
-        raise ValueError(f"shape: expected one of {', '.join(SHAPES)}, got {shape!r}")
-    if n < 2:
-        raise ValueError(f"n: expected at least 2 robots, got {n}")
-    rng = np.random.default_rng(np.random.SeedSequence([seed, n, 0xBE7C]))
-    side = DENSITY_SIDE * math.sqrt(n)
-    hw, hh = 0.5 * side * math.sqrt(ASPECT), 0.5 * side / math.sqrt(ASPECT)
-    return {
-        "name": f"scale-{shape}-{n}",
-        "seed": seed,
-        "duration": float(duration if duration is not None else default_duration(n, shape)),
-        "robots": {"count": n, "diameter": 0.12, "v_max": 0.2, "spawn": [[-hw, hw], [-hh, hh]]},
-        "radio": {"range": 1.2},
-        "network": {"delay": 0.02, "jitter": 0.005},
-        "sensing": {"rate": 25.0, "position_noise": 0.003, "heading_noise": 0.01},
-        "formations": formations(n, shape, rng, spacing),
-    }
-
-
-# ---------------------------------------------------------------------- running
-@dataclass
-class Result:
-    n: int
-    shape: str
-    seed: int
-    wall: float            # s
-    sim: float             # s
-    ratio: float           # sim / wall: times real time
-    completed: bool
-    formations_done: int
-    formations: int
-    peak_mb: float         # peak resident memory of the process that ran it, MB
-    msgs_per_robot_s: float    # r2r messages delivered (what a robot hears) per robot per sim s
-    collisions: int
+    summary, header, t, p, events = load(run_dir)
+    n = int(header["robots"])
+    v_max = float(header["v_max"])
+    rows = []
+    start = float(t[0]) if len(t) else 0.0
+    for k, rec in enumerate(summary["formations"]):
+        tpl = np.asarray(header["formations"][k]["points"], dtype=float)
+        begin = p[frame_at(t, start), :, :2]
+        row: dict[str, Any] = {"name": rec["name"], "m": len(tpl), "started": start}
+        places = [e for e in events if e["kind"] == "placement" and e.get("epoch") == k]
+        if places:
+            first = min(e["t"] for e in places)
+            row["agree_time"] = first - start
+            per_robot: dict[int, float] = {}           # robot -> when it had a placement
+            for e in sorted(places, key=lambda e: e["t"]):
+                per_robot.setdefault(e["robot"], e["t"])
+            row["agree_broadcasts"] = float(np.mean([max(0.0, tt - start) * agree_rate for tt in per_robot.values()]))
+            e0 = min(places, key=lambda e: e["t"])
+            cx, cy = e0.get("centroid_x", e0["cx"]), e0.get("centroid_y", e0["cy"])
+            ax = np.array([e0.get("axis_x", e0["qx"]), e0.get("axis_y", e0["qy"])])
+            xy = p[frame_at(t, start + 0.3), :, :2]
+            true_axis, conditioning = axis_of(xy)
+            row["centroid_error"] = float(math.hypot(cx - xy[:, 0].mean(), cy - xy[:, 1].mean()))
+            c = abs(float(true_axis @ ax)) / max(float(np.linalg.norm(ax)), 1e-12)
+            row["axis_error_deg"] = math.degrees(math.acos(min(1.0, c)))
+            row["axis_conditioning"] = conditioning
+            row["rounds"] = int(e0.get("rounds", 0))
+        at = rec.get("completed_at")
+        assignment = rec.get("assignment") or []
+        pairs = [(i, r) for i, r in enumerate(assignment) if r is not None]
+        if at is None or not pairs:
+            rows.append(row)
+            break
+        at = float(at)
+        robots = np.array([i for i, _ in pairs])
+        end = p[frame_at(t, at), :, :2]
+        opt = optimum(begin, tpl)
+        cost = float(((end[robots] - begin[robots]) ** 2).sum())
+        bound = bottleneck(begin[robots], end[robots]) / v_max
+        row.update(completed=at - start, cost=cost, optimal_cost=opt.cost,
+                   cost_ratio=cost / opt.cost if opt.cost > 1e-12 else 1.0,
+                   time_bound=bound, time_ratio=(at - start) / bound if bound > 1e-9 else math.inf)
+        dones = [e["t"] for e in events if e["kind"] == "done" and e.get("epoch") == k]
+        if dones and places:
+            row["travel"] = max(dones) - min(e["t"] for e in places)
+            row["travel_ratio"] = row["travel"] / bound if bound > 1e-9 else math.inf
+        rows.append(row)
+        start = at
+    return {"n": n, "formations": rows}
 
 
 def _peak_mb() -> float:
-    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss      # kB on Linux
-    return kb / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0      # kB on Linux
 
 
-def run_one(n: int, seed: int = 1, shape: str = "grid", duration: float | None = None,
-            profile: str | None = None, spacing: float = SPACING) -> Result:
-    """Run one scale scenario in this process (no files written) and measure it.
-
-    ``profile``: write cProfile statistics of the run to this file."""
+def run_one(n: int, variant: str, seed: int, out: Path, duration: float | None = None) -> dict[str, Any]:
+    """Run one (size, variant) in this process, write its folder and measure it."""
     from scenarios.load import from_dict
     from tools.run import run
 
-    sc = from_dict(scale_scenario(n, seed, shape, duration, spacing), f"<scale {shape} {n}>")
+    data = variant_scenario(n, variant, seed, duration)
+    sc = from_dict(data, f"<bench {variant} {n}>")
     t0 = time.perf_counter()
-    if profile:
-        import cProfile
-
-        prof = cProfile.Profile()
-        s = prof.runcall(run, sc, seed=seed, out=None)
-        prof.dump_stats(profile)
-    else:
-        s = run(sc, seed=seed, out=None)
+    s = run(sc, seed=seed, out=out)
     wall = time.perf_counter() - t0
     sim = float(s["sim_time"])
-    done = sum(f["completed_at"] is not None for f in s["formations"])
-    return Result(n=n, shape=shape, seed=seed, wall=round(wall, 3), sim=sim,
-                  ratio=round(sim / wall, 2) if wall > 0 else math.inf, completed=bool(s["completed"]),
-                  formations_done=done, formations=len(s["formations"]), peak_mb=round(_peak_mb(), 1),
-                  msgs_per_robot_s=round(s["messages"]["delivered"] / (n * sim), 1) if sim > 0 else 0.0,
-                  collisions=int(s["collisions"]))
+    res = measure(out, sc.protocol.agree_rate)
+    return {"n": n, "variant": variant, "seed": seed, "wall": round(wall, 3), "sim": sim,
+            "ratio": round(sim / wall, 2) if wall > 0 else None, "completed": bool(s["completed"]),
+            "formations_done": sum(f["completed_at"] is not None for f in s["formations"]),
+            "formations_total": len(s["formations"]), "peak_mb": round(_peak_mb(), 1),
+            "msgs_per_robot_s": round(s["messages"]["delivered"] / (n * sim), 1) if sim > 0 else 0.0,
+            "collisions": int(s["collisions"]), "min_separation": s["min_separation"],
+            "formations": res["formations"]}
 
 
-def run_isolated(n: int, seed: int, shape: str, duration: float | None, spacing: float = SPACING,
-                 timeout: float | None = None) -> Result:
-    """``run_one`` in a fresh interpreter: its peak memory is the run's alone."""
-    cmd = [sys.executable, "-m", "tools.bench", "--one", str(n), "--seed", str(seed), "--shape", shape,
-           "--spacing", str(spacing)]
+def run_isolated(n: int, variant: str, seed: int, out: Path, duration: float | None = None) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "tools.bench", "--one", str(n), "--variant", variant, "--seed", str(seed),
+           "--out", str(out)]
     if duration is not None:
         cmd += ["--duration", str(duration)]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
-        raise RuntimeError(f"bench run N={n} failed:\n{res.stderr.strip()}")
-    return Result(**json.loads(res.stdout.strip().splitlines()[-1]))
+        tail = (res.stderr.strip().splitlines() or ["(no output)"])[-1]
+        return {"n": n, "variant": variant, "seed": seed, "error": tail}
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def fit_exponent(ns: list[int], walls: list[float]) -> float | None:
-    """The slope of log(wall) against log(N), least squares (None with < 2 sizes)."""
-    pts = [(math.log(n), math.log(w)) for n, w in zip(ns, walls) if n > 0 and w > 0]
+def paper_speed(repeats: int) -> dict[str, Any]:
+    """The paper scenario in-memory: times real time, median of ``repeats`` runs."""
+    from scenarios.load import load
+    from tools.run import run
+
+    sc = load(PAPER)
+    ratios, walls = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        s = run(sc, out=None)
+        walls.append(time.perf_counter() - t0)
+        ratios.append(s["sim_time"] / walls[-1])
+    return {"repeats": repeats, "sim": s["sim_time"], "wall_median": statistics.median(walls),
+            "ratio_median": statistics.median(ratios), "ratios": [round(r, 1) for r in ratios]}
+
+
+def fit_exponent(ns: list[int], ys: list[float]) -> float | None:
+    """The slope of log(y) against log(N), least squares (None with < 2 sizes)."""
+    pts = [(math.log(n), math.log(y)) for n, y in zip(ns, ys) if n > 0 and y > 0]
     if len({x for x, _ in pts}) < 2:
         return None
     slope, _ = np.polyfit([x for x, _ in pts], [y for _, y in pts], 1)
     return float(slope)
 
 
-def table(rows: list[Result]) -> str:
-    head = f"{'N':>5} {'wall s':>8} {'sim s':>8} {'x real':>8} {'done':>6} {'peak MB':>8} {'msg/robot/s':>12}"
+def _mean(rows: list[dict[str, Any]], key: str) -> float | None:
+    vals = [f[key] for f in rows if key in f and f[key] is not None and math.isfinite(f[key])]
+    return float(np.mean(vals)) if vals else None
+
+
+def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per run: the run's figures and the means over its formations."""
+    out = []
+    for r in runs:
+        if "error" in r:
+            out.append(r)
+            continue
+        fs = r["formations"]
+        row = {k: r[k] for k in ("n", "variant", "wall", "sim", "ratio", "completed", "formations_done",
+                                 "formations_total", "peak_mb", "msgs_per_robot_s", "collisions", "min_separation")}
+        for key in ("agree_time", "agree_broadcasts", "centroid_error", "axis_error_deg", "cost_ratio",
+                    "time_ratio", "travel_ratio"):
+            row[key] = _mean(fs, key)
+        out.append(row)
+    return out
+
+
+def _f(v: Any, fmt: str) -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = (f"{'N':>4} {'variant':<8} {'done':>5} {'wall s':>7} {'sim s':>7} {'x real':>7} {'MB':>6} "
+            f"{'msg/r/s':>7} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
+            f"{'cost x':>6} {'time x':>6} {'trav x':>6} {'contacts':>8}")
     lines = [head]
     for r in rows:
-        lines.append(f"{r.n:>5} {r.wall:>8.2f} {r.sim:>8.1f} {r.ratio:>8.1f} "
-                     f"{f'{r.formations_done}/{r.formations}':>6} {r.peak_mb:>8.1f} {r.msgs_per_robot_s:>12.1f}")
+        if "error" in r:
+            lines.append(f"{r['n']:>4} {r['variant']:<8} failed: {r['error']}")
+            continue
+        ce = None if r["centroid_error"] is None else 100 * r["centroid_error"]
+        lines.append(
+            f"{r['n']:>4} {r['variant']:<8} {r['formations_done']}/{r['formations_total']:<3} {r['wall']:>7.1f} "
+            f"{r['sim']:>7.1f} {_f(r['ratio'], '7.1f')} {r['peak_mb']:>6.0f} {r['msgs_per_robot_s']:>7.0f} "
+            f"{_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
+            f"{_f(r['axis_error_deg'], '6.2f')} {_f(r['cost_ratio'], '6.2f')} {_f(r['time_ratio'], '6.1f')} "
+            f"{_f(r['travel_ratio'], '6.1f')} {r['collisions']:>8}")
     return "\n".join(lines)
+
+
+def plot(rows: list[dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if "error" not in r]
+    variants = [v for v in VARIANTS if any(r["variant"] == v for r in ok)]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    panels = [("wall", "wall time per sim second, s", True), ("cost_ratio", "cost / optimum", False),
+              ("time_ratio", "completion time / lower bound", False), ("agree_time", "time to agree, s", False)]
+    for ax, (key, label, per_sim) in zip(axes.flat, panels):
+        for v in variants:
+            pts = [(r["n"], r[key] / r["sim"] if per_sim else r[key]) for r in ok
+                   if r["variant"] == v and r.get(key) is not None and r["sim"] > 0]
+            if pts:
+                xs, ys = zip(*sorted(pts))
+                ax.plot(xs, ys, "o-", label=v)
+        ax.set_xscale("log")
+        if per_sim:
+            ax.set_yscale("log")
+        ax.set_xlabel("robots N")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes.flat[0].legend()
+    fig.suptitle("formation bench (in-memory, one run per size and variant)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def machine() -> dict[str, Any]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
+
+
+def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs: int = 2,
+          paper_repeats: int = 3, duration: float | None = None, log=print) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [(n, v) for n in sorted(sizes, reverse=True) for v in variants]     # the long ones first
+
+    def one(task: tuple[int, str]) -> dict[str, Any]:
+        n, v = task
+        r = run_isolated(n, v, seed, out / "runs" / f"{v}-{n}", duration)
+        log(f"  N={n:<4} {v:<8} " + (f"failed: {r['error']}" if "error" in r else
+                                     f"{r['formations_done']}/{r['formations_total']} in {r['wall']:.1f} s wall"))
+        return r
+
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        runs = list(pool.map(one, tasks))
+    runs.sort(key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
+    rows = summarise(runs)
+    paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
+    ok = [r for r in rows if "error" not in r and r["variant"] == variants[0] and r["sim"] > 0]
+    report = {
+        "machine": machine(), "seed": seed, "jobs": jobs, "sizes": sorted(sizes), "variants": variants,
+        "rows": rows, "runs": runs, "paper_scenario": paper,
+        "exponent_wall_per_sim_s": fit_exponent([r["n"] for r in ok], [r["wall"] / r["sim"] for r in ok]),
+        "exponent_wall": fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
+    }
+    (out / "results.json").write_text(json.dumps(report, indent=1))
+    plot(rows, out / "bench.png")
+    return report
 
 
 def parse_sizes(text: str) -> list[int]:
@@ -212,59 +309,43 @@ def parse_sizes(text: str) -> list[int]:
         sizes = [int(p) for p in text.split(",") if p.strip()]
     except ValueError:
         raise ValueError(f"--sizes: expected e.g. 6,25,100, got {text!r}") from None
-    if not sizes or any(s < 2 for s in sizes):
-        raise ValueError(f"--sizes: expected sizes of at least 2, got {text!r}")
+    if not sizes or any(s < 3 for s in sizes):
+        raise ValueError(f"--sizes: expected sizes of at least 3, got {text!r}")
     return sizes
 
 
-def bench(sizes: list[int], seed: int = 1, shape: str = "grid", duration: float | None = None,
-          isolated: bool = True, spacing: float = SPACING) -> dict[str, Any]:
-    rows = [run_isolated(n, seed, shape, duration, spacing) if isolated
-            else run_one(n, seed, shape, duration, spacing=spacing) for n in sizes]
-    ran = [r for r in rows if r.sim > 0]
-    return {"rows": rows, "exponent": fit_exponent([r.n for r in rows], [r.wall for r in rows]),
-            "exponent_per_sim_s": fit_exponent([r.n for r in ran], [r.wall / r.sim for r in ran])}
+def parse_variants(text: str) -> list[str]:
+    got = [v.strip() for v in text.split(",") if v.strip()]
+    bad = [v for v in got if v not in VARIANTS]
+    if not got or bad:
+        raise ValueError(f"--variants: expected some of {','.join(VARIANTS)}, got {text!r}")
+    return got
+
+
+def report_text(report: dict[str, Any]) -> str:
+    lines = [table(report["rows"])]
+    exp, per = report["exponent_wall"], report["exponent_wall_per_sim_s"]
+    if per is not None:
+        lines.append(f"{report['variants'][0]}: wall time ~ N^{exp:.2f}; wall time per sim second ~ N^{per:.2f}")
+    p = report["paper_scenario"]
+    if p:
+        lines.append(f"paper scenario in-memory: {p['ratio_median']:.0f}x real time (median of {p['repeats']}: "
+                     f"{p['sim']:.1f} s sim in {p['wall_median']:.2f} s wall)")
+    m = report["machine"]
+    lines.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; {report['jobs']} runs side by side")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--sizes", default="6,25,100,250", help="team sizes, e.g. 6,25,100,250")
-    p.add_argument("--shape", choices=SHAPES, default="grid", help="formations (mix: grid -> random -> ring)")
-    p.add_argument("--spacing", type=float, default=SPACING, help=f"m between formation points ({SPACING})")
+    """``python -m tools.bench --one N --variant V --out DIR``: one run, as a child of ``bench``."""
+    p = argparse.ArgumentParser(prog="python -m tools.bench")
+    p.add_argument("--one", type=int, required=True)
+    p.add_argument("--variant", required=True, choices=list(VARIANTS))
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
-    p.add_argument("--in-process", action="store_true", help="run every size in this process (peak memory is "
-                                                              "then the largest so far)")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)       # a child of run_isolated
-    p.add_argument("--profile", default=None, metavar="FILE", help="with one size: cProfile statistics to FILE")
+    p.add_argument("--out", required=True)
+    p.add_argument("--duration", type=float, default=None)
     args = p.parse_args(argv)
-    if args.one is not None:
-        print(json.dumps(asdict(run_one(args.one, args.seed, args.shape, args.duration, spacing=args.spacing))))
-        return 0
-    try:
-        sizes = parse_sizes(args.sizes)
-    except ValueError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
-    if args.profile:
-        if len(sizes) != 1:
-            print("--profile: give one size", file=sys.stderr)
-            return 2
-        r = run_one(sizes[0], args.seed, args.shape, args.duration, profile=args.profile, spacing=args.spacing)
-        print(table([r]))
-        return 0
-    report = bench(sizes, args.seed, args.shape, args.duration, isolated=not args.in_process, spacing=args.spacing)
-    rows = report["rows"]
-    if args.json:
-        print(json.dumps({**report, "rows": [asdict(r) for r in rows]}))
-        return 0
-    print(table(rows))
-    exp, per = report["exponent"], report["exponent_per_sim_s"]
-    if exp is None or per is None:
-        print("exponents: need two sizes or more")
-    else:
-        print(f"wall time ~ N^{exp:.2f}; wall time per sim second ~ N^{per:.2f}")
+    print(json.dumps(run_one(args.one, args.variant, args.seed, Path(args.out), args.duration)))
     return 0
 
 

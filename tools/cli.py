@@ -42,10 +42,18 @@ def _print_table(summary: dict) -> None:
           f"rejected {msg['rejected']}")
 
 
+def _distributed_only(sc, command: str) -> None:
+    if sc.placement.rule == "optimal":
+        raise UsageError(f"formation {command}: placement.rule = \"optimal\" is a central planner's baseline "
+                         "and runs in-process only (--transport memory)")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from scenarios.load import load
 
     sc = load(args.scenario)
+    if args.transport == "zenoh":
+        _distributed_only(sc, "run")
     if args.seed is not None and args.seed < 0:
         raise UsageError("formation run: --seed must be >= 0")
     out = Path(args.out)
@@ -121,6 +129,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     from tools.deploy import world_main
 
     sc = load(args.scenario)
+    _distributed_only(sc, "world")
     _check_speed(args.speed)
     seed = sc.seed if args.seed is None else args.seed
     return _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait,
@@ -132,6 +141,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from tools.deploy import agent_main
 
     sc = load(args.scenario)
+    _distributed_only(sc, "agent")
     _check_speed(args.speed)
     return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait, _team_key(args))
 
@@ -161,6 +171,33 @@ def cmd_stress(args: argparse.Namespace) -> int:
     print(f"{len(report['runs'])} runs ({len(seeds)} seeds, each also fault-free) in {report['wall_time']} s "
           f"on {report['jobs']} workers; results in {Path(args.out) / 'results.json'}")
     return 0 if all(r["errors"] == 0 for r in report["scenarios"]) else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from tools import bench
+
+    try:
+        sizes = bench.parse_sizes(args.sizes) if args.sizes else list(bench.QUICK_SIZES if args.quick
+                                                                      else bench.SIZES)
+        variants = bench.parse_variants(args.variants) if args.variants else list(bench.VARIANTS)
+        if args.jobs < 1:
+            raise ValueError("--jobs must be at least 1")
+        if args.paper_repeats < 0:
+            raise ValueError("--paper-repeats must be at least 0")
+    except ValueError as exc:
+        raise UsageError(f"formation bench: {exc}") from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"formation bench: --out {out} exists and is not a folder")
+    repeats = args.paper_repeats if args.paper_repeats is not None else 3
+    print(f"formation bench: sizes {','.join(map(str, sizes))}, variants {','.join(variants)}, "
+          f"{args.jobs} side by side", flush=True)
+    report = bench.bench(out, sizes, variants, seed=args.seed, jobs=args.jobs,
+                         paper_repeats=1 if args.quick and args.paper_repeats == 3 else repeats,
+                         duration=args.duration, log=lambda line: print(line, flush=True))
+    print(bench.report_text(report))
+    print(f"results in {out / 'results.json'}, plots in {out / 'bench.png'}")
+    return 0 if all(r.get("completed") for r in report["rows"]) else 1
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -210,6 +247,16 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", required=True, help="folder for every run, results.json and stress.png")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core, at most 2)")
     st.set_defaults(func=cmd_stress)
+    b = sub.add_parser("bench", help="scale and quality: sizes x variants against the optimum and the bound")
+    b.add_argument("--out", required=True, help="folder for every run, results.json and bench.png")
+    b.add_argument("--quick", action="store_true", help="small sizes (6, 12), one paper-scenario repeat")
+    b.add_argument("--sizes", default=None, help="team sizes, e.g. 6,25,100,250 (the default)")
+    b.add_argument("--variants", default=None, help="some of paper,moments,best,optimal,nearest (default all)")
+    b.add_argument("--seed", type=int, default=1)
+    b.add_argument("--jobs", type=int, default=2, help="runs side by side (default 2)")
+    b.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
+    b.add_argument("--paper-repeats", type=int, default=3, help="paper scenario runs timed (median; 0: none)")
+    b.set_defaults(func=cmd_bench)
     pl = sub.add_parser("plot", help="draw a run like the paper's Fig. 3")
     pl.add_argument("run", help="run folder")
     pl.add_argument("--out", default=None, help="PNG file (default RUN/snapshots.png)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -11,12 +12,14 @@ from typing import Any
 
 import numpy as np
 
+from agents import placement
 from agents.config import RobotConfig
 from agents.path_robot import PathConfig, PathRobot
 from agents.pathfollow import Gains
-from agents.robot import Robot
+from agents.robot import Oracle, Robot
 from scenarios.load import build_path, starts
 from scenarios.schema import Scenario
+from tools.optimum import optimum
 from transport import vtime
 from transport.auth import load_team_key, secure
 from transport.memory import MemoryBus, NetworkModel
@@ -33,9 +36,28 @@ def robot_config(sc: Scenario) -> RobotConfig:
         tolerance=sc.sequencing.tolerance, threshold=sc.sequencing.threshold,
         k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm,
         method=sc.placement.method, max_iterations=sc.placement.max_iterations,
+        candidates=sc.placement.candidates, rule=sc.placement.rule,
         angle_tolerance=sc.placement.angle_tolerance, k_c=sc.control.k_c,
         length_scale=sc.control.length_scale, rate=sc.protocol.rate, agree_rate=sc.protocol.agree_rate,
         proximity=sc.sensing.proximity)
+
+
+def planner(sc: Scenario, world: World) -> Oracle:
+    """The "optimal" baseline's central planner: for each formation, the first time a
+    robot asks, the centralised optimum (tools/optimum.py) for where every robot truly
+    stands then — placement and roles for all."""
+    plans: dict[int, tuple[tuple[float, float, float, float], dict[int, int]]] = {}
+
+    def plan(epoch: int) -> tuple[tuple[float, float, float, float], dict[int, int]]:
+        if epoch not in plans:
+            tpl = [list(p) for p in sc.formations[epoch].points or []]
+            opt = optimum(world.poses[:, :2], np.asarray(tpl))
+            (_, _), (ax, ay) = placement.template_frame(tpl)
+            c, s = math.cos(opt.theta), math.sin(opt.theta)
+            plans[epoch] = ((opt.shift[0], opt.shift[1], c * ax - s * ay, s * ax + c * ay), opt.roles)
+        return plans[epoch]
+
+    return plan
 
 
 def path_config(sc: Scenario) -> PathConfig:
@@ -53,12 +75,16 @@ def path_config(sc: Scenario) -> PathConfig:
         confirm=sc.sequencing.confirm, rate=sc.protocol.rate)
 
 
-def robot_factory(sc: Scenario) -> Callable[..., Robot | PathRobot]:
+def robot_factory(sc: Scenario, oracle: Oracle | None = None) -> Callable[..., Robot | PathRobot]:
     """``make(rid, bus, incarnation=0)``: the scenario's robot actor — agents/robot.py, or
-    agents/path_robot.py when the scenario has a [path].  Used by every transport."""
+    agents/path_robot.py when the scenario has a [path].  Used by every transport.
+    ``oracle``: the central planner of the "optimal" baseline (``planner``)."""
     if sc.path is None:
         rcfg = robot_config(sc)
-        return lambda rid, bus, incarnation=0: Robot(rid, rcfg, bus, incarnation=incarnation)
+        if rcfg.rule == "optimal" and oracle is None:
+            raise ValueError("placement.rule = \"optimal\" (a central planner) runs in-process only: "
+                             "use --transport memory")
+        return lambda rid, bus, incarnation=0: Robot(rid, rcfg, bus, incarnation=incarnation, oracle=oracle)
     pcfg = path_config(sc)     # one path for all the robots of a process
     return lambda rid, bus, incarnation=0: PathRobot(rid, pcfg, bus, incarnation=incarnation)
 
@@ -96,7 +122,7 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
     bus.in_range = world.in_range
     if holder is not None:
         holder.update(world=world, bus=bus)
-    make = robot_factory(sc)
+    make = robot_factory(sc, planner(sc, world) if sc.placement.rule == "optimal" and sc.path is None else None)
     robots = [make(i, bus) for i in range(sc.robots.count)]
     tasks = [asyncio.create_task(r.run(), name=f"robot{i}") for i, r in enumerate(robots)]
     world_task = asyncio.create_task(world.run(), name="world")

@@ -1,0 +1,75 @@
+"""The centralised optimum (tools/optimum.py) and the better placement the team can agree
+on (agents/placement.py: candidates), against the paper's centroid + first PCA axis."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from agents import placement as P
+from tools.optimum import bottleneck, optimum, targets_of
+
+TRIANGLE = [[0.0, 0.0], [0.45, 0.0], [0.9, 0.0], [0.675, 0.39], [0.45, 0.78], [0.225, 0.39]]
+X5 = [[0.0, 0.0], [0.35, 0.35], [-0.35, 0.35], [-0.35, -0.35], [0.35, -0.35]]
+CIRCLE = [[0.45 * math.cos(a), 0.45 * math.sin(a)] for a in np.arange(6) * math.pi / 3]
+
+
+def _hungarian_cost(x: np.ndarray, t: np.ndarray) -> float:
+    c = ((x[:, None] - t[None]) ** 2).sum(-1)
+    r, k = linear_sum_assignment(c)
+    return float(c[r, k].sum())
+
+
+def test_optimum_recovers_a_moved_template() -> None:
+    rng = np.random.default_rng(3)
+    d = np.array(TRIANGLE)
+    th = 1.1
+    r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    perm = rng.permutation(len(d))
+    x = (d @ r.T + [2.0, -1.0])[perm]
+    opt = optimum(x, d)
+    assert opt.cost == pytest.approx(0.0, abs=1e-9)
+    assert opt.roles == {i: int(perm[i]) for i in range(len(d))}
+    assert np.allclose(targets_of(d, opt)[list(opt.roles.values())], x[list(opt.roles)], atol=1e-6)
+
+
+def test_optimum_is_no_worse_than_any_turn_of_the_centroid_placement() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x = rng.uniform(0, 2, size=(7, 2))
+        d = np.array(X5)
+        best = optimum(x, d).cost
+        for th in np.linspace(0, 2 * math.pi, 37):
+            t = P.place(X5, tuple(x.mean(0)), (math.cos(th), math.sin(th)))
+            assert best <= _hungarian_cost(x, np.array(t)) + 1e-9
+
+
+def test_bottleneck() -> None:
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]])
+    t = np.array([[0.0, 1.0], [1.0, 2.0]])
+    # matchings of two of the three robots: the largest distance is at best 2 (0 -> (0,1), 1 -> (1,2))
+    assert bottleneck(x, t) == pytest.approx(2.0)
+    assert bottleneck(t, t) == 0.0
+
+
+@pytest.mark.parametrize("tpl", [TRIANGLE, X5, CIRCLE], ids=["triangle", "X-with-a-surplus-robot", "circle"])
+def test_team_choice_of_candidates_beats_the_papers_placement(tpl: list[list[float]]) -> None:
+    """200 random 6-robot starts in a 2 m square, every robot hearing every other: the
+    averaged shares pick a placement as good as the centralised optimum (the paper's:
+    1.1-1.8x on average, measured the same way)."""
+    rng = np.random.default_rng(11)
+    paper, best = [], []
+    for _ in range(200):
+        x = rng.uniform(0, 2, size=(6, 2))
+        c, ax = tuple(x.mean(0)), P.principal_axis(x)
+        opt = optimum(x, np.array(tpl), coarse=72).cost
+        paper.append(_hungarian_cost(x, np.array(P.place(tpl, c, ax))) / opt)
+        pos = {i: (float(x[i, 0]), float(x[i, 1])) for i in range(6)}
+        avg = np.mean([P.candidate_shares(i, pos, tpl, c, ax, 12) for i in range(6)], axis=0)
+        _, c2, ax2, _ = P.choose_candidate(list(avg), c, ax, 12, surplus=len(tpl) < 6)
+        best.append(_hungarian_cost(x, np.array(P.place(tpl, c2, ax2))) / opt)
+    assert np.mean(best) < 1.01 and max(best) < 1.1
+    assert np.mean(paper) > 1.08 and np.mean(best) < np.mean(paper)
