@@ -38,6 +38,7 @@ NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
+ESTIMATE_EVERY = 0.5        # s between "estimate" reports of z_i (eq. 11) for the trace
 
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
@@ -144,6 +145,7 @@ class Robot:
         self.agree_since = 0.0
         self.stopped = False
         self.counts: dict[str, int] = {}
+        self._estimate_report_at = -math.inf
         # over zenoh every robot hears what the network delivers: drop radio messages
         # from robots that the world's topology says are out of range (transport/zenoh.py)
         self.filter_range = bool(getattr(bus, "filters_range", False))
@@ -775,6 +777,9 @@ class Robot:
         zs = [p.z for p in peers.values()]
         etas = [p.eta for p in peers.values()]
         z = self.estimator.step(dt, 0.0 if self.done else 1.0, zs, etas)
+        if now >= self._estimate_report_at:      # a few digits at 2 Hz: enough to plot z_i, keeps traces small
+            self._estimate_report_at = now + ESTIMATE_EVERY - 1e-3     # slack: ticks land on float sums
+            self.report("estimate", z=round(z, 4))
         if not self.crossed and z < self.cfg.threshold:
             self.crossed = True
             self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))

@@ -146,7 +146,8 @@ class World:
         sc = self.sc
         return {"robots": self.n, "diameter": sc.robots.diameter, "v_max": sc.robots.v_max,
                 "omega_max": sc.omega_max, "radio_range": sc.radio.range,
-                "tolerance": sc.sequencing.tolerance, "scenario": sc.name, "seed": sc.seed,
+                "tolerance": sc.sequencing.tolerance, "threshold": sc.sequencing.threshold,
+                "scenario": sc.name, "seed": sc.seed,
                 "formations": [{"name": f.name, "points": f.points} for f in sc.formations],
                 **(self.pathlog.header() if self.pathlog is not None else {})}
 
