@@ -12,8 +12,9 @@ import pytest
 from agents.placement import place
 from scenarios.load import from_dict
 from tools.cli import main
-from tools.plot import kabsch, panels, plot_run, read_trace, targets
+from tools.plot import panels, plot_run
 from tools.run import run
+from tools.tracefile import kabsch, read_trace, targets
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TRIANGLE = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.3464]]

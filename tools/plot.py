@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import matplotlib
-import msgspec
 import numpy as np
 
 matplotlib.use("Agg")
@@ -23,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from agents.placement import place  # noqa: E402
+from tools.tracefile import read_trace, targets  # noqa: E402
 
 MAX_LABELS = 60     # more robots than this: no R{id} labels (they would only be ink)
 
@@ -32,13 +31,6 @@ class Panel(NamedTuple):
     t: float
     name: str
     formation: int | None    # index into summary["formations"], None for the start panel
-
-
-class Trace(NamedTuple):
-    header: dict[str, Any]
-    times: np.ndarray        # (F,)
-    poses: np.ndarray        # (F, N, 3)
-    placements: dict[int, dict[int, dict[str, Any]]]   # epoch -> robot -> last placement event
 
 
 def panels_of(summary: dict[str, Any]) -> list[Panel]:
@@ -54,60 +46,16 @@ def panels(run_dir: Path) -> list[Panel]:
     return panels_of(json.loads((Path(run_dir) / "summary.json").read_text()))
 
 
-def read_trace(path: Path) -> Trace:
-    """One pass over trace.jsonl: header, frames as arrays, placement events per epoch."""
-    dec = msgspec.json.Decoder()
-    header: dict[str, Any] = {}
-    times: list[float] = []
-    poses: list[list[list[float]]] = []
-    placements: dict[int, dict[int, dict[str, Any]]] = {}
-    with open(path, "rb") as fh:
-        for line in fh:
-            if not line.strip():
-                continue
-            rec = dec.decode(line)
-            kind = rec.get("type")
-            if kind == "frame":
-                times.append(rec["t"])
-                poses.append(rec["poses"])
-            elif kind == "header":
-                header = rec
-            elif kind == "event" and rec.get("kind") == "placement" and rec.get("epoch") is not None:
-                placements.setdefault(int(rec["epoch"]), {})[rec.get("robot")] = rec
-    if not times:
-        raise ValueError(f"{path}: no frames")
-    arr = np.asarray(poses, float).reshape(len(times), -1, 3)
-    return Trace(header, np.asarray(times, float), arr, placements)
+def robot_colours(n: int) -> np.ndarray:
+    """One RGBA colour per robot: tab10 for small teams, turbo beyond."""
+    return plt.get_cmap("tab10" if n <= 10 else "turbo")(np.linspace(0, 1, n) if n > 10 else np.arange(n))
 
 
-def kabsch(template: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The template moved by the rigid motion (no reflection) taking src (template rows)
-    onto dst best in least squares."""
-    ps, pd = src.mean(0), dst.mean(0)
-    r = np.eye(2)
-    if len(src) >= 2:
-        u, _, vt = np.linalg.svd((src - ps).T @ (dst - pd))
-        d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-        r = vt.T @ np.diag([1.0, d]) @ u.T
-    return (template - ps) @ r.T + pd
-
-
-def targets(tr: Trace, k: int, t: float, assignment: list[int | None], xy: np.ndarray) -> np.ndarray:
-    """Formation k's target points in the world, (M, 2)."""
-    pts = tr.header["formations"][k].get("points") or []    # path formations carry offsets only
-    if not pts:
-        return np.zeros((0, 2))
-    events = [e for e in tr.placements.get(k, {}).values() if e["t"] <= t + 1e-9] or \
-        list(tr.placements.get(k, {}).values())
-    if events:   # robots agree to rounding; the median shrugs off a straggler
-        c = np.median([[e["cx"], e["cy"], e["qx"], e["qy"]] for e in events], axis=0)
-        return np.asarray(place(pts, (c[0], c[1]), (c[2], c[3])), float)
-    pairs = [(r, i) for i, r in enumerate(assignment) if r is not None and 0 <= r < len(pts)]
-    tpl = np.asarray(pts, float)
-    if not pairs:
-        return tpl[:0]
-    roles, ids = zip(*pairs, strict=True)
-    return kabsch(tpl, tpl[list(roles)], xy[list(ids)])
+def view_bounds(points: np.ndarray, diameter: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left and upper-right corners of a view of ``points`` (K, 2), with a margin."""
+    lo, hi = points.min(0), points.max(0)
+    margin = max(2.0 * diameter, 0.06 * float((hi - lo).max()))
+    return lo - margin, hi + margin
 
 
 def plot_run(run_dir: Path, out: Path | None = None) -> Path:
@@ -134,10 +82,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
         scenes.append((p, fi, idx[j - 1] if j else fi, asg, tgt))
 
     allxy = [tr.poses[: max(idx) + 1, :, :2].reshape(-1, 2)] + [s[4] for s in scenes if s[4] is not None]
-    pts = np.concatenate(allxy)
-    lo, hi = pts.min(0), pts.max(0)
-    margin = max(2.0 * diam, 0.06 * float((hi - lo).max()))
-    lo, hi = lo - margin, hi + margin
+    lo, hi = view_bounds(np.concatenate(allxy), diam)
 
     ncols = min(len(pans), 4)
     nrows = math.ceil(len(pans) / ncols)
@@ -145,7 +90,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     w = 3.6
     h = max(1.8, min(3 * w, w * span[1] / span[0]))
     fig, axes = plt.subplots(nrows, ncols, figsize=(w * ncols, h * nrows + 0.6), squeeze=False)
-    colours = plt.get_cmap("tab10" if n <= 10 else "turbo")(np.linspace(0, 1, n) if n > 10 else np.arange(n))
+    colours = robot_colours(n)
     label = n <= MAX_LABELS
     for j, ax in enumerate(axes.flat):
         if j >= len(scenes):
