@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from tools.deploy import free_port
 
@@ -92,12 +93,19 @@ def _verify(run: Path) -> subprocess.CompletedProcess:
 def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -> None:
     out = tmp_path / "run"
     res = subprocess.run(PY + ["run", str(scenario), "--out", str(out), "--transport", "zenoh", "--speed", "4",
-                               "--wait", "60"], cwd=ROOT, capture_output=True, text=True, timeout=240)
+                               "--wait", "60", "--record", "mcap"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=240)
     assert res.returncode == 0, res.stdout + res.stderr + (out / "processes.log").read_text()
     s = json.loads((out / "summary.json").read_text())
     assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
     assert s["stats_from"] == [0, 1, 2, 3]          # every robot process reported its counters
     assert s["messages"]["delivered"] > 0 and s["messages"]["rejected"] == 0
+    # --record mcap: the world's trace, every frame of it, as MCAP (tools/export.py)
+    frames = sum(1 for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line)
+    with open(out / "run.mcap", "rb") as f:
+        stats = make_reader(f).get_summary()
+    tf = next(c for c in stats.channels.values() if c.topic == "/tf")
+    assert stats.statistics.channel_message_counts[tf.id] == frames
     if VERIFY.is_file():
         v = _verify(out)
         assert v.returncode == 0, v.stdout

@@ -4,6 +4,8 @@
     formation world SCENARIO.toml --listen tcp/0.0.0.0:7447 --out DIR [--speed K]
     formation agent SCENARIO.toml --id I --connect tcp/HOST:7447 [--speed K]
     formation plot RUN_DIR [--out FILE.png]
+    formation animate RUN_DIR [--out run.gif|run.mp4] [--fps F] [--speed K]
+    formation export RUN_DIR [--mcap run.mcap]
 
 Exit codes: 0 every formation completed, 1 the run ended without completing, 2 bad input
 (one line on stderr, no traceback).
@@ -63,13 +65,32 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary = json.loads(summary_path.read_text())
         if not args.quiet:
             _print_table(summary)
+        _record(out, args.record, "run")
         return code if code in (0, 1, 2) else 1
     from tools.run import run
 
     summary = run(sc, seed=args.seed, out=out, progress=True, key=key)
     if not args.quiet:
         _print_table(summary)
+    _record(out, args.record, "run")
     return 0 if summary["completed"] else 1
+
+
+def _record(out: Path, formats: list[str], cmd: str) -> None:
+    """--record: the recordings asked for, made from the run's trace once it is written."""
+    if "mcap" in formats:
+        from tools.export import export_mcap
+        from tools.tracefile import TraceError
+
+        try:
+            export_mcap(out, out / "run.mcap")
+        except TraceError as exc:
+            raise UsageError(f"formation {cmd}: --record mcap: {exc}") from None
+
+
+def add_record_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record", action="append", choices=["mcap"], default=[],
+                   help="also write DIR/run.mcap (Foxglove's schemas; see formation export)")
 
 
 def _check_speed(speed: float) -> None:
@@ -123,8 +144,11 @@ def cmd_world(args: argparse.Namespace) -> int:
     sc = load(args.scenario)
     _check_speed(args.speed)
     seed = sc.seed if args.seed is None else args.seed
-    return _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait,
+    code = _deploy(world_main, sc, seed, _zenoh_options(args), Path(args.out), args.speed, args.wait,
                    _team_key(args))
+    if (Path(args.out) / "trace.jsonl").is_file():
+        _record(Path(args.out), args.record, "world")
+    return code
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -174,6 +198,53 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_dir(cmd: str, path: str) -> Path:
+    run_dir = Path(path)
+    if not run_dir.is_dir():
+        raise UsageError(f"formation {cmd}: {run_dir} is not a run folder")
+    if not (run_dir / "trace.jsonl").is_file():
+        raise UsageError(f"formation {cmd}: {run_dir} holds no trace.jsonl")
+    return run_dir
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from tools.animate import SUFFIXES, animate, video_support
+    from tools.tracefile import TraceError
+
+    run_dir = _run_dir("animate", args.run)
+    out = Path(args.out) if args.out else run_dir / "run.gif"
+    if out.suffix.lower() not in SUFFIXES:
+        raise UsageError(f"formation animate: --out {out}: write a .gif or an .mp4")
+    if out.suffix.lower() == ".mp4" and not video_support():
+        raise UsageError("formation animate: .mp4 needs imageio-ffmpeg: pip install 'formation[video]' "
+                         "(or write a .gif)")
+    if not 0 < args.fps <= 60:
+        raise UsageError(f"formation animate: --fps must be in (0, 60], got {args.fps:g}")
+    if not 0 < args.speed <= 1000:
+        raise UsageError(f"formation animate: --speed must be in (0, 1000], got {args.speed:g}")
+    try:
+        r = animate(run_dir, out, fps=args.fps, speed=args.speed, progress=not args.quiet)
+    except TraceError as exc:
+        raise UsageError(f"formation animate: {exc}") from None
+    print(f"wrote {r.path}: {r.frames} frames at {args.fps:g} fps, {r.size / 1e6:.2f} MB, in {r.seconds:.1f} s")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from tools.export import export_mcap
+    from tools.tracefile import TraceError
+
+    run_dir = _run_dir("export", args.run)
+    out = Path(args.mcap) if args.mcap else run_dir / "run.mcap"
+    try:
+        r = export_mcap(run_dir, out)
+    except TraceError as exc:
+        raise UsageError(f"formation export: {exc}") from None
+    print(f"wrote {r.path}: {sum(r.messages.values())} messages on {sum(1 for v in r.messages.values() if v)} "
+          f"channels, {r.size / 1e6:.2f} MB")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="formation", description="Distributed multi-robot formation switching.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -186,6 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
     r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
     add_key_flag(r)
+    add_record_flag(r)
     r.set_defaults(func=cmd_run)
     w = sub.add_parser("world", help="the physics process of a multi-process run (zenoh)")
     w.add_argument("scenario")
@@ -195,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--wait", type=float, default=60.0, help="seconds to wait for every robot to come up")
     add_zenoh_flags(w)
     add_key_flag(w)
+    add_record_flag(w)
     w.set_defaults(func=cmd_world)
     a = sub.add_parser("agent", help="one robot of a multi-process run (zenoh)")
     a.add_argument("scenario")
@@ -214,6 +287,17 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run", help="run folder")
     pl.add_argument("--out", default=None, help="PNG file (default RUN/snapshots.png)")
     pl.set_defaults(func=cmd_plot)
+    an = sub.add_parser("animate", help="render a run as a GIF (or MP4, with the video extra)")
+    an.add_argument("run", help="run folder")
+    an.add_argument("--out", default=None, help="FILE.gif or FILE.mp4 (default RUN/run.gif)")
+    an.add_argument("--fps", type=float, default=10.0, help="frames per second of the animation (default 10)")
+    an.add_argument("--speed", type=float, default=4.0, help="sim seconds per animation second (default 4)")
+    an.add_argument("--quiet", action="store_true", help="no progress bar")
+    an.set_defaults(func=cmd_animate)
+    ex = sub.add_parser("export", help="write a run as an MCAP recording for Foxglove")
+    ex.add_argument("run", help="run folder")
+    ex.add_argument("--mcap", default=None, help="FILE.mcap (default RUN/run.mcap)")
+    ex.set_defaults(func=cmd_export)
     return p
 
 

@@ -194,6 +194,8 @@ class Timeline:
         """Formation k's targets and from when they are known: its first placement event,
         or — no placement in the trace — fitted to the robots at its completion."""
         got = self._targets.get(k)
+        if got is None and k >= len(self.tr.header.get("formations") or []):
+            got = self._targets[k] = (0.0, np.zeros((0, 2)))
         if got is None:
             placed = self.tr.placements.get(k)
             if placed:
