@@ -10,10 +10,11 @@ and immediate.  One ``random.Random`` seeded by the run drives every draw, so a 
 reproducible byte for byte.
 
 A broadcast should cost its neighbourhood, not the team: when ``in_range`` also has a
-``near(sender)`` method — the robots that may be in range, a superset, or None for "ask
-about everyone" — only those are checked; the others are counted as sent and dropped
-(out of range) without a call, and the draws of the network model (made only for
-receivers in range, in subscription order) are the same as when every receiver is asked.
+``receivers(sender)`` method — every robot in range of the sender now, the same answer
+as asking ``in_range`` about each — only their subscriptions are visited; the others are
+counted as sent and dropped (out of range) without a call, and the draws of the network
+model (made only for receivers in range, in subscription order) are the same as when
+every receiver is asked.
 
 Every delivery calls the inbox's ``put``, except a delayed one to an inbox that also has
 ``deliver(k, payload)``: that is called instead, from the bus's timer at the top of the
@@ -57,9 +58,6 @@ class _Sub:
         self.bus._remove(self)
 
 
-_NEAR_MIN = 32     # receivers on a key from which asking ``near`` beats asking about each one
-
-
 class _Route:
     """Who receives on one key: the subscriptions in order, and for a radio key the
     sender and the subscriptions by owner (to pick a neighbourhood out of the team)."""
@@ -99,7 +97,7 @@ class MemoryBus:
     @in_range.setter
     def in_range(self, fn: Callable[[int, int], bool] | None) -> None:
         self._in_range = fn
-        self._near: Callable[[int], list[int] | None] | None = getattr(fn, "near", None)
+        self._receivers: Callable[[int], list[int]] | None = getattr(fn, "receivers", None)
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
         sub = _Sub(self, pattern, inbox, owner)
@@ -130,17 +128,17 @@ class MemoryBus:
             return
         sender = route.sender
         net, rng, c = self.network, self.rng, self.counters
-        if self._near is not None and sender is not None and len(subs) > _NEAR_MIN:
-            cand = self._near(sender)
-            if cand is not None:
-                owned = route.owned
-                picked = sorted([*route.unowned, *(x for j in cand if j != sender for x in owned.get(j, ()))])
-                # the receivers left out are out of range: sent, and dropped there
-                skipped = len(subs) - route.own_count - len(picked)
-                c.sent += skipped
-                c.dropped += skipped
-                subs = [s for _, s in picked]
         in_range = self._in_range if sender is not None else None
+        if self._receivers is not None and sender is not None:
+            owned = route.owned
+            picked = [*route.unowned, *[x for j in self._receivers(sender) if j != sender for x in owned.get(j, ())]]
+            picked.sort()                 # subscription order (ids are unique: no ties)
+            # the receivers left out are out of range: sent, and dropped there
+            skipped = len(subs) - route.own_count - len(picked)
+            c.sent += skipped
+            c.dropped += skipped
+            subs = [s for _, s in picked]
+            in_range = None
         ideal = net.ideal
         loss, duplicate, delay, jitter = net.loss, net.duplicate, net.delay, net.jitter
         sent = dropped = delivered = 0

@@ -1,6 +1,11 @@
-"""Unicycle kinematics (eq. 6), every robot at once.  Pure functions on numpy arrays."""
+"""Unicycle kinematics (eq. 6), every robot at once.  Pure functions on numpy arrays.
+
+With constant inputs the motion is exact for any step (a straight segment or a circular
+arc), so the world may integrate lazily, from one event to the next."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -9,8 +14,9 @@ def clamp_commands(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: fl
     return np.clip(v, -v_max, v_max), np.clip(omega, -omega_max, omega_max)
 
 
-def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
-    """Advance N x 3 poses [x, y, theta] by dt with constant v, omega (eq. 6).
+def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float | np.ndarray) -> np.ndarray:
+    """Advance N x 3 poses [x, y, theta] by dt (one step for all, or one per robot) with
+    constant v, omega (eq. 6).
 
     Exact for constant inputs: a straight segment when omega = 0, a circular arc otherwise.
     Heading is wrapped to (-pi, pi]."""
@@ -26,3 +32,12 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
     out[:, 1] = y + chord * np.sin(mid)
     out[:, 2] = np.angle(np.exp(1j * (th + dth)))
     return out
+
+
+def position_at(x: float, y: float, th: float, v: float, omega: float, dt: float) -> tuple[float, float]:
+    """Where one robot is after dt with constant v, omega: ``step`` for one robot, in
+    plain floats (the position only)."""
+    dth = omega * dt
+    chord = v * dt if abs(dth) < 1e-9 else 2.0 * v / omega * math.sin(0.5 * dth)
+    mid = th + 0.5 * dth
+    return x + chord * math.cos(mid), y + chord * math.sin(mid)

@@ -43,13 +43,20 @@ def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
 
 
 def neighbour_lists(xy: np.ndarray, radius: float) -> list[list[int]]:
+    """For each robot, the others closer than ``radius``, in increasing order."""
     n = len(xy)
-    out: list[list[int]] = [[] for _ in range(n)]
-    for i, j in pairs_within(xy, radius).tolist():
-        out[i].append(j)
-        out[j].append(i)
-    for lst in out:
-        lst.sort()
+    p = pairs_within(xy, radius)
+    if not len(p):
+        return [[] for _ in range(n)]
+    a = np.concatenate([p[:, 0], p[:, 1]])
+    b = np.concatenate([p[:, 1], p[:, 0]])
+    order = np.lexsort((b, a))
+    ids = b[order].tolist()
+    out: list[list[int]] = []
+    at = 0
+    for c in np.bincount(a, minlength=n).tolist():
+        out.append(ids[at:at + c])
+        at += c
     return out
 
 
@@ -66,6 +73,33 @@ def close_pairs(xy: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
     if not len(close):
         return close, np.empty(0)
     return close, np.linalg.norm(xy[close[:, 0]] - xy[close[:, 1]], axis=1)
+
+
+def swept_close_pairs(xy0: np.ndarray, xy1: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i < j) that came closer than ``within`` while every robot moved from
+    ``xy0`` to ``xy1`` at constant speed along the straight line between them, K x 2,
+    and the smallest centre distance of each over that motion (closest approach of two
+    linear motions: exact for straight segments; for the short arcs of one integration
+    interval the chord is off the arc by its sagitta, a fraction of a millimetre)."""
+    n = len(xy0)
+    if n < 2:
+        return np.empty((0, 2), dtype=int), np.empty(0)
+    if n <= DENSE_MAX:
+        i, j = _all_pairs(n)
+    else:
+        disp = np.sqrt(((xy1 - xy0) ** 2).sum(-1)).max()
+        cand = pairs_within(xy1, within + 2.0 * disp)       # a pair closes by at most 2 disp
+        if not len(cand):
+            return cand, np.empty(0)
+        i, j = cand[:, 0], cand[:, 1]
+    p = xy0[i] - xy0[j]                   # relative position at the start
+    q = (xy1[i] - xy1[j]) - p             # its change over the interval
+    qq = (q * q).sum(-1)
+    s = np.clip(-(p * q).sum(-1) / np.where(qq > 0.0, qq, 1.0), 0.0, 1.0)
+    r = p + s[:, None] * q
+    d = np.sqrt((r * r).sum(-1))
+    near = d < within
+    return np.column_stack([i[near], j[near]]), d[near]
 
 
 def min_separation(xy: np.ndarray, within: float) -> tuple[float, np.ndarray]:

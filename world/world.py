@@ -1,11 +1,15 @@
 """The physics actor: the only owner of the true state.
 
-It integrates every robot's unicycle (eq. 6) at a fixed step with the last command held
-(clamped to the robot's limits; a robot it has not heard from for ``command_timeout`` is
-stopped), publishes each robot's own noisy pose at ``sensing.rate`` and its radio
-neighbours, counts contacts, and records trace.jsonl.  It learns what the robots decide
-only from their reports, and judges completion from them (DESIGN.md: ``completed_at`` is
-when the first robot switched away from a formation).
+It integrates every robot's unicycle (eq. 6) with the last command held (clamped to the
+robot's limits; a robot it has not heard from for ``command_timeout`` is stopped), lazily:
+the motion is exact for constant inputs over any interval, so it brings the poses up to
+the present only when something needs them — a command arrives, a pose is sensed, a frame
+is recorded, the topology or the contacts are checked (at least every 50 ms).  It
+publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbours,
+counts contacts (closest approach over each interval, not only at its ends), and records
+trace.jsonl.  It learns what the robots decide only from their reports, and judges
+completion from them (DESIGN.md: ``completed_at`` is when the first robot switched away
+from a formation).
 """
 
 from __future__ import annotations
@@ -17,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from scenarios.schema import Scenario
 from transport import messages as m
@@ -29,44 +32,81 @@ from world.trace import TraceWriter
 
 class RadioRange:
     """The radio model the in-memory bus asks (transport/memory.py), from the true
-    positions at send time: ``in_range(a, b)`` — does robot b hear robot a?  And
-    ``in_range.near(a)`` — the robots that may: a superset, from a k-d tree of this
-    step's positions with a hair of margin (None for a small team, where asking about
-    each robot is cheaper), so that a broadcast costs its neighbourhood, not the team."""
+    positions at send time: ``in_range(a, b)`` — does robot b hear robot a? — and
+    ``in_range.receivers(a)``, every robot that hears a now, in increasing order.
 
-    __slots__ = ("world", "_xy", "_tree")
+    The world's poses are those of its last event (``World._t``, integrated lazily); since
+    then no robot has moved more than v_max times the age.  So a pair farther than twice
+    that from the edge of the range is judged from those poses, and only a pair near the
+    edge is brought to the present (``World.position_at``): exact at any age.  Which
+    robots to look at comes from candidate lists, made from the poses of one moment with
+    a margin that covers the next ``CANDIDATES_FOR`` seconds (every robot, for a small
+    team), so that a broadcast costs its neighbourhood, not the team."""
+
+    __slots__ = ("world", "_xy", "_cand", "_cand_until")
+    CANDIDATES_FOR = 0.1        # s a set of candidate lists serves (large teams)
 
     def __init__(self, world: World) -> None:
         self.world = world
         self._xy: list[list[float]] | None = None
-        self._tree: cKDTree | None = None
+        self._cand: list[list[int]] | None = None
+        self._cand_until = -math.inf
 
     def moved(self) -> None:
-        """The robots moved: forget what was computed from the old positions."""
-        self._xy = self._tree = None
+        """The robots moved: forget the poses (the candidate lists stay valid)."""
+        self._xy = None
 
     def __call__(self, a: int, b: int) -> bool:
+        n = self.world.n
+        if not (0 <= a < n and 0 <= b < n):
+            return False
+        return a == b or b in self.receivers(a)
+
+    def _candidates(self, now: float) -> list[list[int]]:
         w = self.world
+        if w.n <= radio.DENSE_MAX:
+            self._cand_until = math.inf
+            return [[j for j in range(w.n) if j != i] for i in range(w.n)]
+        # a pair can close by 2 v_max per second: who may be in range until then
+        until = max(w._t, now) + self.CANDIDATES_FOR
+        reach = w.sc.radio.range + 2.0 * w.sc.robots.v_max * (until - w._t)
+        self._cand_until = until
+        return radio.neighbour_lists(w.poses[:, :2], reach * (1.0 + 1e-9))
+
+    def receivers(self, a: int) -> list[int]:
+        w = self.world
+        if not 0 <= a < w.n:
+            return []
+        now = w.now()
+        cand = self._cand
+        if cand is None or now > self._cand_until:
+            cand = self._cand = self._candidates(now)
         xy = self._xy
         if xy is None:
             xy = self._xy = w.poses[:, :2].tolist()
-        if not (0 <= a < w.n and 0 <= b < w.n):
-            return False
-        cut = w._cut_now
-        if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
-            return False
-        (xa, ya), (xb, yb) = xy[a], xy[b]
         r = w.sc.radio.range
-        return (xa - xb) ** 2 + (ya - yb) ** 2 < r * r
-
-    def near(self, a: int) -> list[int] | None:
-        w = self.world
-        if w.n <= radio.DENSE_MAX or not 0 <= a < w.n:
-            return None
-        tree = self._tree
-        if tree is None:
-            tree = self._tree = cKDTree(w.poses[:, :2])
-        return tree.query_ball_point(w.poses[a, :2], w.sc.radio.range * (1.0 + 1e-9))
+        slack = 2.0 * w.sc.robots.v_max * max(0.0, now - w._t)
+        sure = (r - slack) ** 2 if r > slack else -1.0      # closer: in range whatever the motion since
+        maybe = (r + slack) ** 2                            # farther: out of range
+        cut = w._cut_now
+        xa, ya = xy[a]
+        pa: tuple[float, float] | None = None
+        out = []
+        for b in cand[a]:
+            xb, yb = xy[b]
+            d2 = (xa - xb) ** 2 + (ya - yb) ** 2
+            if d2 >= maybe:
+                continue
+            if d2 >= sure:          # near the edge: where are the two now?
+                if pa is None:
+                    pa = w.position_at(a, now)
+                pb = w.position_at(b, now)
+                if (pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 >= r * r:
+                    continue
+            if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
+                continue
+            out.append(b)
+        return out
 
 
 @dataclass
@@ -74,6 +114,9 @@ class FormationRecord:
     name: str
     completed_at: float | None = None
     assignment: list[int | None] = field(default_factory=list)
+
+
+CONTACT_CHECK = 0.05     # s: the poses and contacts are brought up to date at least this often
 
 
 class World:
@@ -86,8 +129,10 @@ class World:
         self.v = np.zeros(self.n)
         self.omega = np.zeros(self.n)
         self.last_cmd = np.full(self.n, -math.inf)
-        self._cmd_floor = -math.inf       # no robot's last command is older (see _apply_timeouts)
-        self.dt = dt
+        self._t = 0.0                     # loop time of the poses (see _advance)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.dt = dt                      # the grid of event times: every event falls on a multiple
+        self.contact_every = max(1, round(CONTACT_CHECK / dt))
         self.frame_every = max(1, round(1.0 / (frame_rate * dt)))
         self.sense_every = max(1, round(1.0 / (sc.sensing.rate * dt)))
         self.topo_every = max(1, round(1.0 / (topology_rate * dt)))
@@ -155,11 +200,34 @@ class World:
         return all(f.completed_at is not None for f in self.formations)
 
     # -- actor --
+    def now(self) -> float:
+        """The loop's clock (the time of the poses before the run starts)."""
+        return self._loop.time() if self._loop is not None else self._t
+
+    def _end_step(self, since_t0: float) -> int:
+        """The first step k of the grid with t0 + k dt - t0 >= since_t0 (as the loop tests it)."""
+        t0, dt = self.t0, self.dt
+        k = max(0, math.ceil(since_t0 / dt) - 1)
+        while (t0 + k * dt) - t0 < since_t0:
+            k += 1
+        return k
+
+    def _next_wake(self, k: int, k_duration: int) -> int:
+        """The next step at which something is due: a sense, a frame, a topology check,
+        a contact check (at most ``contact_every`` steps apart) or the end of the run."""
+        nxt = min(k + self.contact_every, k_duration)
+        for every in (self.sense_every, self.frame_every, self.topo_every):
+            nxt = min(nxt, (k // every + 1) * every)
+        if self._done_at is not None:
+            nxt = min(nxt, max(k + 1, self._end_step(self._done_at - self.t0)))
+        return nxt
+
     async def run(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         reader = asyncio.create_task(self._read(), name="world-inbox")
-        t0 = self.t0 = loop.time()
+        t0 = self.t0 = self._t = loop.time()
         k = 0
+        k_duration = self._end_step(self.sc.duration)
         try:
             self._publish_topology(t0, force=True)
             self._sense(t0)
@@ -171,17 +239,18 @@ class World:
                     self.stopped_early = True
                     break
                 if k % self.frame_every == 0:
+                    self._advance(loop.time())
                     self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
                     if self.trace is not None:
                         self.trace.frame(now - t0, self.poses.tolist())
                     if self.pathlog is not None:
                         self.pathlog.frame(now - t0, self.poses)
-                k += 1
-                await asyncio.sleep(max(0.0, t0 + k * self.dt - loop.time()))
-                self._apply_timeouts(loop.time())
+                k_next = self._next_wake(k, k_duration)
+                await asyncio.sleep(max(0.0, t0 + k_next * self.dt - loop.time()))
+                k = k_next
                 if self.partitions:
                     self._update_partition(loop.time() - t0)
-                self._step()
+                self._advance(loop.time())
                 if k % self.sense_every == 0:
                     self._sense(loop.time())
                 if k % self.topo_every == 0:
@@ -227,22 +296,41 @@ class World:
         if self.trace is not None:
             self.trace.close()
 
-    def _apply_timeouts(self, now: float) -> None:
+    def _advance(self, now: float) -> None:
+        """Bring the poses from ``_t`` up to ``now``: every robot on its last command,
+        exactly (dynamics.step), a robot whose command times out meanwhile only up to that
+        moment (a command holds ``command_timeout``, then the robot stops)."""
         timeout = self.sc.protocol.command_timeout
-        if not now - self._cmd_floor > timeout:
-            return            # every robot was commanded since the floor: none is stale
-        stale = now - self.last_cmd > timeout
-        if stale.any():
-            self.v[stale] = 0.0
-            self.omega[stale] = 0.0
-        else:
-            self._cmd_floor = float(self.last_cmd.min())
+        while now > self._t:
+            moving = (self.v != 0.0) | (self.omega != 0.0)
+            expiry = np.where(moving, self.last_cmd + timeout, math.inf)
+            first = float(expiry.min()) if self.n else math.inf
+            end = now if first >= now else max(first, self._t)
+            if end > self._t:
+                self._move(end)
+            if end < now:
+                stale = expiry <= end
+                self.v[stale] = 0.0
+                self.omega[stale] = 0.0
 
-    def _step(self) -> None:
-        self.poses = dynamics.step(self.poses, self.v, self.omega, self.dt)
+    def position_at(self, i: int, now: float) -> tuple[float, float]:
+        """Where robot i is at ``now`` (>= ``_t``), without integrating the others."""
+        x, y, th = self.poses[i].tolist()
+        v, w = float(self.v[i]), float(self.omega[i])
+        dt = min(now, float(self.last_cmd[i]) + self.sc.protocol.command_timeout) - self._t
+        if dt <= 0.0 or (v == 0.0 and w == 0.0):
+            return x, y
+        return dynamics.position_at(x, y, th, v, w, dt)
+
+    def _move(self, end: float) -> None:
+        """Integrate every robot from ``_t`` to ``end`` on its command; count contacts on
+        the way (closest approach of each close pair over the interval)."""
+        before = self.poses[:, :2]
+        self.poses = dynamics.step(self.poses, self.v, self.omega, end - self._t)
+        self._t = end
         self.in_range.moved()
         d = self.sc.robots.diameter
-        close, dist = radio.close_pairs(self.poses[:, :2], 2.0 * d)
+        close, dist = radio.swept_close_pairs(before, self.poses[:, :2], 2.0 * d)
         if len(close):
             self.min_separation = min(self.min_separation, float(dist.min()))
             touching = {(int(a), int(b)) for (a, b), dd in zip(close.tolist(), dist.tolist()) if dd < d}
@@ -296,6 +384,7 @@ class World:
                 self.bus.counters.reject("wrong-sender")
                 continue
             if isinstance(msg, m.Command):
+                self._advance(loop.time())        # the old command holds up to now
                 self.v[sender], self.omega[sender] = (
                     max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
                     max(-sc.omega_max, min(sc.omega_max, msg.omega)))

@@ -1,0 +1,96 @@
+"""The world's lazy integration: commands held and timed out exactly, contacts found
+between two checks, radio range judged at the present (world/world.py, world/radio.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from scenarios.load import from_dict
+from transport.memory import MemoryBus
+from world import dynamics, radio
+from world.world import World
+
+
+def _world(starts: list[list[float]], **robots: float) -> World:
+    sc = from_dict({"name": "w", "robots": {"count": len(starts), "start": starts, **robots},
+                    "formations": [{"name": "f", "points": [[0.0, 0.0]]}]})
+    return World(sc, MemoryBus(), np.random.default_rng(0), np.array(starts, dtype=float), None)
+
+
+def _command(w: World, i: int, t: float, v: float, omega: float) -> None:
+    """What World._read does with a Command arriving at t."""
+    w._advance(t)
+    w.v[i], w.omega[i], w.last_cmd[i] = v, omega, t
+
+
+def test_a_command_holds_for_the_timeout_then_the_robot_stops() -> None:
+    w = _world([[0.0, 0.0, 0.0]])
+    _command(w, 0, 1.0, 0.2, 0.0)
+    w._advance(1.2)
+    assert math.isclose(w.poses[0, 0], 0.04, abs_tol=1e-12)
+    w._advance(5.0)                       # timeout 0.5 s: it moved 0.1 m, then stopped
+    assert math.isclose(w.poses[0, 0], 0.1, abs_tol=1e-12)
+    assert w.v[0] == 0.0 and w.omega[0] == 0.0
+    _command(w, 0, 6.0, 0.1, 0.0)         # a fresh command moves it again
+    w._advance(6.3)
+    assert math.isclose(w.poses[0, 0], 0.13, abs_tol=1e-12)
+
+
+def test_lazy_integration_matches_fine_steps() -> None:
+    w = _world([[0.0, 0.0, 0.3], [1.0, 0.0, 2.0]])
+    _command(w, 0, 0.0, 0.15, 0.7)
+    _command(w, 1, 0.0, -0.1, -1.3)
+    w._advance(0.37)
+    fine = np.array([[0.0, 0.0, 0.3], [1.0, 0.0, 2.0]])
+    for _ in range(37):
+        fine = dynamics.step(fine, w.v, w.omega, 0.01)
+    assert np.allclose(w.poses, fine, atol=1e-12)
+    assert w.position_at(0, 0.37) == (w.poses[0, 0], w.poses[0, 1])
+
+
+def test_contact_between_two_checks_is_seen() -> None:
+    # head-on, 5 cm apart sideways: at both ends of one interval the two are 80 cm apart,
+    # half way through they pass within 5 cm of each other
+    w = _world([[-0.4, 0.0, 0.0], [0.4, 0.05, math.pi]], v_max=2.0)
+    _command(w, 0, 0.0, 2.0, 0.0)
+    _command(w, 1, 0.0, 2.0, 0.0)
+    w._advance(0.4)
+    assert np.allclose(w.poses[:, :2], [[0.4, 0.0], [-0.4, 0.05]], atol=1e-12)
+    assert w.contacts == 1
+    assert math.isclose(w.min_separation, 0.05, abs_tol=1e-9)
+
+
+def test_swept_pairs_find_the_closest_approach() -> None:
+    xy0 = np.array([[0.0, 0.0], [1.0, 0.1], [5.0, 5.0]])
+    xy1 = np.array([[1.0, 0.0], [0.0, 0.1], [5.0, 5.0]])
+    pairs, d = radio.swept_close_pairs(xy0, xy1, 0.2)
+    assert pairs.tolist() == [[0, 1]] and np.allclose(d, [0.1])
+    many0 = np.vstack([xy0, np.column_stack([np.arange(60) * 3.0 + 20.0, np.zeros(60)])])
+    many1 = np.vstack([xy1, many0[3:]])
+    pairs, d = radio.swept_close_pairs(many0, many1, 0.2)       # the k-d tree path
+    assert pairs.tolist() == [[0, 1]] and np.allclose(d, [0.1])
+
+
+def test_receivers_are_who_is_in_range_now() -> None:
+    rng = np.random.default_rng(7)
+    n = 80                                  # above radio.DENSE_MAX: candidate lists
+    starts = np.column_stack([rng.uniform(0, 4, (n, 2)), rng.uniform(-3, 3, n)]).tolist()
+    w = _world(starts)
+    for i in range(n):
+        _command(w, i, 0.0, float(rng.uniform(-0.2, 0.2)), float(rng.uniform(-2, 2)))
+    r = w.sc.radio.range
+    checked = 0
+    for t in np.arange(0.013, 1.4, 0.037):
+        if round(t / 0.037) % 3 == 0:
+            w._advance(float(t) - 0.02)     # the world moves on now and then, not at every send
+        w.now = lambda t=float(t): t        # type: ignore[method-assign]
+        truth = np.array([w.position_at(i, float(t)) for i in range(n)])
+        for a in range(0, n, 7):
+            d = np.hypot(*(truth - truth[a]).T)
+            expect = [b for b in range(n) if b != a and d[b] < r]
+            assert w.in_range.receivers(a) == expect
+            assert all(w.in_range(a, b) == (b in expect) for b in range(n) if b != a)
+            checked += len(expect)
+    assert checked > 500
