@@ -10,8 +10,9 @@ and immediate.  One ``random.Random`` seeded by the run drives every draw, so a 
 reproducible byte for byte.
 
 A broadcast should cost its neighbourhood, not the team: when ``in_range`` also has a
-``receivers(sender)`` method — every robot in range of the sender now, the same answer
-as asking ``in_range`` about each — only their subscriptions are visited; the others are
+``receivers(sender)`` method — every robot in range of the sender now, in increasing
+order, the same answer as asking ``in_range`` about each — only their subscriptions are
+visited; the others are
 counted as sent and dropped (out of range) without a call, and the draws of the network
 model (made only for receivers in range, in subscription order) are the same as when
 every receiver is asked.
@@ -62,7 +63,7 @@ class _Route:
     """Who receives on one key: the subscriptions in order, and for a radio key the
     sender and the subscriptions by owner (to pick a neighbourhood out of the team)."""
 
-    __slots__ = ("subs", "r2r", "sender", "owned", "unowned", "own_count")
+    __slots__ = ("subs", "r2r", "sender", "owned", "unowned", "own_count", "sub_of")
 
     def __init__(self, k: str, subs: list[_Sub]) -> None:
         self.subs = subs
@@ -76,6 +77,11 @@ class _Route:
             else:
                 self.owned.setdefault(s.owner, []).append((i, s))
         self.own_count = len(self.owned.get(self.sender, ())) if self.sender is not None else 0
+        # the usual case: one subscription per robot, in the order of the robots' ids — then
+        # the receivers, in increasing order, are their subscriptions in subscription order
+        order = [lst[0][0] for _, lst in sorted(self.owned.items())]
+        simple = not self.unowned and all(len(lst) == 1 for lst in self.owned.values()) and order == sorted(order)
+        self.sub_of = {j: lst[0][1] for j, lst in self.owned.items()} if simple else None
 
 
 class MemoryBus:
@@ -130,14 +136,20 @@ class MemoryBus:
         net, rng, c = self.network, self.rng, self.counters
         in_range = self._in_range if sender is not None else None
         if self._receivers is not None and sender is not None:
-            owned = route.owned
-            picked = [*route.unowned, *[x for j in self._receivers(sender) if j != sender for x in owned.get(j, ())]]
-            picked.sort()                 # subscription order (ids are unique: no ties)
+            heard = self._receivers(sender)
+            n_subs = len(subs)
+            sub_of = route.sub_of
+            if sub_of is not None:
+                subs = [s for j in heard if (s := sub_of.get(j)) is not None and j != sender]
+            else:
+                owned = route.owned
+                picked = [*route.unowned, *[x for j in heard if j != sender for x in owned.get(j, ())]]
+                picked.sort()                 # subscription order (ids are unique: no ties)
+                subs = [s for _, s in picked]
             # the receivers left out are out of range: sent, and dropped there
-            skipped = len(subs) - route.own_count - len(picked)
+            skipped = n_subs - route.own_count - len(subs)
             c.sent += skipped
             c.dropped += skipped
-            subs = [s for _, s in picked]
             in_range = None
         ideal = net.ideal
         loss, duplicate, delay, jitter = net.loss, net.duplicate, net.delay, net.jitter

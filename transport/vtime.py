@@ -11,7 +11,8 @@ the same instant fire in the order they were set.  ``post_at`` sets a timer with
 handle, for the in-memory bus's many deliveries.  Its iteration is asyncio's
 ``_run_once`` without the wait for I/O: the selector (the loop's self-pipe, nothing
 else in a virtual-time run) is polled only every few hundred jumps of the clock, and
-before reporting a deadlock.
+before reporting a deadlock; and when all that is left to do is the bus's next
+delivery, one iteration goes on to it without returning to ``run_forever``.
 
 Not for runs with real I/O from other threads (Zenoh): the loop cannot see those.
 """
@@ -105,6 +106,18 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
     def _poll(self) -> None:
         self._process_events(self._selector.select(0))
 
+    def _take_due(self, timers: list, ready) -> None:
+        """Move the timers due now (within the resolution) to the ready queue, in order."""
+        end = self._now + self._clock_resolution
+        while timers and timers[0][0] < end:
+            entry = heapq.heappop(timers)
+            handle = entry[2]
+            if handle is None:
+                ready.append(entry)               # posted: run as is
+            else:
+                handle._scheduled = False
+                ready.append(handle)
+
     def _run_once(self) -> None:
         if self._timer_cancelled_count:
             self._purge_cancelled()
@@ -123,22 +136,27 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
                 # the same arithmetic as asyncio's select timeout, so the clock reads the
                 # same floats as it always has
                 self._now += min(max(0.0, timers[0][0] - self._now), _MAX_JUMP)
-        end = self._now + self._clock_resolution
-        while timers and timers[0][0] < end:
-            entry = heapq.heappop(timers)
-            handle = entry[2]
-            if handle is None:
-                ready.append(entry)               # posted: run as is
-            else:
-                handle._scheduled = False
-                ready.append(handle)
-        # run what is ready now; callbacks scheduled by these run on the next iteration
-        for _ in range(len(ready)):
-            handle = ready.popleft()
-            if type(handle) is tuple:
-                self._run_posted(handle)
-            elif not handle._cancelled:
-                handle._run()
+        self._take_due(timers, ready)
+        while True:
+            # run what is ready now; callbacks scheduled by these run on the next iteration
+            for _ in range(len(ready)):
+                handle = ready.popleft()
+                if type(handle) is tuple:
+                    self._run_posted(handle)
+                elif not handle._cancelled:
+                    handle._run()
+            # Nothing became ready and the next timer is one of the bus's deliveries: jump to
+            # it here rather than in the next iteration — the same steps, without the round
+            # trip through run_forever (most of a large run is such deliveries, one by one).
+            if ready or self._stopping or not timers or timers[0][2] is not None:
+                return
+            self._jumps += 1
+            if self._jumps % _POLL_EVERY == 0:
+                self._poll()
+                if ready:
+                    return
+            self._now += min(max(0.0, timers[0][0] - self._now), _MAX_JUMP)
+            self._take_due(timers, ready)
 
 
 # A run allocates millions of short-lived objects (messages, timers) and makes hardly any

@@ -25,8 +25,9 @@ def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def _pair_d2(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Squared distances of every pair i < j (dense: for small teams)."""
     i, j = _all_pairs(len(xy))
-    d = xy[i] - xy[j]
-    return i, j, (d * d).sum(-1)
+    z = xy[:, 0] + 1j * xy[:, 1]          # complex: far fewer array operations than the columns
+    d = z[i] - z[j]
+    return i, j, d.real * d.real + d.imag * d.imag
 
 
 def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
@@ -92,13 +93,15 @@ def swept_close_pairs(xy0: np.ndarray, xy1: np.ndarray, within: float) -> tuple[
         if not len(cand):
             return cand, np.empty(0)
         i, j = cand[:, 0], cand[:, 1]
-    p = xy0[i] - xy0[j]                   # relative position at the start
-    q = (xy1[i] - xy1[j]) - p             # its change over the interval
-    qq = (q * q).sum(-1)
-    s = np.clip(-(p * q).sum(-1) / np.where(qq > 0.0, qq, 1.0), 0.0, 1.0)
-    r = p + s[:, None] * q
-    d = np.sqrt((r * r).sum(-1))
-    near = d < within
+    # on complex numbers (x + iy): a third of the array operations of the x, y columns
+    z0 = xy0[:, 0] + 1j * xy0[:, 1]
+    z1 = xy1[:, 0] + 1j * xy1[:, 1]
+    p = z0[i] - z0[j]                     # relative position at the start
+    q = (z1[i] - z1[j]) - p               # its change over the interval
+    qq = q.real * q.real + q.imag * q.imag
+    s = np.clip(-(p * q.conjugate()).real / np.where(qq > 0.0, qq, 1.0), 0.0, 1.0)
+    d = np.abs(p + s * q)
+    near = np.flatnonzero(d < within)
     return np.column_stack([i[near], j[near]]), d[near]
 
 
