@@ -157,6 +157,7 @@ class World:
         self.partitions = [(f.at, f.until, {r: g for g, grp in enumerate(f.groups or []) for r in grp})
                            for f in sc.faults if f.kind == "partition"]
         self._cut_now: dict[int, int] | None = None     # robot -> group of the partition in force
+        self._partition_steps: list[int] = []            # steps at which a partition starts or ends
         # path following (Section V): the header's path, frames kept for summary.json's errors
         self.pathlog = PathLog(sc) if sc.path is not None else None
         self.trace = TraceWriter(out / "trace.jsonl", self._header()) if out is not None else None
@@ -214,10 +215,14 @@ class World:
 
     def _next_wake(self, k: int, k_duration: int) -> int:
         """The next step at which something is due: a sense, a frame, a topology check,
-        a contact check (at most ``contact_every`` steps apart) or the end of the run."""
+        a contact check (at most ``contact_every`` steps apart), a partition's start or
+        end, or the end of the run."""
         nxt = min(k + self.contact_every, k_duration)
         for every in (self.sense_every, self.frame_every, self.topo_every):
             nxt = min(nxt, (k // every + 1) * every)
+        for k_cut in self._partition_steps:
+            if k_cut > k:
+                nxt = min(nxt, k_cut)
         if self._done_at is not None:
             nxt = min(nxt, max(k + 1, self._end_step(self._done_at - self.t0)))
         return nxt
@@ -228,6 +233,8 @@ class World:
         t0 = self.t0 = self._t = loop.time()
         k = 0
         k_duration = self._end_step(self.sc.duration)
+        self._partition_steps = [self._end_step(max(0.0, t)) for at, until, _ in self.partitions
+                                 for t in (at, until) if t is not None and math.isfinite(t)]
         try:
             self._publish_topology(t0, force=True)
             self._sense(t0)
