@@ -1,6 +1,6 @@
 """One robot of a coordinated path-following team (Section V): an asyncio actor.
 
-The same shape and bus keys as agents/robot.py — an inbox reader in which every pose
+The same actor shell as agents/robot.py (agents/actor.py) — an inbox reader in which every pose
 observation drives the controller at the camera rate, and a ticker that broadcasts at
 ``rate`` and runs the task sequencing — but the mind is different:
 
@@ -26,18 +26,18 @@ goes on following the path in it.  (Or a fixed ``schedule``: formation k is comp
 
 from __future__ import annotations
 
-import asyncio
 import math
 from dataclasses import dataclass, field
 
 from agents import control
+from agents.actor import Actor
 from agents.board import Board
 from agents.path import Path
 from agents.pathfollow import Gains, Offset, law
 from agents.pathswitch import Repulsion, blend, role_maps
 from agents.sequencing import PIEstimator
 from transport import messages as m
-from transport.bus import Bus, Inbox, key, robot_of
+from transport.bus import Bus
 
 WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
 MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
@@ -89,36 +89,14 @@ class PathPeer:
     seq: int
 
 
-class PathRobot:
+class PathRobot(Actor):
     def __init__(self, rid: int, cfg: PathConfig, bus: Bus, incarnation: int = 0) -> None:
-        self.id = rid
+        super().__init__(rid, cfg.team, bus, Board(rid, incarnation), len(cfg.formations), incarnation)
         self.cfg = cfg
-        self.bus = bus
-        self.team = cfg.team
         self.path = cfg.path
-        self.n_formations = len(cfg.formations)
         self.roles = role_maps([offs for _, offs in cfg.formations])
-        self.inbox = Inbox()
-        self._subs = [
-            bus.subscribe(key(self.team, "r2r", None) + "/*", self.inbox, owner=rid),
-            bus.subscribe(key(self.team, "pose", rid), self.inbox),
-            bus.subscribe(key(self.team, "nbrs", rid), self.inbox),
-            bus.subscribe(key(self.team, "control"), self.inbox),
-        ]
-        self._r2r_key = key(self.team, "r2r", rid)
-        self._cmd_key = key(self.team, "cmd", rid)
-        self._report_key = key(self.team, "report", rid)
-        self.pose: tuple[float, float, float] | None = None
-        self.nbrs: list[int] | None = None
-        self._nbr_set: frozenset[int] = frozenset()
         self.peers: dict[int, PathPeer] = {}
-        self.board = Board(rid, incarnation)
-        self.seq = incarnation << 24
         self.phase = WAIT
-        self.epoch = 0
-        self.stopped = False
-        self.counts: dict[str, int] = {}
-        self.filter_range = bool(getattr(bus, "filters_range", False))
         # the virtual vehicle (eq. 17) and the reference in the path frame
         self.sigma = 0.0
         self.sigma_dot = 0.0
@@ -146,31 +124,6 @@ class PathRobot:
     def role(self) -> int:
         return self.roles[min(self.epoch, self.n_formations - 1)][self.id]
 
-    # ------------------------------------------------------------------ actor
-    async def run(self) -> None:
-        ticker = asyncio.create_task(self._tick_loop(), name=f"robot{self.id}-tick")
-        try:
-            async for k, payload in self.inbox:
-                self._dispatch(k, payload)
-                if self.stopped:
-                    break
-        finally:
-            ticker.cancel()
-            try:
-                await ticker
-            except asyncio.CancelledError:
-                pass
-            if self.filter_range:      # one process per robot: tell the world our counters
-                self.report("stats", **self.bus.counters.as_dict())
-            for s in self._subs:
-                s.close()
-            self.inbox.close()
-            self.inbox.drain()
-
-    def stop(self) -> None:
-        self.stopped = True
-        self.inbox.close()
-
     def peer_down(self, rid: int) -> None:
         """Liveliness says robot ``rid`` is gone: stop waiting for it."""
         if rid == self.id or rid in self.board.gone:
@@ -182,74 +135,16 @@ class PathRobot:
             self._nbr_set = frozenset(self.nbrs)
         self.report("peer_down", peer=rid)
 
-    def peer_up(self, rid: int) -> None:
-        if rid in self.board.gone:
-            self.board.readmit(rid)
-            self.report("peer_up", peer=rid)
-
-    def _reject(self, reason: str) -> None:
-        self.bus.counters.reject(reason)
-        self.counts["rejected:" + reason] = self.counts.get("rejected:" + reason, 0) + 1
-
-    def _dispatch(self, k: str, payload: bytes) -> None:
-        try:
-            msg = m.decode(payload)
-        except m.Rejected as exc:
-            self._reject(exc.reason)
-            return
-        now = asyncio.get_running_loop().time()
-        # each key carries one kind of message: a "stop" or a pose on a radio key is forged
-        if not isinstance(msg, m.kinds_on(k)):
-            self._reject("wrong-key")
-            return
-        if isinstance(msg, m.RADIO):
-            if msg.sender != robot_of(k) or msg.sender == self.id:
-                self._reject("wrong-sender")
-                return
-            if msg.team != self.team:
-                self._reject("wrong-team")
-                return
-            if not 0 <= msg.epoch <= self.n_formations:
-                self._reject("bad-epoch")
-                return
-            if self.filter_range:
-                if msg.sender not in self._nbr_set:
-                    self.bus.counters.dropped += 1
-                    return
-                self.bus.counters.delivered += 1
-            if isinstance(msg, m.PathState):
-                self._on_state(msg, now)
-            else:
-                self._reject("unexpected")
-        elif isinstance(msg, m.Pose):
-            if msg.robot != self.id:
-                self._reject("wrong-sender")
-                return
-            self._on_pose(msg, now)
-        elif isinstance(msg, m.Neighbours):
-            if msg.robot != self.id:
-                self._reject("wrong-sender")
-                return
-            self.nbrs = sorted({i for i in msg.ids if i != self.id and i not in self.board.gone})
-            self._nbr_set = frozenset(self.nbrs)
-        elif isinstance(msg, m.Control):
-            if msg.kind == "stop":
-                self.stopped = True
+    def _on_radio(self, msg: m.Message, now: float) -> None:
+        if isinstance(msg, m.PathState):
+            self._on_state(msg, now)
         else:
-            self._reject("unexpected")
+            self._reject("unexpected")            # a formation-switching robot's message
 
-    async def _tick_loop(self) -> None:
-        loop = asyncio.get_running_loop()
-        await asyncio.sleep(0.001 * (self.id % 50))      # spread the robots' ticks
-        while not self.stopped:
-            self._tick(loop.time())
-            await asyncio.sleep(1.0 / self.cfg.rate)
+    def _tick_rate(self) -> float:
+        return self.cfg.rate
 
     # ------------------------------------------------------------------ outputs
-    def report(self, kind: str, **data: int | float | str | bool | None) -> None:
-        now = asyncio.get_running_loop().time()
-        self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))
-
     def _broadcast(self, now: float) -> None:
         x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
         self.seq += 1

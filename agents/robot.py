@@ -8,28 +8,26 @@ state.  Per formation epoch it goes through
     move    (claim a role, negotiate, drive there: assignment.py, control.py)
     ...     (eq. 11 and the board say the formation is complete: next epoch)
 
-and after the last formation it holds its place.  Two tasks: the inbox reader (pose
-observations drive the controller at the camera rate) and the ticker (broadcasts,
-consensus steps, negotiation, eq. 11) at ``rate`` / ``agree_rate``.  On the in-memory
-bus a delayed radio message that finds the reader idle is handled as it arrives, without
-waking the reader (``RobotInbox``): the same order, one wake-up less per message.
+and after the last formation it holds its place.  The actor's shell — inbox reader,
+message checks, ticker (broadcasts, consensus steps, negotiation, eq. 11) at ``rate`` /
+``agree_rate``, reports — is agents/actor.py.
 """
 
 from __future__ import annotations
 
-import asyncio
 import collections
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from agents import assignment, control, placement
+from agents.actor import Actor
 from agents.board import Board
 from agents.config import RobotConfig
 from agents.consensus import RatioConsensus
 from agents.sequencing import PIEstimator
 from transport import messages as m
-from transport.bus import Bus, Inbox, key, robot_of
+from transport.bus import Bus
 
 WAIT, AGREE, MOVE, FINISHED = "wait", "agree", "move", "finished"
 SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold
@@ -43,59 +41,6 @@ BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
 ESTIMATE_EVERY = 0.5        # s between "estimate" reports of z_i (eq. 11) for the trace
-
-
-_KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
-_DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
-_CACHE_MAX = 4096
-
-
-def _key_info(k: str) -> tuple[tuple[type, ...], int | None]:
-    info = _KEYS.get(k)
-    if info is None:
-        info = (m.kinds_on(k), robot_of(k))
-        if len(_KEYS) < _CACHE_MAX:        # anybody can make up keys: stay bounded
-            _KEYS[k] = info
-    return info
-
-
-def _decode_radio(payload: bytes) -> m.Message:
-    """``m.decode``, once per payload: in one process the in-memory bus hands the same
-    bytes of a broadcast to every neighbour, and a decoded message is never changed
-    (frozen; its lists are only read).  Rejected payloads are not kept: each receiver
-    counts its own rejection."""
-    if type(payload) is not bytes:
-        return m.decode(payload)
-    msg = _DECODED.get(payload)
-    if msg is None:
-        msg = m.decode(payload)
-        if len(_DECODED) >= _CACHE_MAX:
-            del _DECODED[next(iter(_DECODED))]      # the oldest: its deliveries are over
-        _DECODED[payload] = msg
-    return msg
-
-
-class RobotInbox(Inbox):
-    """A robot's inbox.  A radio message the in-memory bus delivers from a timer of its
-    own (``deliver``, transport/memory.py) is handled at once when the robot is idle —
-    its reader parked, nothing queued: exactly what waking the reader would do first
-    thing, without the wake-up.  Anything else is queued in order, as by ``put``."""
-
-    def __init__(self, handle: Callable[[str, bytes], None]) -> None:
-        super().__init__()
-        self.handle = handle
-        self.failed: Exception | None = None     # raised by the reader: a robot's bug stays loud
-
-    def deliver(self, k: str, payload: bytes) -> None:
-        w = self._waiter
-        if self._items or w is None or w.done() or self._closed:
-            self.put(k, payload)
-            return
-        try:
-            self.handle(k, payload)
-        except Exception as exc:
-            self.failed = exc
-            self.close()
 
 
 @dataclass(slots=True)
@@ -116,38 +61,20 @@ class Peer:
 Oracle = Callable[[int], tuple[tuple[float, float, float, float], dict[int, int]]]
 
 
-class Robot:
+class Robot(Actor):
     def __init__(self, rid: int, cfg: RobotConfig, bus: Bus, incarnation: int = 0,
                  oracle: Oracle | None = None) -> None:
         if cfg.rule == "optimal" and oracle is None:
             raise ValueError("the optimal baseline needs a central planner (in-process runs only)")
-        self.id = rid
+        super().__init__(rid, cfg.team, bus, Board(rid, incarnation, stale_after=cfg.stale_after),
+                         len(cfg.formations), incarnation)
         self.oracle = oracle
-        self.incarnation = incarnation
         self.cfg = cfg
-        self.bus = bus
-        self.team = cfg.team
-        self.n_formations = len(cfg.formations)
-        self.inbox = RobotInbox(self._take)
-        self._subs = [
-            bus.subscribe(key(self.team, "r2r", None) + "/*", self.inbox, owner=rid),
-            bus.subscribe(key(self.team, "pose", rid), self.inbox),
-            bus.subscribe(key(self.team, "nbrs", rid), self.inbox),
-            bus.subscribe(key(self.team, "control"), self.inbox),
-        ]
-        self._r2r_key = key(self.team, "r2r", rid)
-        self._cmd_key = key(self.team, "cmd", rid)
-        self._report_key = key(self.team, "report", rid)
-        self.pose: tuple[float, float, float] | None = None
         self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=5)
-        self.nbrs: list[int] | None = None
         self.peers: dict[int, Peer] = {}
         self._peer_rank: dict[int, int] = {}       # robot -> place in the order first heard
-        self.board = Board(rid, incarnation, stale_after=cfg.stale_after)
-        self.seq = incarnation << 24          # a restarted robot's broadcasts beat its old ones
         self._beat_at = -math.inf
         self.phase = WAIT
-        self.epoch = 0
         self.v_cmd = 0.0
         self.no_quorum_since: float | None = None
         self.regroup: tuple[float, float] | None = None     # where to drive to rejoin the team
@@ -155,13 +82,7 @@ class Robot:
         self._last_cmd: tuple[float, float] | None = None
         self._last_cmd_t = -math.inf
         self.agree_since = 0.0
-        self.stopped = False
-        self.counts: dict[str, int] = {}
         self._estimate_report_at = -math.inf
-        # over zenoh every robot hears what the network delivers: drop radio messages
-        # from robots that the world's topology says are out of range (transport/zenoh.py)
-        self.filter_range = bool(getattr(bus, "filters_range", False))
-        self._nbr_set: frozenset[int] = frozenset()
         self._reset_epoch()
 
     # ------------------------------------------------------------------ epoch state
@@ -198,39 +119,6 @@ class Robot:
     @property
     def template(self) -> list[list[float]]:
         return [list(p) for p in self.cfg.formations[self.epoch][1]]
-
-    # ------------------------------------------------------------------ actor
-    async def run(self) -> None:
-        ticker = asyncio.create_task(self._tick_loop(), name=f"robot{self.id}-tick")
-        try:
-            async for k, payload in self.inbox:
-                self._dispatch(k, payload)
-                if self.stopped:
-                    break
-            if self.inbox.failed is not None:
-                raise self.inbox.failed
-        finally:
-            ticker.cancel()
-            try:
-                await ticker
-            except asyncio.CancelledError:
-                pass
-            if self.filter_range:      # one process per robot: tell the world our counters
-                self.report("stats", **self.bus.counters.as_dict())
-            for s in self._subs:
-                s.close()
-            self.inbox.close()
-            self.inbox.drain()
-
-    def _take(self, k: str, payload: bytes) -> None:
-        """A message handled as it arrives (RobotInbox.deliver), as the reader would."""
-        self._dispatch(k, payload)
-        if self.stopped:
-            self.inbox.close()
-
-    def stop(self) -> None:
-        self.stopped = True
-        self.inbox.close()
 
     def peer_down(self, rid: int) -> None:
         """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours)."""
@@ -274,81 +162,20 @@ class Robot:
         if lost:
             self.regroup = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
 
-    def peer_up(self, rid: int) -> None:
-        if rid in self.board.gone:
-            self.board.readmit(rid)
-            self.report("peer_up", peer=rid)
-
-    def _count(self, what: str) -> None:
-        self.counts[what] = self.counts.get(what, 0) + 1
-
-    def _reject(self, reason: str) -> None:
-        self.bus.counters.reject(reason)
-        self._count("rejected:" + reason)
-
-    def _dispatch(self, k: str, payload: bytes) -> None:
-        kinds, named = _key_info(k)
-        try:
-            msg = _decode_radio(payload) if kinds is m.RADIO else m.decode(payload)
-        except m.Rejected as exc:
-            self._reject(exc.reason)
-            return
-        now = asyncio.get_running_loop().time()
-        # each key carries one kind of message: a "stop" or a pose on a radio key is forged
-        if not isinstance(msg, kinds):
-            self._reject("wrong-key")
-            return
-        if isinstance(msg, m.ROBOT_TO_ROBOT):
-            if msg.sender != named or msg.sender == self.id:
-                self._reject("wrong-sender")
-                return
-            if msg.team != self.team:
-                self._reject("wrong-team")
-                return
-            if not 0 <= msg.epoch <= self.n_formations:
-                self._reject("bad-epoch")
-                return
-            if self.filter_range:
-                if msg.sender not in self._nbr_set:
-                    self.bus.counters.dropped += 1
-                    return
-                self.bus.counters.delivered += 1
-            if isinstance(msg, m.State):
-                self._on_state(msg, now)
-            elif isinstance(msg, m.Negotiate):
-                self._on_negotiate(msg, now)
-            else:
-                self._on_verdict(msg, now)
-        elif isinstance(msg, m.Pose):
-            if msg.robot != self.id:
-                self._reject("wrong-sender")
-                return
-            self._on_pose(msg, now)
-        elif isinstance(msg, m.Neighbours):
-            if msg.robot != self.id:
-                self._reject("wrong-sender")
-                return
-            self.nbrs = sorted({i for i in msg.ids if i != self.id and i not in self.board.gone})
-            self._nbr_set = frozenset(self.nbrs)
-        elif isinstance(msg, m.Control):
-            if msg.kind == "stop":
-                self.stopped = True
+    def _on_radio(self, msg: m.Message, now: float) -> None:
+        if isinstance(msg, m.State):
+            self._on_state(msg, now)
+        elif isinstance(msg, m.Negotiate):
+            self._on_negotiate(msg, now)
+        elif isinstance(msg, m.Verdict):
+            self._on_verdict(msg, now)
         else:
-            self._reject("unexpected")
+            self._reject("unexpected")            # a path robot's broadcast
 
-    async def _tick_loop(self) -> None:
-        loop = asyncio.get_running_loop()
-        await asyncio.sleep(0.001 * (self.id % 50))      # spread the robots' ticks
-        while not self.stopped:
-            self._tick(loop.time())
-            rate = self.cfg.agree_rate if self.phase in (WAIT, AGREE) else self.cfg.rate
-            await asyncio.sleep(1.0 / rate)
+    def _tick_rate(self) -> float:
+        return self.cfg.agree_rate if self.phase in (WAIT, AGREE) else self.cfg.rate
 
     # ------------------------------------------------------------------ outputs
-    def report(self, kind: str, **data: int | float | str | bool | None) -> None:
-        now = asyncio.get_running_loop().time()
-        self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))
-
     def _broadcast(self, now: float) -> None:
         x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
         self.seq += 1
@@ -494,14 +321,13 @@ class Robot:
         if self.oracle is not None:            # the optimal baseline: told, not agreed
             pl, roles = self.oracle(self.epoch)
             self._set_placement(pl, 0)
-            self.report("placement", cx=pl[0], cy=pl[1], qx=pl[2], qy=pl[3], rounds=0, adopted=False)
+            self.report("placement", cx=pl[0], cy=pl[1], qx=pl[2], qy=pl[3], rounds=0, adopted=False, planner=True)
             role = roles.get(self.id)
             self._set_role(role, "planner")
 
-    def _round_values(self) -> list[float]:
+    def _round_values(self, now: float) -> list[float]:
         sx, sy = self.snapshot  # type: ignore[misc]
         if self.choosing:
-            now = asyncio.get_running_loop().time()
             known = {j: (p.x, p.y) for j in self._live_nbrs(now)
                      if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
             known[self.id] = (sx, sy)
@@ -513,8 +339,8 @@ class Robot:
             return [sx, sy]
         return placement.power_input(sx, sy, self.centre[0], self.centre[1], self.q)  # type: ignore[index]
 
-    def _start_round(self) -> None:
-        self.cons = RatioConsensus(self._round_values())
+    def _start_round(self, now: float) -> None:
+        self.cons = RatioConsensus(self._round_values(now))
         self.out_sums = {}          # the last round's sums must not go out labelled with this one
         self.heard_round = set()
         for j, (v, w) in sorted(self.stash.items()):
@@ -538,7 +364,7 @@ class Robot:
 
     def _agree_tick(self, now: float) -> None:
         if self.cons is None:
-            self._start_round()
+            self._start_round(now)
         assert self.cons is not None
         nbrs = self._live_nbrs(now)
         self.out_sums = self.cons.step(nbrs)
@@ -606,14 +432,14 @@ class Robot:
             self.centre = (est[0], est[1])
             self.q = placement.Q0
             self.round = 1
-            self._start_round()
+            self._start_round(now)
             return
         q_new = placement.power_step(est, self.q)
         choosing = self.cfg.candidates > 0 and self.board.ahead(self.epoch, CHOOSE - 1)
         if self.board.wants_more(self.epoch, self.round) and not choosing:
             self.q = q_new
             self.round += 1
-            self._start_round()
+            self._start_round(now)
         else:
             self._finalize(self.centre, q_new, now)  # type: ignore[arg-type]
 
@@ -626,7 +452,7 @@ class Robot:
             self.choosing = True
             self.iterations = self.round
             self.round = CHOOSE
-            self._start_round()
+            self._start_round(now)
             return
         ax, ay = placement.canonical(*axis) if candidate is None else axis
         extra: dict[str, int | float | str | bool | None] = {}

@@ -129,16 +129,23 @@ def check(sc: Scenario, source: str) -> None:
             _fail(source, f"formations[{i}]", f"formation '{f.name}' needs 'points'")
         if not pts:
             _fail(source, f"formations[{i}].points", f"formation '{f.name}' has no points")
-        for j, p in enumerate(pts):
-            if len(p) != 2 or not all(_finite(v) for v in p):
-                _fail(source, f"formations[{i}].points[{j}]", f"expected [x, y] of finite numbers, got {p}")
-        a = np.asarray(pts, dtype=float)
-        if len(a) > 1:
-            d = np.linalg.norm(a[:, None] - a[None], axis=-1)[np.triu_indices(len(a), 1)]
-            if d.min() < r.diameter:
-                _fail(source, f"formations[{i}].points",
-                      f"formation '{f.name}' has points {d.min():.3f} m apart, closer than the robot "
-                      f"diameter {r.diameter} m")
+        _check_pairs(source, i, f.name, "points", "[x, y]", pts, r.diameter)
+
+
+def _check_pairs(source: str, i: int, name: str, what: str, shape: str, pairs: list[list[float]],
+                 diameter: float) -> np.ndarray:
+    """Formation i's points (or offsets): each a pair of finite numbers, no two closer
+    than a robot's diameter.  Returned as an (M, 2) array."""
+    for j, p in enumerate(pairs):
+        if len(p) != 2 or not all(_finite(v) for v in p):
+            _fail(source, f"formations[{i}].{what}[{j}]", f"expected {shape} of finite numbers, got {p}")
+    a = np.asarray(pairs, dtype=float)
+    if len(a) > 1:
+        d = np.linalg.norm(a[:, None] - a[None], axis=-1)[np.triu_indices(len(a), 1)]
+        if d.min() < diameter:
+            _fail(source, f"formations[{i}].{what}", f"formation '{name}' has {what} {d.min():.3f} m apart, "
+                                                     f"closer than the robot diameter {diameter} m")
+    return a
 
 
 def _check_faults(sc: Scenario, source: str) -> None:
@@ -234,15 +241,7 @@ def _check_path(sc: Scenario, source: str) -> None:
         offs = f.offsets
         if len(offs) != r.count:
             _fail(source, f"formations[{i}].offsets", f"expected one offset per robot ({r.count}), got {len(offs)}")
-        for j, q in enumerate(offs):
-            if len(q) != 2 or not all(_finite(v) for v in q):
-                _fail(source, f"formations[{i}].offsets[{j}]", f"expected [along, lateral] of finite numbers, got {q}")
-        a = np.asarray(offs, dtype=float)
-        if len(a) > 1:
-            d = np.linalg.norm(a[:, None] - a[None], axis=-1)[np.triu_indices(len(a), 1)]
-            if d.min() < r.diameter:
-                _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' has offsets {d.min():.3f} m apart, "
-                                                          f"closer than the robot diameter {r.diameter} m")
+        a = _check_pairs(source, i, f.name, "offsets", "[along, lateral]", offs, r.diameter)
         lat = float(np.abs(a[:, 1]).max())
         if lat * kmax >= 0.9:
             _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' reaches {lat:.2f} m sideways, too far "

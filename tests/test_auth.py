@@ -8,20 +8,20 @@ Every wait is a failure bound only; every zenoh session a test opens is closed i
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from livebus import sync, wait_until, zenoh_pair
 
 from agents.robot import Robot
 from scenarios.load import from_dict
+from tools.deploy import free_port
 from tools.run import robot_config, run
 from transport import messages as m
 from transport.auth import (
@@ -35,12 +35,10 @@ from transport.auth import (
 )
 from transport.bus import Inbox, key
 from transport.memory import MemoryBus
-from transport.zenoh import ZenohBus, ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(32))
 OTHER = b"another team's key, 32 bytes...."
-BOUND = 5.0                        # s: failure bound of every wait
 TEAM = "team"
 SIDE = 0.4                         # m, the triangle's side
 
@@ -67,14 +65,6 @@ def state(sender: int, team: str = TEAM, x: float = 0.0, seq: int = 1) -> bytes:
 def r2r(sender: int, team: str = TEAM) -> str:
     return key(team, "r2r", sender)
 
-
-async def wait_until(cond: Callable[[], bool], what: str, bound: float = BOUND) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + bound
-    while not cond():
-        if loop.time() > deadline:
-            raise AssertionError(f"not within {bound} s: {what}")
-        await asyncio.sleep(0.002)
 
 
 def items(inbox: Inbox) -> list[tuple[str, bytes]]:
@@ -207,43 +197,6 @@ async def test_attributes_are_the_inner_bus() -> None:
 # --------------------------------------------------------------------------- over Zenoh
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextlib.asynccontextmanager
-async def zenoh_pair() -> AsyncIterator[tuple[ZenohBus, ZenohBus]]:
-    """Two sessions in this process, B connected to A on loopback; both closed on exit."""
-    loop = asyncio.get_running_loop()
-    port = _free_port()
-    async with contextlib.AsyncExitStack() as stack:
-        a = ZenohBus(await loop.run_in_executor(None, open_session, ZenohOptions(
-            listen=[f"tcp/127.0.0.1:{port}"])), loop)
-        stack.push_async_callback(a.close)
-        b = ZenohBus(await loop.run_in_executor(None, open_session, ZenohOptions(
-            connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])), loop)
-        stack.push_async_callback(b.close)
-        await wait_until(lambda: a.peers() >= 1 and b.peers() >= 1, "the two sessions see each other")
-        yield a, b
-
-
-async def _sync(pub: AuthBus, sub: AuthBus, name: str) -> None:
-    """Return once ``pub``'s session knows the subscriptions declared on ``sub`` so far
-    (declarations travel in order on the one link; see tests/test_bus_contract.py)."""
-    probe = Inbox()
-    s = sub.subscribe(f"formation/sync/{name}", probe)
-    try:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + BOUND
-        while not len(probe):
-            assert loop.time() < deadline, "probe not delivered"
-            pub.publish(f"formation/sync/{name}", b"probe")
-            await asyncio.sleep(0.01)
-    finally:
-        s.close()
-
 
 async def test_over_zenoh_forged_radio_messages_are_rejected_and_counted() -> None:
     async with zenoh_pair() as (a, b):
@@ -254,7 +207,7 @@ async def test_over_zenoh_forged_radio_messages_are_rejected_and_counted() -> No
         assert rx_bus.filters_range is True and rx_bus.peers() >= 1   # forwarded to ZenohBus
         rx = Inbox()
         rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
-        await _sync(good, rx_bus, "forged")
+        await sync(good, rx_bus)
         forged = [state(i % 3 + 1, x=9.0, seq=100 + i) for i in range(20)]
         for i, p in enumerate(forged):
             (stranger if i % 2 else wrong).publish(r2r(i % 3 + 1), p)
@@ -432,7 +385,6 @@ def test_keyed_run_over_zenoh_processes_completes(tmp_path: Path) -> None:
 
 def test_a_process_with_another_key_is_not_let_in(tmp_path: Path) -> None:
     """The world refuses the hello of an agent signed with another key and says why."""
-    from tools.deploy import free_port
 
     scenario = _scenario_file(tmp_path)
     good, bad = tmp_path / "team.key", tmp_path / "other.key"

@@ -18,23 +18,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
 import random
-import socket
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 
 import pytest
+from livebus import BOUND, sync, wait_until, zenoh_pair
 
 from transport.bus import Bus, Inbox
 from transport.memory import MemoryBus
-from transport.zenoh import ZenohBus, ZenohOptions, open_session
 
-BOUND = 5.0            # s: failure bound of every wait (never reached by a passing test)
 R2R = "formation/t/r2r/*"
-
-_probe_ids = itertools.count()
-
 
 @dataclass
 class Pair:
@@ -43,42 +37,10 @@ class Pair:
     b: Bus
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def wait_until(cond: Callable[[], bool], what: str, bound: float = BOUND) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + bound
-    while not cond():
-        if loop.time() > deadline:
-            raise AssertionError(f"not within {bound} s: {what}")
-        await asyncio.sleep(0.002)
 
 
 async def wait_len(inbox: Inbox, n: int, what: str = "") -> None:
     await wait_until(lambda: len(inbox) >= n, f"{n} items in inbox {what} (have {len(inbox)})")
-
-
-async def sync(pub: Bus, sub: Bus) -> None:
-    """Return once ``pub`` knows every subscription declared on ``sub`` so far."""
-    if pub is sub:
-        return
-    k = f"formation/sync/{next(_probe_ids)}"
-    probe = Inbox()
-    s = sub.subscribe(k, probe)
-    try:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + BOUND
-        while not len(probe):
-            if loop.time() > deadline:
-                raise AssertionError(f"probe {k} not delivered within {BOUND} s")
-            pub.publish(k, b"probe")
-            await asyncio.sleep(0.01)
-    finally:
-        s.close()
 
 
 def payloads(inbox: Inbox) -> list[bytes]:
@@ -93,16 +55,7 @@ async def pair(request: pytest.FixtureRequest) -> AsyncIterator[Pair]:
             stack.push_async_callback(bus.close)
             yield Pair("memory", bus, bus)
             return
-        loop = asyncio.get_running_loop()
-        port = _free_port()
-        a_opts = ZenohOptions(mode="peer", listen=[f"tcp/127.0.0.1:{port}"], multicast=False)
-        b_opts = ZenohOptions(mode="peer", connect=[f"tcp/127.0.0.1:{port}"],
-                              listen=["tcp/127.0.0.1:0"], multicast=False)
-        a = ZenohBus(await loop.run_in_executor(None, open_session, a_opts), loop)
-        stack.push_async_callback(a.close)
-        b = ZenohBus(await loop.run_in_executor(None, open_session, b_opts), loop)
-        stack.push_async_callback(b.close)
-        await wait_until(lambda: a.peers() >= 1 and b.peers() >= 1, "the two zenoh sessions see each other")
+        a, b = await stack.enter_async_context(zenoh_pair())
         yield Pair("zenoh", a, b)
 
 

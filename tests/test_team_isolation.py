@@ -13,16 +13,16 @@ import asyncio
 import contextlib
 import itertools
 import shutil
-import socket
 import subprocess
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import zenoh
+from livebus import sync, wait_until
 
 from agents.robot import Robot
 from scenarios.load import from_dict
+from tools.deploy import free_port
 from tools.run import robot_config
 from transport import messages as m
 from transport.auth import AuthBus
@@ -32,7 +32,6 @@ from transport.zenoh import ZenohBus, ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "tools" / "zenoh-examples"
-BOUND = 5.0                        # s: failure bound of every wait
 SETTLE = 0.3                       # s: after the last expected message, time for a stray one
 TEAMS = ("red", "blue")
 KEYS = {"red": b"red team key, at least 16 bytes", "blue": b"blue team key, at least 16 bytes"}
@@ -41,19 +40,6 @@ _serial = itertools.count(1)
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-async def wait_until(cond: Callable[[], bool], what: str, bound: float = BOUND) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + bound
-    while not cond():
-        if loop.time() > deadline:
-            raise AssertionError(f"not within {bound} s: {what}")
-        await asyncio.sleep(0.002)
 
 
 async def _open(stack: contextlib.AsyncExitStack, opts: ZenohOptions) -> ZenohBus:
@@ -61,23 +47,6 @@ async def _open(stack: contextlib.AsyncExitStack, opts: ZenohOptions) -> ZenohBu
     bus = ZenohBus(await loop.run_in_executor(None, open_session, opts), loop)
     stack.push_async_callback(bus.close)
     return bus
-
-
-async def _sync(pub: Bus, sub: Bus, prefix: str = "formation/sync") -> None:
-    """Return once ``pub``'s session knows every subscription declared on ``sub`` so far
-    (declarations travel in order on the one link; see tests/test_bus_contract.py)."""
-    k = f"{prefix}/{next(_serial)}"
-    probe = Inbox()
-    s = sub.subscribe(k, probe)
-    try:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + BOUND
-        while not len(probe):
-            assert loop.time() < deadline, f"probe {k} not delivered within {BOUND} s"
-            pub.publish(k, b"probe")
-            await asyncio.sleep(0.01)
-    finally:
-        s.close()
 
 
 def _state(sender: int, team: str, seq: int) -> bytes:
@@ -98,7 +67,7 @@ async def test_two_teams_on_one_zenoh_network_never_see_each_other(keyed: bool) 
     other session than its robot 0; every one publishes, and a sniffer per team listens to
     its whole prefix ``formation/<team>/**``."""
     rounds = 20
-    port = _free_port()
+    port = free_port()
     async with contextlib.AsyncExitStack() as stack:
         a = await _open(stack, ZenohOptions(listen=[f"tcp/127.0.0.1:{port}"]))
         b = await _open(stack, ZenohOptions(connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"]))
@@ -117,8 +86,8 @@ async def test_two_teams_on_one_zenoh_network_never_see_each_other(keyed: bool) 
             rb.subscribe(key(team, "control"), inbox[team, rid])
         for team in TEAMS:
             robots[team, 1].subscribe(f"formation/{team}/**", sniffer[team])
-        await _sync(a, b)
-        await _sync(b, a)
+        await sync(a, b)
+        await sync(b, a)
 
         for seq in range(1, rounds + 1):
             for (team, rid), rb in robots.items():
@@ -200,7 +169,7 @@ async def test_the_acl_example_opens_on_loopback_and_denies_peers_it_cannot_name
     """acl-peer.json5 names its subjects by certificate; a plain-TCP peer is nobody, so
     nothing it publishes gets in, while a session without the ACL hears it fine."""
     acl = str(EXAMPLES / "acl-peer.json5")
-    p_acl, p_open = _free_port(), _free_port()
+    p_acl, p_open = free_port(), free_port()
     async with contextlib.AsyncExitStack() as stack:
         guarded = await _open(stack, ZenohOptions(config=acl, listen=[f"tcp/127.0.0.1:{p_acl}"]))
         control = await _open(stack, ZenohOptions(listen=[f"tcp/127.0.0.1:{p_open}"]))
@@ -210,7 +179,7 @@ async def test_the_acl_example_opens_on_loopback_and_denies_peers_it_cannot_name
         rx_guarded, rx_control = Inbox(), Inbox()
         guarded.subscribe("formation/red/**", rx_guarded)
         control.subscribe("formation/red/**", rx_control)
-        await _sync(talker, control)
+        await sync(talker, control)
 
         async def talk() -> None:
             while True:
@@ -281,7 +250,7 @@ def pki(tmp_path: Path) -> dict[str, tuple[Path, Path]]:
 @needs_openssl
 async def test_mtls_peers_connect_and_a_put_gets_through(tmp_path: Path, pki: dict) -> None:
     ca = pki["ca"][0]
-    port = _free_port()
+    port = free_port()
     ep = f"tls/127.0.0.1:{port}"
     async with contextlib.AsyncExitStack() as stack:
         world = await _open(stack, ZenohOptions(config=_config(tmp_path, "tls-peer.json5", ca, pki["red-world"], "w"),
@@ -292,7 +261,7 @@ async def test_mtls_peers_connect_and_a_put_gets_through(tmp_path: Path, pki: di
         await wait_until(lambda: world.peers() >= 1 and robot.peers() >= 1, "the TLS link is up")
         rx = Inbox()
         world.subscribe("formation/red/cmd/*", rx)
-        await _sync(robot, world)
+        await sync(robot, world)
         robot.publish("formation/red/cmd/0", b"over tls")
         await wait_until(lambda: len(rx) >= 1, "the put over TLS")
         assert rx.drain() == [("formation/red/cmd/0", b"over tls")]
@@ -310,7 +279,7 @@ async def test_acl_over_mtls_lets_only_the_team_and_only_its_keys_in(tmp_path: P
     """The world runs acl-peer.json5; a red robot gets in on formation/red/** only; a blue
     robot with a certificate of the same CA (another team on a shared CA) gets nowhere."""
     ca = pki["ca"][0]
-    port = _free_port()
+    port = free_port()
     ep = f"tls/127.0.0.1:{port}"
     async with contextlib.AsyncExitStack() as stack:
         world = await _open(stack, ZenohOptions(config=_config(tmp_path, "acl-peer.json5", ca, pki["red-world"], "w"),
@@ -324,7 +293,7 @@ async def test_acl_over_mtls_lets_only_the_team_and_only_its_keys_in(tmp_path: P
         rx = Inbox()
         world.subscribe("formation/red/r2r/*", rx)
         world.subscribe("formation/blue/r2r/*", rx)
-        await _sync(red, world, "formation/red/sync")     # the ACL lets nothing else through
+        await sync(red, world, "formation/red/sync")     # the ACL lets nothing else through
 
         async def talk() -> None:
             for i in itertools.count():

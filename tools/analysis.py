@@ -13,23 +13,15 @@ from typing import Any
 
 import numpy as np
 
+from tools.tracefile import kabsch, read_trace
+
 
 def load(run: Path) -> tuple[dict, dict, np.ndarray, np.ndarray, list[dict]]:
+    """summary.json and the trace (tools/tracefile.py): summary, header, frame times,
+    poses (F, N, 3), events."""
     summary = json.loads((run / "summary.json").read_text())
-    header: dict = {}
-    times, poses, events = [], [], []
-    with open(run / "trace.jsonl") as f:
-        for line in f:
-            rec = json.loads(line)
-            kind = rec.get("type")
-            if kind == "frame":
-                times.append(rec["t"])
-                poses.append(rec["poses"])
-            elif kind == "event":
-                events.append(rec)
-            elif kind == "header":
-                header = rec
-    return summary, header, np.asarray(times), np.asarray(poses, dtype=float), events
+    tr = read_trace(run / "trace.jsonl")
+    return summary, tr.header, tr.times, tr.poses, tr.events
 
 
 def frame_at(t: np.ndarray, when: float) -> int:
@@ -38,12 +30,7 @@ def frame_at(t: np.ndarray, when: float) -> int:
 
 def kabsch_residual(points: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Distance of each robot from its point after the best rigid fit of the template."""
-    cs, cd = points.mean(0), at.mean(0)
-    h = (points - cs).T @ (at - cd)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, d]) @ u.T
-    return np.linalg.norm(points @ r.T + (cd - r @ cs) - at, axis=1)
+    return np.linalg.norm(kabsch(points, points, at) - at, axis=1)
 
 
 def axis_of(xy: np.ndarray) -> tuple[np.ndarray, float]:

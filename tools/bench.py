@@ -89,13 +89,16 @@ def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
         row: dict[str, Any] = {"name": rec["name"], "m": len(tpl), "started": start}
         places = [e for e in events if e["kind"] == "placement" and e.get("epoch") == k]
         if places:
-            first = min(e["t"] for e in places)
-            row["agree_time"] = first - start
+            places.sort(key=lambda e: e["t"])
+            e0 = places[0]
+            row["agree_time"] = e0["t"] - start
             per_robot: dict[int, float] = {}           # robot -> when it had a placement
-            for e in sorted(places, key=lambda e: e["t"]):
+            for e in places:
                 per_robot.setdefault(e["robot"], e["t"])
             row["agree_broadcasts"] = float(np.mean([max(0.0, tt - start) * agree_rate for tt in per_robot.values()]))
-            e0 = min(places, key=lambda e: e["t"])
+            row["rounds"] = int(e0.get("rounds", 0))
+        if places and not places[0].get("planner"):      # a planner's placement is no estimate
+            e0 = places[0]
             cx, cy = e0.get("centroid_x", e0["cx"]), e0.get("centroid_y", e0["cy"])
             ax = np.array([e0.get("axis_x", e0["qx"]), e0.get("axis_y", e0["qy"])])
             xy = p[frame_at(t, start + 0.3), :, :2]
@@ -104,7 +107,6 @@ def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
             c = abs(float(true_axis @ ax)) / max(float(np.linalg.norm(ax)), 1e-12)
             row["axis_error_deg"] = math.degrees(math.acos(min(1.0, c)))
             row["axis_conditioning"] = conditioning
-            row["rounds"] = int(e0.get("rounds", 0))
         at = rec.get("completed_at")
         assignment = rec.get("assignment") or []
         pairs = [(i, r) for i, r in enumerate(assignment) if r is not None]
@@ -122,7 +124,7 @@ def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
                    time_bound=bound, time_ratio=(at - start) / bound if bound > 1e-9 else math.inf)
         dones = [e["t"] for e in events if e["kind"] == "done" and e.get("epoch") == k]
         if dones and places:
-            row["travel"] = max(dones) - min(e["t"] for e in places)
+            row["travel"] = max(dones) - places[0]["t"]
             row["travel_ratio"] = row["travel"] / bound if bound > 1e-9 else math.inf
         rows.append(row)
         start = at

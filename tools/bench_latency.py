@@ -33,7 +33,6 @@ import os
 import platform
 import queue
 import select
-import socket
 import statistics
 import subprocess
 import sys
@@ -43,6 +42,7 @@ from pathlib import Path
 
 import zenoh
 
+from tools.deploy import free_port
 from transport import messages as m
 from transport.bus import Inbox
 from transport.zenoh import ZenohBus, ZenohOptions, open_session
@@ -73,10 +73,15 @@ def make_payloads(n: int, robots: int = 6, neighbours: int = 3) -> list[bytes]:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+
+def _undeclare(*entities: object) -> None:
+    """Undeclare zenoh publishers/subscribers that were made (None: not yet), come what may."""
+    for ent in entities:
+        if ent is not None:
+            try:
+                ent.undeclare()  # type: ignore[attr-defined]
+            except Exception:
+                pass
 
 
 # --------------------------------------------------------------------------- echo process
@@ -115,12 +120,7 @@ async def _echo(port: int, wall: float) -> int:
         await stopper
     finally:
         loop.remove_reader(stdin)
-        for ent in (raw_sub, raw_pub):
-            if ent is not None:
-                try:
-                    ent.undeclare()
-                except Exception:
-                    pass
+        _undeclare(raw_sub, raw_pub)
         await bus.close()
     print(f"echoed {echoed}", flush=True)
     return 0
@@ -235,12 +235,7 @@ async def _measure(args: argparse.Namespace, port: int, payloads: list[bytes],
             res["raw"]["lost"] += lost
         return res
     finally:
-        for ent in (raw_sub, raw_pub):
-            if ent is not None:
-                try:
-                    ent.undeclare()
-                except Exception:
-                    pass
+        _undeclare(raw_sub, raw_pub)
         await bus.close()
 
 
@@ -321,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--count and --block must be >= 1, --warmup >= 0")
 
     payloads = make_payloads(args.warmup + args.count)
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     t_start = time.perf_counter()

@@ -206,18 +206,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         variants = bench.parse_variants(args.variants) if args.variants else list(bench.VARIANTS)
         if args.jobs < 1:
             raise ValueError("--jobs must be at least 1")
-        if args.paper_repeats < 0:
+        if args.paper_repeats is not None and args.paper_repeats < 0:
             raise ValueError("--paper-repeats must be at least 0")
     except ValueError as exc:
         raise UsageError(f"formation bench: {exc}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"formation bench: --out {out} exists and is not a folder")
-    repeats = args.paper_repeats if args.paper_repeats is not None else 3
+    repeats = args.paper_repeats if args.paper_repeats is not None else (1 if args.quick else 3)
     print(f"formation bench: sizes {','.join(map(str, sizes))}, variants {','.join(variants)}, "
           f"{args.jobs} side by side", flush=True)
     report = bench.bench(out, sizes, variants, seed=args.seed, jobs=args.jobs,
-                         paper_repeats=1 if args.quick and args.paper_repeats == 3 else repeats,
+                         paper_repeats=repeats,
                          duration=args.duration, log=lambda line: print(line, flush=True))
     print(bench.report_text(report))
     print(f"results in {out / 'results.json'}, plots in {out / 'bench.png'}")
@@ -328,7 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=1)
     b.add_argument("--jobs", type=int, default=2, help="runs side by side (default 2)")
     b.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
-    b.add_argument("--paper-repeats", type=int, default=3, help="paper scenario runs timed (median; 0: none)")
+    b.add_argument("--paper-repeats", type=int, default=None,
+                   help="paper scenario runs timed (median; 0: none; default 3, 1 with --quick)")
     b.set_defaults(func=cmd_bench)
     pl = sub.add_parser("plot", help="draw a run like the paper's Fig. 3")
     pl.add_argument("run", help="run folder")

@@ -38,14 +38,7 @@ class ScaledClockLoop(asyncio.SelectorEventLoop):
 
 
 def run(coro, speed: float = 1.0):
-    loop = ScaledClockLoop(speed)
-    try:
-        asyncio.set_event_loop(loop)
-        return loop.run_until_complete(coro)
-    finally:
-        try:
-            loop.run_until_complete(loop.shutdown_asyncgens())
-            loop.run_until_complete(loop.shutdown_default_executor())
-        finally:
-            asyncio.set_event_loop(None)
-            loop.close()
+    """Run a coroutine to completion on a fresh wall-clock loop running ``speed`` x."""
+    from transport.vtime import run_on
+
+    return run_on(ScaledClockLoop(speed), coro)

@@ -165,18 +165,26 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
 _GC_THRESHOLD = (50_000, 20, 100)
 
 
-def run(coro, start: float = 0.0):
-    """Run a coroutine to completion on a fresh virtual-time loop."""
-    loop = VirtualClockLoop(start)
-    gc_was = gc.get_threshold()
-    gc.set_threshold(*(max(a, b) for a, b in zip(_GC_THRESHOLD, gc_was)))
+def run_on(loop: asyncio.AbstractEventLoop, coro):
+    """Run a coroutine to completion on ``loop`` (as asyncio.run does, for a loop of our
+    own clock): async generators and the default executor shut down, the loop closed."""
     try:
         asyncio.set_event_loop(loop)
         return loop.run_until_complete(coro)
     finally:
         try:
             loop.run_until_complete(loop.shutdown_asyncgens())
+            loop.run_until_complete(loop.shutdown_default_executor())
         finally:
             asyncio.set_event_loop(None)
             loop.close()
-            gc.set_threshold(*gc_was)
+
+
+def run(coro, start: float = 0.0):
+    """Run a coroutine to completion on a fresh virtual-time loop."""
+    gc_was = gc.get_threshold()
+    gc.set_threshold(*(max(a, b) for a, b in zip(_GC_THRESHOLD, gc_was)))
+    try:
+        return run_on(VirtualClockLoop(start), coro)
+    finally:
+        gc.set_threshold(*gc_was)
