@@ -74,3 +74,24 @@ def conflict_queue(me: int, role: int | None, neighbour_claims: dict[int, int]) 
     if role is None:
         return []
     return sorted((j for j, r in neighbour_claims.items() if r == role and j != me), reverse=True)
+
+
+# ---------------------------------------------------------------------- trading roles
+# Local Hungarians on partial views and "the loser takes its nearest available role"
+# leave assignments far from the best (2-4x the optimal cost at 25-100 robots).  Two
+# neighbours can fix much of it by trading: robot i (holding a, or nothing) and robot j
+# (holding b) trade when d(i, b)^2 + d(j, a)^2 is less than d(i, a)^2 + d(j, b)^2 by a
+# margin — so every trade lowers the team's summed squared distance and trading ends.
+# A robot with no role "holds" nothing: its share is just -d(i, b)^2 (and j's +d(j, b)^2).
+
+SWAP_MARGIN = 0.01      # m^2 a trade must save
+
+
+def swap_gain(pos: tuple[float, float], mine: tuple[float, float] | None,
+              yours: tuple[float, float] | None) -> float:
+    """One robot's share of what trading the point ``mine`` for ``yours`` saves, m^2 (None:
+    no point; a robot without one adds nothing to the cost)."""
+    def d2(q: tuple[float, float] | None) -> float:
+        return 0.0 if q is None else (q[0] - pos[0]) ** 2 + (q[1] - pos[1]) ** 2
+
+    return d2(mine) - d2(yours)

@@ -36,7 +36,8 @@ EPS_DIR = 2e-5              # rad: power-iteration direction settled
 EPS_COST = 1e-5             # m^2 (and m): candidate shares settled
 CHOOSE = 4096               # the candidates round's number: past any power iteration, so a
                             # robot still iterating sees the team has moved on to choosing
-NEGOTIATE_RETRY = 0.5       # s before a negotiation request is sent again
+NEGOTIATE_RETRY = 0.5       # s before a negotiation request (or a trade offer) is sent again
+TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate with each other
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
@@ -108,6 +109,8 @@ class Robot(Actor):
         self.role: int | None = None
         self.assigned = False
         self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
+        self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
+        self.traded: dict[int, float] = {}                 # robot -> when we traded roles
         self.nonce = 0
         self.done = False
         self.arrived = False
@@ -167,6 +170,8 @@ class Robot(Actor):
             self._on_state(msg, now)
         elif isinstance(msg, m.Negotiate):
             self._on_negotiate(msg, now)
+        elif isinstance(msg, m.Swap):
+            self._on_swap(msg, now)
         elif isinstance(msg, m.Verdict):
             self._on_verdict(msg, now)
         else:
@@ -537,6 +542,7 @@ class Robot(Actor):
                 self._set_role(assignment.nearest(pos, self.targets, free), "available")
         if rule == "negotiate":
             self._negotiate(now, peers)
+            self._offer_trade(now, peers)
         if self.role is None:
             self.goal = control.surplus_goal(pos[0], pos[1], self.targets, (self.placement[0], self.placement[1]),
                                              self.cfg.clearance, self._keep_radius())
@@ -589,8 +595,10 @@ class Robot(Actor):
         if self.role is None:
             return
         entries = self.board.entries
+        traded = self.traded
         nbr_claims = {j: e.role for j in peers
-                      if (e := entries.get(j)) is not None and e.epoch == self.epoch and e.role >= 0}
+                      if (e := entries.get(j)) is not None and e.epoch == self.epoch and e.role >= 0
+                      and now - traded.get(j, -math.inf) >= TRADE_GRACE}
         queue = assignment.conflict_queue(self.id, self.role, nbr_claims)
         # a request whose conflict is gone is settled, whether or not its verdict arrived
         for k in [k for k in self.pending if k not in queue]:
@@ -624,8 +632,65 @@ class Robot(Actor):
         if winner == msg.sender:
             self._lose(msg.role, msg.sender)
 
+    def _point(self, role: int | None) -> tuple[float, float] | None:
+        return None if role is None else self.targets[role]
+
+    def _offer_trade(self, now: float, peers: dict[int, Peer]) -> None:
+        """Offer the lower-id neighbour with whom a trade of roles saves most (see
+        agents/assignment.py, trading roles) to trade; one offer at a time, none while a
+        negotiation is open or once done (a done robot keeps its role)."""
+        if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY):
+            return
+        self.offer = None
+        pos = (self.pose[0], self.pose[1])  # type: ignore[index]
+        mine = self._point(self.role)
+        entries, n = self.board.entries, len(self.targets)
+        best: tuple[float, int, int, float] | None = None
+        for j, p in peers.items():
+            e = entries.get(j)
+            if j > self.id or e is None or e.epoch != self.epoch or e.done or not 0 <= e.role < n \
+                    or e.role == self.role:
+                continue
+            share = assignment.swap_gain(pos, mine, self.targets[e.role])
+            gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)
+            if gain > assignment.SWAP_MARGIN and (best is None or gain > best[0]):
+                best = (gain, j, e.role, share)
+        if best is None:
+            return
+        _, j, yours, share = best
+        self.nonce += 1
+        self.offer = (j, self.role, yours, self.nonce, now)
+        self.bus.publish(self._r2r_key, m.encode(m.Swap(
+            self.id, self.team, self.epoch, j, -1 if self.role is None else self.role, yours, share, self.nonce)))
+
+    def _on_swap(self, msg: m.Swap, now: float) -> None:
+        """A trade offer: made when I still hold ``yours``, am free (not done, nothing
+        open) and, with my own share from where I stand, it saves enough."""
+        if msg.to != self.id or msg.epoch != self.epoch or self.phase != MOVE:
+            return
+        n = len(self.targets)
+        mine = None if msg.mine < 0 else msg.mine
+        ok = (self.role == msg.yours and (mine is None or mine < n) and not self.done and not self.pending
+              and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY))
+        if ok:
+            pos = (self.pose[0], self.pose[1])  # type: ignore[index]
+            ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
+                > assignment.SWAP_MARGIN
+        self.bus.publish(self._r2r_key, m.encode(m.Verdict(
+            self.id, self.team, self.epoch, msg.sender, msg.yours, msg.sender if ok else -1, msg.nonce)))
+        if ok:
+            self.traded[msg.sender] = now
+            self._set_role(mine, "traded", to=msg.sender, gave=msg.yours)
+
     def _on_verdict(self, msg: m.Verdict, now: float) -> None:
         if msg.to != self.id or msg.epoch != self.epoch:
+            return
+        offer = self.offer
+        if offer is not None and msg.nonce == offer[3] and msg.sender == offer[0]:
+            self.offer = None
+            if msg.winner == self.id and self.role == offer[1]:
+                self.traded[msg.sender] = now
+                self._set_role(offer[2], "traded", to=msg.sender, gave=offer[1])
             return
         sent = self.pending.get(msg.sender)
         if sent is not None and sent[0] == msg.nonce:

@@ -216,7 +216,7 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _f(v: Any, fmt: str) -> str:
-    return "-" if v is None else format(v, fmt)
+    return "-".rjust(int(fmt.split(".")[0])) if v is None else format(v, fmt)
 
 
 def table(rows: list[dict[str, Any]]) -> str:

@@ -2,7 +2,7 @@
 
 Keys (zenoh key expressions, one team prefix):
 
-    formation/<team>/r2r/<id>       robot -> its radio neighbours (State, Negotiate, Verdict)
+    formation/<team>/r2r/<id>       robot -> its radio neighbours (State, Negotiate, Swap, Verdict)
     formation/<team>/pose/<id>      world -> robot: noisy pose observations
     formation/<team>/nbrs/<id>      world -> robot: radio neighbours
     formation/<team>/cmd/<id>       robot -> world: velocity commands

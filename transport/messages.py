@@ -1,6 +1,6 @@
 """Every wire type of the framework, one tagged union, MessagePack on the wire.
 
-Robot-to-robot messages (``State``, ``Negotiate``, ``Verdict``) carry the sender id, the
+Robot-to-robot messages (``State``, ``Negotiate``, ``Swap``, ``Verdict``) carry the sender id, the
 team name and the formation epoch; they travel on ``formation/<team>/r2r/<sender>`` and
 are subject to the radio range and the injected network faults.  The others are the
 local links between a robot and the physics process (observations, topology, commands,
@@ -71,8 +71,25 @@ class Negotiate(msgspec.Struct, frozen=True, tag="negotiate", array_like=True):
     nonce: int
 
 
+class Swap(msgspec.Struct, frozen=True, tag="swap", array_like=True):
+    """``sender`` (holding ``mine``, -1: none) offers ``to`` (holding ``yours``) to trade
+    roles; ``gain`` is the sender's share of what the trade saves: d(sender, mine)^2 -
+    d(sender, yours)^2, m^2 (agents/assignment.py, swap_gain).  Answered by a ``Verdict``
+    on ``yours``: ``winner`` = the sender when the trade is made, -1 when not."""
+
+    sender: int
+    team: str
+    epoch: int
+    to: int
+    mine: int
+    yours: int
+    gain: float
+    nonce: int
+
+
 class Verdict(msgspec.Struct, frozen=True, tag="verdict", array_like=True):
-    """Algorithm 1: the answer to a ``Negotiate``; ``winner`` keeps ``role`` (-1: no conflict)."""
+    """The answer to a ``Negotiate`` (``winner`` keeps ``role``; -1: no conflict) or to a
+    ``Swap`` (``winner`` = the asker: traded)."""
 
     sender: int
     team: str
@@ -161,8 +178,8 @@ class PathState(msgspec.Struct, frozen=True, tag="path_state", array_like=True):
     board: list[Entry]             # what the sender knows of the team
 
 
-Message = State | Negotiate | Verdict | Pose | Neighbours | Command | Report | Hello | Control | PathState
-ROBOT_TO_ROBOT = (State, Negotiate, Verdict)
+Message = State | Negotiate | Swap | Verdict | Pose | Neighbours | Command | Report | Hello | Control | PathState
+ROBOT_TO_ROBOT = (State, Negotiate, Swap, Verdict)
 RADIO = (*ROBOT_TO_ROBOT, PathState)          # what may travel on formation/<team>/r2r/<id>
 # each key kind carries its own message types: anything else on it is forged ("wrong-key")
 KINDS_ON_KEY: dict[str, tuple[type, ...]] = {
@@ -205,6 +222,7 @@ def _finite_state(s: State) -> bool:
 _FINITE = {
     State: _finite_state,
     Negotiate: lambda n: _ok(n.d),
+    Swap: lambda s: _ok(s.gain),
     Verdict: lambda v: True,
     Pose: lambda p: _ok(p.t + p.x + p.y + p.theta + sum(sum(q) for q in p.nearby)),
     Neighbours: lambda n: _ok(n.t),
@@ -229,6 +247,6 @@ def decode(payload: bytes) -> Message:
 
 def sender_of(msg: Message) -> int | None:
     """The robot a message claims to come from (None for world messages)."""
-    if isinstance(msg, (State, Negotiate, Verdict, Command, Report, Hello)):
+    if isinstance(msg, (State, Negotiate, Swap, Verdict, Command, Report, Hello)):
         return msg.sender
     return None

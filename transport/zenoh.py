@@ -2,7 +2,7 @@
 
 Key expressions (one team prefix, see transport/bus.py for the payloads):
 
-    formation/<team>/r2r/<id>       robot -> radio neighbours (State, Negotiate, Verdict)
+    formation/<team>/r2r/<id>       robot -> radio neighbours (State, Negotiate, Swap, Verdict)
     formation/<team>/pose/<id>      world -> robot
     formation/<team>/nbrs/<id>      world -> robot
     formation/<team>/cmd/<id>       robot -> world
