@@ -8,10 +8,10 @@ random (M < N) -> rings) is run by every variant, on the same starts:
 
     paper     eqs. 7-8 (power method) placement, local Hungarian + Algorithm 1
     moments   the same, placement by direct consensus on the 2x2 second-moment matrix
-    best      our recommended settings: moments, then the team picks the cheapest of 12
-              turns of the axis, fitted (agents/placement.py, "candidates"), and eq. 10
-              with tanh(e / 0.15 m) instead of the paper's tanh(e / 1 m): full speed until
-              the last 15 cm, not a slow exponential approach over the last metre
+    choice    our additions: moments, then the team picks the cheapest of 12 turns of the
+              axis, fitted (agents/placement.py, "candidates"), and eq. 10 with tanh(e /
+              0.15 m) instead of the paper's tanh(e / 1 m): full speed until the last 15 cm,
+              not a slow exponential approach over the last metre
     optimal   baseline: a central planner's optimum placement and roles (tools/optimum.py)
     nearest   baseline: the paper's placement, each robot heads for its nearest point,
               conflicts settled by id
@@ -51,11 +51,11 @@ from tools.scale import scale_scenario
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"method": "power"},
     "moments": {"method": "moments"},
-    "best": {"method": "moments", "candidates": 12},         # + control.length_scale (BEST_LENGTH_SCALE)
+    "choice": {"method": "moments", "candidates": 12},       # + control.length_scale (CHOICE_LENGTH_SCALE)
     "optimal": {"rule": "optimal"},
     "nearest": {"rule": "nearest"},
 }
-BEST_LENGTH_SCALE = 0.15    # m
+CHOICE_LENGTH_SCALE = 0.15    # m
 SIZES = (6, 25, 100, 250)
 QUICK_SIZES = (6, 12)
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper_switching.toml"
@@ -67,8 +67,8 @@ def variant_scenario(n: int, variant: str, seed: int, duration: float | None = N
     data = scale_scenario(n, seed, "mix", duration)
     data["name"] = f"bench-{variant}-{n}"
     data["placement"] = dict(VARIANTS[variant])
-    if variant == "best":
-        data["control"] = {"length_scale": BEST_LENGTH_SCALE}
+    if variant == "choice":
+        data["control"] = {"length_scale": CHOICE_LENGTH_SCALE}
     return data
 
 

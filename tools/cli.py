@@ -324,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", required=True, help="folder for every run, results.json and bench.png")
     b.add_argument("--quick", action="store_true", help="small sizes (6, 12), one paper-scenario repeat")
     b.add_argument("--sizes", default=None, help="team sizes, e.g. 6,25,100,250 (the default)")
-    b.add_argument("--variants", default=None, help="some of paper,moments,best,optimal,nearest (default all)")
+    b.add_argument("--variants", default=None, help="some of paper,moments,choice,optimal,nearest (default all)")
     b.add_argument("--seed", type=int, default=1)
     b.add_argument("--jobs", type=int, default=2, help="runs side by side (default 2)")
     b.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
