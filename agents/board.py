@@ -282,8 +282,20 @@ class Board:
         return True
 
     def wants_more(self, epoch: int, rnd: int) -> bool:
-        """Does any robot want another power iteration after round ``rnd``?"""
-        return any(ep == epoch and (r > rnd or (r == rnd and more)) for ep, r, _, more in self._rounds)
+        """Another power iteration after round ``rnd``?  Yes if a robot has started one;
+        else if most robots in the round want one.  Not "any robot": each judges from its
+        own consensus estimate, and in a big team (100 robots) a few are always still off
+        by milliradians when their estimates look settled — one of them wanting more every
+        round ran the iteration to its cap (30 rounds) whatever the axis's conditioning."""
+        want = total = 0
+        for (ep, r, _, more), c in self._rounds.items():
+            if ep == epoch:
+                if r > rnd:
+                    return True
+                if r == rnd:
+                    total += c
+                    want += c if more else 0
+        return 2 * want > total
 
     def all_done(self, epoch: int) -> bool:
         return all(ep > epoch or (ep == epoch and done) for ep, done in self._done)

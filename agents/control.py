@@ -22,6 +22,8 @@ import math
 TWO_PI = 2.0 * math.pi
 GUARD_STOP = 1.25     # diameters: no forward motion towards a robot this close in front
 GUARD_SLOW = 2.2      # diameters: slow down from here
+GUARD_TOUCH = 1.1     # diameters: no forward motion that brings a robot this close any closer,
+                      # wherever it is ahead (two robots converging side by side, outside the cone)
 
 
 def wrap(a: float) -> float:
@@ -98,13 +100,16 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
     if v < 0:
         hx, hy = -hx, -hy
     scale = 1.0
-    stop, slow = GUARD_STOP * diameter, GUARD_SLOW * diameter
+    stop, slow, touch = GUARD_STOP * diameter, GUARD_SLOW * diameter, GUARD_TOUCH * diameter
     for ox, oy in others:
         dx, dy = ox - x, oy - y
         d = math.hypot(dx, dy)
         if d >= slow or d < 1e-9:
             continue
-        if (dx * hx + dy * hy) / d < 0.6:       # not in the front cone (about +-53 deg)
+        ahead = (dx * hx + dy * hy) / d
+        if d < touch and ahead > 0.0:           # moving forward would close the gap
+            return 0.0
+        if ahead < 0.6:                         # not in the front cone (about +-53 deg)
             continue
         scale = min(scale, max(0.0, (d - stop) / (slow - stop)))
     return v * scale

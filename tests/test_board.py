@@ -92,7 +92,11 @@ def test_wants_more() -> None:
     b.set_own(epoch=1, round=2, stable=True)
     assert not b.wants_more(1, 2)
     b.merge([line(2, 1, epoch=1, rnd=2, stable=True, more=True)])
-    assert b.wants_more(1, 2)
+    assert not b.wants_more(1, 2)           # one of three: the majority says enough
+    b.merge([line(3, 1, epoch=1, rnd=2, stable=True, more=True)])
+    assert not b.wants_more(1, 2)           # two of four: not a majority
+    b.merge([line(4, 1, epoch=1, rnd=2, stable=True, more=True)])
+    assert b.wants_more(1, 2)               # three of five
     assert not b.wants_more(1, 3)
     assert not b.wants_more(0, 2)           # flags of another formation do not count
     c = board_with(0, line(1, 1, epoch=1, rnd=3))

@@ -138,6 +138,18 @@ def test_guard_stops_for_a_robot_right_in_front() -> None:
     assert control.guard(-0.2, 0.0, 0.0, 0.0, [(-near, 0.0)], D) == 0.0
 
 
+def test_guard_stops_a_graze_from_the_side() -> None:
+    """A robot almost touching, ahead of the beam but outside the front cone: moving on
+    would close the gap, so no forward motion; turning away is still free."""
+    for deg in (70.0, -70.0, 85.0):
+        a = math.radians(deg)
+        other = (1.05 * D * math.cos(a), 1.05 * D * math.sin(a))
+        assert control.guard(0.2, 0.0, 0.0, 0.0, [other], D) == 0.0, deg
+    behind = (1.05 * D * math.cos(math.radians(100)), 1.05 * D * math.sin(math.radians(100)))
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [behind], D) == 0.2       # moving on opens the gap
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [(1.2 * D * math.cos(1.2), 1.2 * D * math.sin(1.2))], D) == 0.2
+
+
 def test_guard_ignores_robots_behind_beside_or_far() -> None:
     for other in [(-1.2 * D, 0.0), (0.0, 1.2 * D), (0.0, -1.2 * D), (3 * D, 0.0)]:
         assert control.guard(0.2, 0.0, 0.0, 0.0, [other], D) == 0.2, other
