@@ -636,9 +636,14 @@ class Robot(Actor):
         return None if role is None else self.targets[role]
 
     def _offer_trade(self, now: float, peers: dict[int, Peer]) -> None:
-        """Offer the lower-id neighbour with whom a trade of roles saves most (see
+        """Offer the neighbour with whom a trade of roles saves most (see
         agents/assignment.py, trading roles) to trade; one offer at a time, none while a
-        negotiation is open or once done (a done robot keeps its role)."""
+        negotiation is open or once done (a done robot keeps its role).  Between two
+        robots holding roles the higher id offers; a robot without a role offers any
+        neighbour holding one (who never offers it: only a holder is offered to) — so two
+        offers never cross, and a surplus robot nearer a point than its holder takes it
+        whatever their ids (with M < N, who is left out is otherwise down to the order
+        in which conflicts were settled)."""
         if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY):
             return
         self.offer = None
@@ -648,8 +653,8 @@ class Robot(Actor):
         best: tuple[float, int, int, float] | None = None
         for j, p in peers.items():
             e = entries.get(j)
-            if j > self.id or e is None or e.epoch != self.epoch or e.done or not 0 <= e.role < n \
-                    or e.role == self.role:
+            if (j > self.id and self.role is not None) or e is None or e.epoch != self.epoch or e.done \
+                    or not 0 <= e.role < n or e.role == self.role:
                 continue
             share = assignment.swap_gain(pos, mine, self.targets[e.role])
             gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)

@@ -145,3 +145,24 @@ def test_the_asked_robot_judges_from_where_it_stands(pair_factory) -> None:
     reply = p.run(p.deliver())
     assert any(isinstance(x, m.Verdict) and x.winner == -1 for x in out + reply)
     assert (p.r[0].role, p.r[1].role) == (0, 1)
+
+
+def test_a_robot_without_a_role_asks_a_holder_whatever_their_ids(pair_factory) -> None:
+    """With more robots than points, the robot left without one takes the point of a
+    holder that is farther from it — the lower id asking the higher (between two holders
+    only the higher id asks); the holder never asks it, so two offers never cross."""
+    p = pair_factory({0: (1.0, 0.1), 1: (-1.0, 0.1)}, {0: None, 1: 1})
+    assert not [x for x in p.offer(1) if isinstance(x, m.Swap)]          # the holder does not ask
+    out = p.offer(0)
+    swaps = [x for x in out if isinstance(x, m.Swap)]
+    assert len(swaps) == 1 and swaps[0].to == 1 and (swaps[0].mine, swaps[0].yours) == (-1, 1)
+    assert p.r[1].role is None                              # robot 1 gave its point up ...
+    reply = p.run(p.deliver())
+    assert any(isinstance(x, m.Verdict) and x.winner == 0 for x in out + reply)
+    assert p.r[0].role == 1                                 # ... and robot 0 holds it
+
+
+def test_a_robot_without_a_role_does_not_take_a_nearer_holders_point(pair_factory) -> None:
+    p = pair_factory({0: (2.0, 0.1), 1: (1.1, 0.1)}, {0: None, 1: 1})
+    assert not [x for x in p.offer(0) if isinstance(x, m.Swap)]
+    assert (p.r[0].role, p.r[1].role) == (None, 1)
