@@ -36,6 +36,8 @@ The questions are asked every tick, so the board keeps a census of the lines it 
 
 from __future__ import annotations
 
+import msgspec
+
 from transport.messages import Entry
 
 GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole in a broadcast
@@ -145,7 +147,7 @@ class Board:
         """Advance my line's version without changing it: I am still here."""
         self._version += 1
         e = self.own
-        self.entries[self.me] = Entry(e.robot, self._version, e.epoch, e.round, e.stable, e.more, e.role, e.done)
+        self.entries[self.me] = msgspec.structs.replace(e, version=self._version)
         self._news[self.me] = None
         self.changed = True
 

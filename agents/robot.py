@@ -38,6 +38,8 @@ CHOOSE = 4096               # the candidates round's number: past any power iter
                             # robot still iterating sees the team has moved on to choosing
 NEGOTIATE_RETRY = 0.5       # s before a negotiation request (or a trade offer) is sent again
 TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate with each other
+TEAM_GRACE = 2.0            # s a robot the team view leaves without a role waits before taking a
+                            # point the board shows free (the others' claims are still on their way)
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
@@ -108,6 +110,7 @@ class Robot(Actor):
         self.targets: list[tuple[float, float]] = []
         self.role: int | None = None
         self.assigned = False
+        self.surplus_since = -math.inf    # when the team view left me without a role
         self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
@@ -322,7 +325,8 @@ class Robot(Actor):
         xs = [p[0] for p in self.recent]
         ys = [p[1] for p in self.recent]
         self.snapshot = (sum(xs) / len(xs), sum(ys) / len(ys))
-        self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=False)
+        start = {"start": (self.epoch, *self.snapshot)} if self.cfg.view == "team" else {}
+        self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=False, **start)
         if self.oracle is not None:            # the optimal baseline: told, not agreed
             pl, roles = self.oracle(self.epoch)
             self._set_placement(pl, 0)
@@ -333,9 +337,11 @@ class Robot(Actor):
     def _round_values(self, now: float) -> list[float]:
         sx, sy = self.snapshot  # type: ignore[misc]
         if self.choosing:
-            known = {j: (p.x, p.y) for j in self._live_nbrs(now)
-                     if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
-            known[self.id] = (sx, sy)
+            known = self._team_view()
+            if known is None:
+                known = {j: (p.x, p.y) for j in self._live_nbrs(now)
+                         if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
+                known[self.id] = (sx, sy)
             return placement.candidate_shares(self.id, known, self.template, self.centre,  # type: ignore[arg-type]
                                               self.q, self.cfg.candidates)
         if self.cfg.method == "moments":
@@ -343,6 +349,21 @@ class Robot(Actor):
         if self.round == 0:
             return [sx, sy]
         return placement.power_input(sx, sy, self.centre[0], self.centre[1], self.q)  # type: ignore[index]
+
+    def _team_view(self) -> dict[int, tuple[float, float]] | None:
+        """With ``view = "team"``: where every robot on the board stood when it began
+        agreeing on this formation (mine included), else None.  The robots stand still
+        while they agree, far longer than the board takes to cross the team, so every
+        robot's Hungarian sees the same robots at the same places, and they claim the
+        roles of one optimal assignment without a conflict; a robot missing from a view
+        (its line late) is what negotiation and trading are still there for."""
+        if self.cfg.view != "team" or self.snapshot is None:
+            return None
+        ep = self.epoch
+        known = {e.robot: (e.start[1], e.start[2]) for e in self.board.live()
+                 if e.start is not None and e.start[0] == ep}
+        known[self.id] = self.snapshot
+        return known
 
     def _start_round(self, now: float) -> None:
         self.cons = RatioConsensus(self._round_values(now))
@@ -523,20 +544,25 @@ class Robot(Actor):
         elif rule == "optimal":
             pass                                   # the planner's roles stand
         elif not self.assigned:
-            known = {j: (p.x, p.y) for j, p in peers.items()}
-            known[self.id] = pos
+            team = self._team_view()
+            known = team if team is not None else {j: (p.x, p.y) for j, p in peers.items()}
+            if team is None:
+                known[self.id] = pos
             role = assignment.local_hungarian(self.id, known, self.targets)
-            if role is None:
-                self._set_role(assignment.nearest(pos, self.targets), "nearest")
-            else:
+            if role is not None:
                 self._set_role(role, "hungarian")
+            elif team is not None:
+                self._set_role(None, "surplus")       # left out of the team's assignment
+                self.surplus_since = now
+            else:
+                self._set_role(assignment.nearest(pos, self.targets), "nearest")
         claims = self._claims()
         if self.role is not None:
             body = self._body_roles().get(self.role)
             if body is not None:                   # a dead robot's body stands on my point
                 self._lose(self.role, body)
                 claims = self._claims()
-        if self.role is None and rule == "negotiate":
+        if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE:
             free = assignment.available(m_roles, claims, self.id)
             if free:
                 self._set_role(assignment.nearest(pos, self.targets, free), "available")

@@ -102,6 +102,8 @@ def check(sc: Scenario, source: str) -> None:
                                               f"got {sc.placement.candidates}")
     if sc.placement.rule != "negotiate" and sc.path is not None:
         _fail(source, "placement.rule", "the baselines are for formation switching, not path following")
+    if sc.placement.view != "neighbours" and sc.path is not None:
+        _fail(source, "placement.view", "the team view is for formation switching, not path following")
     if not re.fullmatch(r"[A-Za-z0-9_-]+", sc.team):
         _fail(source, "team", f"expected letters, digits, '-' or '_', got {sc.team!r}")
     if (r.start is None) == (r.spawn is None):

@@ -58,6 +58,9 @@ class Placement(_Strict, kw_only=True):
                                       # K turns of the agreed axis, shifted (agents/placement.py)
     rule: Literal["negotiate", "nearest", "optimal"] = "negotiate"   # roles: Algorithm 1; or the
                                       # baselines: nearest point, conflicts by id; a central planner
+    view: Literal["neighbours", "team"] = "neighbours"   # whose positions a robot's Hungarian (and
+                                      # its share of the candidates) uses: its radio neighbours' (the
+                                      # paper's), or every robot's start, passed hop by hop on the board
     max_iterations: int = 30          # power iterations at most
     angle_tolerance: float = 1e-3     # rad: stop iterating once q moves less than this
 

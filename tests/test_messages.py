@@ -98,12 +98,13 @@ def test_undecodable_payloads_are_rejected(payload: bytes) -> None:
     lambda b: state(placement=[0.0, b, 0.0, 1.0]),
     lambda b: state(sums=[m.Sums(to=1, values=[1.0, b], weight=1.0)]),
     lambda b: state(sums=[m.Sums(to=1, values=[1.0, 1.0], weight=b)]),
+    lambda b: state(board=[m.Entry(3, 5, 1, 2, True, False, 4, False, start=(1, b, 0.0))]),
     lambda b: pose(x=b),
     lambda b: pose(y=b),
     lambda b: pose(theta=b),
     lambda b: pose(t=b),
 ], ids=["state.x", "state.theta", "state.z", "state.eta", "state.t", "state.placement", "state.sums.values",
-        "state.sums.weight", "pose.x", "pose.y", "pose.theta", "pose.t"])
+        "state.sums.weight", "state.board.start", "pose.x", "pose.y", "pose.theta", "pose.t"])
 def test_non_finite_numbers_are_rejected(build, bad: float) -> None:
     payload = m.encode(build(bad))        # the encoder writes them; the receiver must refuse them
     with pytest.raises(m.Rejected) as exc:
@@ -138,3 +139,13 @@ def test_new_fields_with_defaults_decode_old_payloads() -> None:
     old = msgspec.msgpack.encode(["report", 1, 0.5, "switch", 2])
     r = m.decode(old)
     assert isinstance(r, m.Report) and r.data == {}
+
+
+def test_a_board_line_without_a_start_position_decodes_as_before() -> None:
+    """``Entry.start`` came later: a line of the eight old fields decodes with None, and
+    None is what goes out unless the robot uses the team view."""
+    old = msgspec.msgpack.encode([3, 5, 1, 2, True, False, 4, False])
+    e = msgspec.msgpack.decode(old, type=m.Entry)
+    assert e.start is None and e.role == 4
+    with_start = m.Entry(3, 5, 1, 2, True, False, 4, False, start=(1, 0.5, -0.25))
+    assert msgspec.msgpack.decode(msgspec.msgpack.encode(with_start), type=m.Entry) == with_start

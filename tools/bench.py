@@ -51,7 +51,8 @@ from tools.scale import scale_scenario
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"method": "power"},
     "moments": {"method": "moments"},
-    "choice": {"method": "moments", "candidates": 12},       # + control.length_scale (CHOICE_LENGTH_SCALE)
+    "team": {"method": "moments", "view": "team"},
+    "choice": {"method": "moments", "candidates": 12, "view": "team"},   # + control.length_scale
     "optimal": {"rule": "optimal"},
     "nearest": {"rule": "nearest"},
 }

@@ -36,7 +36,7 @@ def robot_config(sc: Scenario) -> RobotConfig:
         tolerance=sc.sequencing.tolerance, threshold=sc.sequencing.threshold,
         k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm,
         method=sc.placement.method, max_iterations=sc.placement.max_iterations,
-        candidates=sc.placement.candidates, rule=sc.placement.rule,
+        candidates=sc.placement.candidates, rule=sc.placement.rule, view=sc.placement.view,
         angle_tolerance=sc.placement.angle_tolerance, k_c=sc.control.k_c,
         length_scale=sc.control.length_scale, rate=sc.protocol.rate, agree_rate=sc.protocol.agree_rate,
         proximity=sc.sensing.proximity)

@@ -17,7 +17,9 @@ import msgspec
 class Entry(msgspec.Struct, frozen=True, array_like=True):
     """One robot's line of the team board, gossiped hop by hop (see agents/board.py).
 
-    Only the robot ``robot`` writes it; a higher ``version`` replaces a lower one."""
+    Only the robot ``robot`` writes it; a higher ``version`` replaces a lower one.
+    ``start`` is written only by robots that assign roles from the whole team's view
+    (``[placement] view = "team"``); None costs one byte on the wire."""
 
     robot: int
     version: int
@@ -27,6 +29,8 @@ class Entry(msgspec.Struct, frozen=True, array_like=True):
     more: bool            # it wants another power iteration after this round
     role: int             # role (index into the formation's points) it claims, -1 = none
     done: bool            # its task of this formation is done (latched, eq. 11's w_i = 0)
+    start: tuple[int, float, float] | None = None   # (epoch k, x, y): where it stood, m, when it
+                                                     # began agreeing on formation k
 
 
 class Sums(msgspec.Struct, frozen=True, array_like=True):
@@ -216,6 +220,9 @@ def _finite_state(s: State) -> bool:
     acc = s.t + s.x + s.y + s.theta + s.v + s.z + s.eta + sum(s.placement)
     for sm in s.sums:
         acc += sum(sm.values) + sm.weight
+    for e in s.board:
+        if e.start is not None:
+            acc += e.start[1] + e.start[2]
     return _ok(acc)
 
 
