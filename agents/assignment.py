@@ -21,21 +21,29 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+_MEMO: dict[tuple, dict[int, int]] = {}
+_MEMO_MAX = 64
+
 
 def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
                     targets: list[tuple[float, float]]) -> int | None:
     """Role for ``me`` from the optimal assignment of the known robots (squared
-    distance); None if ``me`` is left out (more known robots than roles)."""
+    distance); None if ``me`` is left out (more known robots than roles).  The assignment
+    is memoised on its exact inputs: robots of one process with the same view (the team
+    view, agents/robot.py) solve it once."""
     ids = sorted(positions)
-    p = np.array([positions[i] for i in ids], dtype=float)
-    t = np.array(targets, dtype=float)
-    cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
-    rows, cols = linear_sum_assignment(cost)
-    mine = ids.index(me)
-    for r, c in zip(rows.tolist(), cols.tolist()):
-        if r == mine:
-            return int(c)
-    return None
+    memo_key = (tuple((i, positions[i]) for i in ids), tuple(targets))
+    roles = _MEMO.get(memo_key)
+    if roles is None:
+        p = np.array([positions[i] for i in ids], dtype=float)
+        t = np.array(targets, dtype=float)
+        cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
+        rows, cols = linear_sum_assignment(cost)
+        roles = {ids[r]: int(c) for r, c in zip(rows.tolist(), cols.tolist())}
+        if len(_MEMO) >= _MEMO_MAX:
+            del _MEMO[next(iter(_MEMO))]
+        _MEMO[memo_key] = roles
+    return roles.get(me)
 
 
 def nearest(pos: tuple[float, float], targets: list[tuple[float, float]],

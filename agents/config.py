@@ -16,7 +16,7 @@ class RobotConfig:
     threshold: float = 0.1          # eq. 11 switch threshold
     k_z: float = 0.5                # eq. 11 forgetting factor
     confirm: bool = True            # switch also needs word that every known robot is done
-    method: str = "power"           # placement: "power" (eqs. 7-8) or "moments"
+    method: str = "power"           # placement: "power" (eqs. 7-8), "moments" or "gather" (team view)
     max_iterations: int = 30        # power iterations at most
     candidates: int = 0             # placement: 0 = the paper's; K = best of K turns (agents/placement.py)
     rule: str = "negotiate"         # roles: "negotiate" (Algorithm 1), "nearest" (baseline), "optimal"

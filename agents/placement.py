@@ -161,6 +161,41 @@ def candidate_shares(me: int, positions: dict[int, tuple[float, float]], points:
     return out
 
 
+_TEAM_MEMO: dict[tuple, list[float]] = {}
+_MEMO_MAX = 64
+
+
+def team_shares(positions: dict[int, tuple[float, float]], points: list[list[float]],
+                centre: tuple[float, float], axis: tuple[float, float], count: int) -> list[float]:
+    """What the candidates round averages when every robot sees every robot: the mean of
+    ``candidate_shares`` over the robots of ``positions`` — from one assignment per
+    candidate instead of one per robot.  A robot with the whole team's view (``view =
+    "team"``) computes it alone, without the round.  A pure function of its arguments,
+    memoised: robots of one process with the same view compute it once."""
+    memo_key = (tuple(sorted(positions.items())), tuple(map(tuple, points)), centre, axis, count)
+    got = _TEAM_MEMO.get(memo_key)
+    if got is not None:
+        return got
+    ids = sorted(positions)
+    p = np.array([positions[i] for i in ids], dtype=float)
+    rel = p - np.asarray(centre, dtype=float)
+    n = len(ids)
+    out: list[float] = []
+    for k in range(count):
+        t = np.array(place(points, centre, candidate_axis(axis, k, count)), dtype=float)
+        diff = p[:, None, :] - t[None, :, :]
+        rows, cols = linear_sum_assignment((diff ** 2).sum(-1))
+        tt = t[cols] - np.asarray(centre, dtype=float)
+        xx = rel[rows]
+        out.extend(float(v) / n for v in (
+            ((xx - tt) ** 2).sum(), len(rows), tt[:, 0].sum(), tt[:, 1].sum(), xx[:, 0].sum(), xx[:, 1].sum(),
+            (tt[:, 0] * xx[:, 0] + tt[:, 1] * xx[:, 1]).sum(), (tt[:, 0] * xx[:, 1] - tt[:, 1] * xx[:, 0]).sum()))
+    if len(_TEAM_MEMO) >= _MEMO_MAX:
+        del _TEAM_MEMO[next(iter(_TEAM_MEMO))]
+    _TEAM_MEMO[memo_key] = out
+    return out
+
+
 def choose_candidate(avg: list[float], centre: tuple[float, float], axis: tuple[float, float],
                      count: int, surplus: bool = True) -> tuple[int, tuple[float, float], tuple[float, float], float]:
     """From the team's averaged shares: (k, centre, axis, cost per robot) of the cheapest

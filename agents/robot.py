@@ -4,8 +4,11 @@ It knows its own observations and its neighbours' messages, never N or the world
 state.  Per formation epoch it goes through
 
     agree   (consensus on centroid and axis, agents/consensus.py + placement.py; with
-            ``candidates`` one more round picks the cheapest of K turns of the axis)
-    move    (claim a role, negotiate, drive there: assignment.py, control.py)
+            ``candidates`` one more round picks the cheapest of K turns of the axis; with
+            ``view = "team"`` every robot's start travels on the board, and ``gather``
+            places the formation from the starts once every robot is known)
+    move    (claim a role — from my neighbours' positions, or with the team view from
+            every robot's start —, negotiate, trade, drive there: assignment.py, control.py)
     ...     (eq. 11 and the board say the formation is complete: next epoch)
 
 and after the last formation it holds its place.  The actor's shell — inbox reader,
@@ -167,6 +170,12 @@ class Robot(Actor):
         lost = [(p.x, p.y) for j, p in self.peers.items() if not is_live(j)]
         if lost:
             self.regroup = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
+            if self.done:
+                # I leave my point: no longer done (the latch holds only while I stand
+                # there), or the team would complete the formation at the heal with me away
+                self.done = self.arrived = False
+                self.board.set_own(done=False)
+                self.report("undone", role=self.role, reason="regroup")
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         if isinstance(msg, m.State):
@@ -389,6 +398,9 @@ class Robot(Actor):
         return max(placement.angle_between_lines(qa, qb) / EPS_DIR, rel / 1e-4)
 
     def _agree_tick(self, now: float) -> None:
+        if self.cfg.method == "gather":
+            self._gather_tick(now)
+            return
         if self.cons is None:
             self._start_round(now)
         assert self.cons is not None
@@ -416,6 +428,23 @@ class Robot(Actor):
         if self.stable_est is not None and (self.board.all_settled(self.epoch, self.round) or self._team_moved_on()) \
                 and self.board.quorum():
             self._end_round(now)
+
+    def _gather_tick(self, now: float) -> None:
+        """``method = "gather"`` (with the team view): no consensus.  Every robot's start is
+        on its board line; my line says "settled" once the line of every radio neighbour
+        has come with its start, and once every robot I know of has said so, every robot
+        of a connected team is on my board (the argument of agents/board.py) and I place
+        the formation from the starts themselves: their centroid and the axis of their
+        second moments — the values the consensus rounds converge to — then, with
+        ``candidates``, the cheapest turn (agents/placement.py, team_shares)."""
+        view = self._team_view()
+        assert view is not None
+        if not self.board.own.stable and all(j in view for j in self._live_nbrs(now)):
+            self.board.set_own(stable=True, more=False)
+        if self.board.own.stable and (self.board.all_settled(self.epoch, 0) or self._team_moved_on()) \
+                and self.board.quorum():
+            moments = [sum(col) / len(view) for col in zip(*(placement.moments_input(x, y) for x, y in view.values()))]
+            self._finalize(*placement.axis_from_moments(moments), now)
 
     def _past_round(self, j: int) -> bool:
         e = self.board.entries.get(j)
@@ -472,9 +501,18 @@ class Robot(Actor):
     def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], now: float,
                   candidate: int | None = None) -> None:
         if self.cfg.candidates > 0 and candidate is None:
-            # the axis and centroid are agreed: one more round to choose among its turns
+            # the axis and centroid are agreed: choose among its turns — alone with the whole
+            # team in view, else by one more consensus round
             self.centre, self.q = centre, placement.canonical(*axis)
             self.agreed = (centre[0], centre[1], self.q[0], self.q[1])
+            team = self._team_view()
+            if team is not None:
+                est = placement.team_shares(team, self.template, centre, self.q, self.cfg.candidates)
+                k, centre, axis, _ = placement.choose_candidate(est, centre, self.q, self.cfg.candidates,
+                                                                len(self.template) < len(team))
+                self.iterations = self.round
+                self._finalize(centre, axis, now, candidate=k)
+                return
             self.choosing = True
             self.iterations = self.round
             self.round = CHOOSE

@@ -102,6 +102,9 @@ def check(sc: Scenario, source: str) -> None:
                                               f"got {sc.placement.candidates}")
     if sc.placement.rule != "negotiate" and sc.path is not None:
         _fail(source, "placement.rule", "the baselines are for formation switching, not path following")
+    if sc.placement.method == "gather" and sc.placement.view != "team":
+        _fail(source, "placement.method", "'gather' computes the placement from every robot's start: "
+                                          "it needs view = \"team\"")
     if sc.placement.view != "neighbours" and sc.path is not None:
         _fail(source, "placement.view", "the team view is for formation switching, not path following")
     if not re.fullmatch(r"[A-Za-z0-9_-]+", sc.team):

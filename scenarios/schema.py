@@ -53,7 +53,8 @@ class Sequencing(_Strict, kw_only=True):
 
 
 class Placement(_Strict, kw_only=True):
-    method: Literal["power", "moments"] = "power"   # eqs. 7-8, or consensus on second moments
+    method: Literal["power", "moments", "gather"] = "power"   # eqs. 7-8, consensus on second moments,
+                                      # or (with view = "team") computed from every robot's start
     candidates: int = 0               # 0: the paper's placement; K >= 2: the team picks the cheapest of
                                       # K turns of the agreed axis, shifted (agents/placement.py)
     rule: Literal["negotiate", "nearest", "optimal"] = "negotiate"   # roles: Algorithm 1; or the

@@ -58,6 +58,8 @@ def test_quick_bench_figures_are_sane(quick: tuple[int, dict, str]) -> None:
         # (up to how far short of their points, within the tolerance, the robots stopped)
         assert rows[n, "optimal"]["cost_ratio"] <= min(rows[n, v]["cost_ratio"] for v in bench.VARIANTS) + 0.05
         assert rows[n, "moments"]["agree_time"] < rows[n, "paper"]["agree_time"]
+        # gathering the starts on the board is quicker still than a consensus round
+        assert rows[n, "team"]["agree_time"] < rows[n, "moments"]["agree_time"]
 
 
 @pytest.mark.parametrize("argv", [["--sizes", "6,x"], ["--sizes", "2"], ["--variants", "paper,magic"],

@@ -96,3 +96,23 @@ def test_stress_command_writes_results(tmp_path: Path, capsys: pytest.CaptureFix
     assert row["finish_ratio_median"] is not None and (out / "stress.png").stat().st_size > 0
     assert "dup20" in capsys.readouterr().out
     assert cli(["stress", str(STRESS), "--seeds", "5-2", "--out", str(out)]) == 2
+
+
+def test_a_done_robot_that_leaves_its_point_to_regroup_is_no_longer_done(tmp_path: Path) -> None:
+    """A 3 | 3 partition leaves neither half a majority, and after a while both drive
+    towards the others to rejoin.  With the team's quick placement (gather) every robot
+    is done on the triangle before that: leaving its point must take its "done" back, or
+    the team completes the triangle at the heal with robots 0.7 m off their points."""
+    import tomllib
+
+    from scenarios.load import from_dict
+
+    data = tomllib.loads((STRESS / "partition.toml").read_text())
+    data["placement"] = {"method": "gather", "view": "team", "candidates": 12}
+    out = tmp_path / "partition-team"
+    run(from_dict(data, "partition-team"), seed=1, out=out)
+    a = analyse(out)
+    assert a["summary"]["completed"] and a["summary"]["collisions"] == 0
+    for f in a["formations"]:
+        assert f["max_error"] < 0.05 + 0.02, f               # tolerance, and what verify_run allows more
+    assert [e for e in _events(out) if e["kind"] == "undone" and e.get("reason") == "regroup"]

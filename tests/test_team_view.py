@@ -102,16 +102,37 @@ def test_view_is_checked_in_the_scenario() -> None:
     assert from_dict(base | {"placement": {"view": "team"}}).placement.view == "team"
     with pytest.raises(ScenarioError, match="placement.view"):
         from_dict(base | {"placement": {"view": "everyone"}})
+    with pytest.raises(ScenarioError, match="placement.method.*view"):
+        from_dict(base | {"placement": {"method": "gather"}})        # gather needs the starts
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_a_team_view_run_takes_the_best_roles_at_its_placement(seed: int, tmp_path: Path) -> None:
+def test_gather_places_the_formation_from_the_starts(tmp_path: Path) -> None:
+    """``method = "gather"``: no consensus round; the placement is the centroid and
+    second-moment axis of where the robots stood, exactly (up to the pose noise averaged
+    over the first observations), and it comes sooner than consensus on the moments."""
+    base = scale_scenario(20, 3, "mix") | {"duration": 120.0}
+    base["formations"] = base["formations"][:1]
+    agreed = {}
+    for method in ("gather", "moments"):
+        sc = from_dict(base | {"placement": {"method": method, "view": "team"}})
+        out = tmp_path / method
+        assert run(sc, seed=3, out=out)["completed"]
+        _, _, t, p, events = load(out)
+        pl = min((e for e in events if e["kind"] == "placement"), key=lambda e: e["t"])
+        xy = p[frame_at(t, pl["t"]), :, :2]
+        assert abs(pl["cx"] - xy[:, 0].mean()) < 0.003 and abs(pl["cy"] - xy[:, 1].mean()) < 0.003
+        agreed[method] = pl["t"]
+    assert agreed["gather"] < agreed["moments"]
+
+
+@pytest.mark.parametrize("method,seed", [("moments", 1), ("gather", 1), ("gather", 2)])
+def test_a_team_view_run_takes_the_best_roles_at_its_placement(method: str, seed: int, tmp_path: Path) -> None:
     """20 robots, grid -> random points (M < N) -> ring: every formation completes without a
     contact, no two robots ever negotiate, and the robots' displacement is within 5 % of the
     best assignment to the agreed placement's points (robots stop up to the 5 cm tolerance
     short of them, so a little under is possible).  With the radio neighbours' view the
     same runs hold 21 and 24 negotiations."""
-    sc = from_dict(scale_scenario(20, seed, "mix") | {"placement": {"method": "moments", "view": "team"}})
+    sc = from_dict(scale_scenario(20, seed, "mix") | {"placement": {"method": method, "view": "team"}})
     s = run(sc, seed=seed, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
     summary, header, t, p, events = load(tmp_path)

@@ -8,10 +8,12 @@ random (M < N) -> rings) is run by every variant, on the same starts:
 
     paper     eqs. 7-8 (power method) placement, local Hungarian + Algorithm 1
     moments   the same, placement by direct consensus on the 2x2 second-moment matrix
-    choice    our additions: moments, then the team picks the cheapest of 12 turns of the
-              axis, fitted (agents/placement.py, "candidates"), and eq. 10 with tanh(e /
-              0.15 m) instead of the paper's tanh(e / 1 m): full speed until the last 15 cm,
-              not a slow exponential approach over the last metre
+    team      the team view: every robot's start on the board; placement computed from
+              the starts once every robot is known ("gather"), Hungarian on all of them
+    choice    our additions: team, then the cheapest of 12 turns of the axis, fitted
+              (agents/placement.py, "candidates"), and eq. 10 with tanh(e / 0.15 m)
+              instead of the paper's tanh(e / 1 m): full speed until the last 15 cm, not a
+              slow exponential approach over the last metre
     optimal   baseline: a central planner's optimum placement and roles (tools/optimum.py)
     nearest   baseline: the paper's placement, each robot heads for its nearest point,
               conflicts settled by id
@@ -51,8 +53,8 @@ from tools.scale import scale_scenario
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"method": "power"},
     "moments": {"method": "moments"},
-    "team": {"method": "moments", "view": "team"},
-    "choice": {"method": "moments", "candidates": 12, "view": "team"},   # + control.length_scale
+    "team": {"method": "gather", "view": "team"},
+    "choice": {"method": "gather", "view": "team", "candidates": 12},   # + control.length_scale
     "optimal": {"rule": "optimal"},
     "nearest": {"rule": "nearest"},
 }
