@@ -75,3 +75,12 @@ def test_fit_exponent() -> None:
     assert bench.fit_exponent(ns, [3.0 * n**1.25 for n in ns]) == pytest.approx(1.25)
     assert bench.fit_exponent([10], [1.0]) is None
     assert bench.fit_exponent([10, 10], [1.0, 2.0]) is None
+
+
+def test_the_default_plan_leaves_the_slow_variants_out_at_250() -> None:
+    every = bench.plan(list(bench.SIZES), list(bench.VARIANTS))
+    default = bench.plan(list(bench.SIZES), list(bench.VARIANTS), every=False)
+    assert len(every) == len(bench.SIZES) * len(bench.VARIANTS)
+    assert {v for n, v in default if n == 250} == set(bench.AT_LARGE)
+    assert {(n, v) for n, v in default if n <= bench.LARGE} == {(n, v) for n, v in every if n <= bench.LARGE}
+    assert default[0][0] == 250                  # the long ones first

@@ -4,7 +4,9 @@
                     [--seed 1] [--jobs 2] [--paper-repeats 3]
 
 For each team size N a generated scenario (tools/scale.py: N robots, formations grid ->
-random (M < N) -> rings) is run by every variant, on the same starts:
+random (M < N) -> rings) is run by every variant, on the same starts (by default N = 6,
+25, 100, and 250 for the variants that take minutes there, not tens of minutes: team,
+choice, optimal; ``--sizes`` runs every variant at every size given):
 
     paper     eqs. 7-8 (power method) placement, local Hungarian + Algorithm 1
     moments   the same, placement by direct consensus on the 2x2 second-moment matrix
@@ -61,6 +63,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
 CHOICE_LENGTH_SCALE = 0.15    # m
 SIZES = (6, 25, 100, 250)
 QUICK_SIZES = (6, 12)
+LARGE = 100                                 # by default, above this size only ...
+AT_LARGE = ("team", "choice", "optimal")    # ... these variants run: at N = 250 the others take
+                                            # 10-25 min each on 2 cores; --sizes 250 runs them all
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper_switching.toml"
 
 
@@ -285,10 +290,16 @@ def machine() -> dict[str, Any]:
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
 
 
+def plan(sizes: list[int], variants: list[str], every: bool = True) -> list[tuple[int, str]]:
+    """(size, variant) runs, the long ones first; ``every=False`` (the default command)
+    leaves the slow variants out above ``LARGE``."""
+    return [(n, v) for n in sorted(sizes, reverse=True) for v in variants if every or n <= LARGE or v in AT_LARGE]
+
+
 def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs: int = 2,
-          paper_repeats: int = 3, duration: float | None = None, log=print) -> dict[str, Any]:
+          paper_repeats: int = 3, duration: float | None = None, log=print, every: bool = True) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [(n, v) for n in sorted(sizes, reverse=True) for v in variants]     # the long ones first
+    tasks = plan(sizes, variants, every)
 
     def one(task: tuple[int, str]) -> dict[str, Any]:
         n, v = task
@@ -302,12 +313,17 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
     runs.sort(key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
     rows = summarise(runs)
     paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
-    ok = [r for r in rows if "error" not in r and r["variant"] == variants[0] and r["sim"] > 0]
+    def exponents(v: str) -> tuple[float | None, float | None]:
+        ok = [r for r in rows if "error" not in r and r["variant"] == v and r["sim"] > 0]
+        return (fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
+                fit_exponent([r["n"] for r in ok], [r["wall"] / r["sim"] for r in ok]))
+
     report = {
         "machine": machine(), "seed": seed, "jobs": jobs, "sizes": sorted(sizes), "variants": variants,
         "rows": rows, "runs": runs, "paper_scenario": paper,
-        "exponent_wall_per_sim_s": fit_exponent([r["n"] for r in ok], [r["wall"] / r["sim"] for r in ok]),
-        "exponent_wall": fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
+        "exponent_wall": exponents(variants[0])[0],
+        "exponent_wall_per_sim_s": exponents(variants[0])[1],
+        "exponents_wall_per_sim_s": {v: exponents(v)[1] for v in variants},
     }
     (out / "results.json").write_text(json.dumps(report, indent=1))
     plot(rows, out / "bench.png")
@@ -337,6 +353,12 @@ def report_text(report: dict[str, Any]) -> str:
     exp, per = report["exponent_wall"], report["exponent_wall_per_sim_s"]
     if per is not None:
         lines.append(f"{report['variants'][0]}: wall time ~ N^{exp:.2f}; wall time per sim second ~ N^{per:.2f}")
+    others = {v: e for v, e in report.get("exponents_wall_per_sim_s", {}).items()
+              if e is not None and v != report["variants"][0]}
+    if others:
+        sizes = {v: sorted(r["n"] for r in report["rows"] if r["variant"] == v and "error" not in r) for v in others}
+        lines.append("wall time per sim second ~ N^e: " + ", ".join(
+            f"{v} {e:.2f} ({sizes[v][0]}-{sizes[v][-1]})" for v, e in others.items()))
     p = report["paper_scenario"]
     if p:
         lines.append(f"paper scenario in-memory: {p['ratio_median']:.0f}x real time (median of {p['repeats']}: "

@@ -216,9 +216,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     repeats = args.paper_repeats if args.paper_repeats is not None else (1 if args.quick else 3)
     print(f"formation bench: sizes {','.join(map(str, sizes))}, variants {','.join(variants)}, "
           f"{args.jobs} side by side", flush=True)
+    every = bool(args.sizes) or args.quick        # the default command leaves the slow variants out at N = 250
     report = bench.bench(out, sizes, variants, seed=args.seed, jobs=args.jobs,
-                         paper_repeats=repeats,
-                         duration=args.duration, log=lambda line: print(line, flush=True))
+                         paper_repeats=repeats, duration=args.duration,
+                         log=lambda line: print(line, flush=True), every=every)
     print(bench.report_text(report))
     print(f"results in {out / 'results.json'}, plots in {out / 'bench.png'}")
     return 0 if all(r.get("completed") for r in report["rows"]) else 1
@@ -323,8 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="scale and quality: sizes x variants against the optimum and the bound")
     b.add_argument("--out", required=True, help="folder for every run, results.json and bench.png")
     b.add_argument("--quick", action="store_true", help="small sizes (6, 12), one paper-scenario repeat")
-    b.add_argument("--sizes", default=None, help="team sizes, e.g. 6,25,100,250 (the default)")
-    b.add_argument("--variants", default=None, help="some of paper,moments,choice,optimal,nearest (default all)")
+    b.add_argument("--sizes", default=None, help="team sizes, every variant at each (default 6,25,100 for "
+                                                 "all, and 250 for team, choice, optimal)")
+    b.add_argument("--variants", default=None, help="some of paper,moments,team,choice,optimal,nearest (default all)")
     b.add_argument("--seed", type=int, default=1)
     b.add_argument("--jobs", type=int, default=2, help="runs side by side (default 2)")
     b.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
