@@ -161,39 +161,59 @@ def candidate_shares(me: int, positions: dict[int, tuple[float, float]], points:
     return out
 
 
-_TEAM_MEMO: dict[tuple, list[float]] = {}
+_FIT_MEMO: dict[tuple, tuple[int, tuple[float, float], tuple[float, float], float]] = {}
 _MEMO_MAX = 64
 
 
-def team_shares(positions: dict[int, tuple[float, float]], points: list[list[float]],
-                centre: tuple[float, float], axis: tuple[float, float], count: int) -> list[float]:
-    """What the candidates round averages when every robot sees every robot: the mean of
-    ``candidate_shares`` over the robots of ``positions`` — from one assignment per
-    candidate instead of one per robot.  A robot with the whole team's view (``view =
-    "team"``) computes it alone, without the round.  A pure function of its arguments,
-    memoised: robots of one process with the same view compute it once."""
-    memo_key = (tuple(sorted(positions.items())), tuple(map(tuple, points)), centre, axis, count)
-    got = _TEAM_MEMO.get(memo_key)
+def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[float]],
+                   centre: tuple[float, float], axis: tuple[float, float], count: int,
+                   rounds: int = 10) -> tuple[int, tuple[float, float], tuple[float, float], float]:
+    """With the whole team in view (``view = "team"``), a robot chooses alone: for each of
+    ``count`` turns of ``axis``, alternate the optimal assignment of the robots to the
+    placed points and the best rigid fit of those points onto the robots holding them
+    (Kabsch: turn by atan2(cross, dot) of the centred pairs, then centroid onto centroid),
+    until the assignment stops changing — each step lowers the cost, as in the centralised
+    optimum (tools/optimum.py) — and take the cheapest: (k, centre, axis, cost in m^2).
+    With surplus robots the fit moves the template off the centroid of all of them onto
+    the robots that hold a point.  A pure function of its arguments, memoised: robots of
+    one process with the same view compute it once."""
+    memo_key = (tuple(sorted(positions.items())), tuple(map(tuple, points)), centre, axis, count, rounds)
+    got = _FIT_MEMO.get(memo_key)
     if got is not None:
         return got
-    ids = sorted(positions)
-    p = np.array([positions[i] for i in ids], dtype=float)
-    rel = p - np.asarray(centre, dtype=float)
-    n = len(ids)
-    out: list[float] = []
+    x = np.array([positions[i] for i in sorted(positions)], dtype=float)
+    best: tuple[int, tuple[float, float], tuple[float, float], float] | None = None
     for k in range(count):
-        t = np.array(place(points, centre, candidate_axis(axis, k, count)), dtype=float)
-        diff = p[:, None, :] - t[None, :, :]
-        rows, cols = linear_sum_assignment((diff ** 2).sum(-1))
-        tt = t[cols] - np.asarray(centre, dtype=float)
-        xx = rel[rows]
-        out.extend(float(v) / n for v in (
-            ((xx - tt) ** 2).sum(), len(rows), tt[:, 0].sum(), tt[:, 1].sum(), xx[:, 0].sum(), xx[:, 1].sum(),
-            (tt[:, 0] * xx[:, 0] + tt[:, 1] * xx[:, 1]).sum(), (tt[:, 0] * xx[:, 1] - tt[:, 1] * xx[:, 0]).sum()))
-    if len(_TEAM_MEMO) >= _MEMO_MAX:
-        del _TEAM_MEMO[next(iter(_TEAM_MEMO))]
-    _TEAM_MEMO[memo_key] = out
-    return out
+        c = np.asarray(centre, dtype=float)
+        a = np.asarray(candidate_axis(axis, k, count), dtype=float)
+        prev = None
+        for _ in range(rounds):
+            t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
+            rows, cols = linear_sum_assignment(((x[:, None, :] - t[None, :, :]) ** 2).sum(-1))
+            step = (rows.tobytes(), cols.tobytes())
+            if step == prev:
+                break
+            prev = step
+            xs, ts = x[rows], t[cols]
+            xm, tm = xs.mean(0), ts.mean(0)
+            dx, dt = xs - xm, ts - tm
+            dot = float((dt * dx).sum())
+            cross = float((dt[:, 0] * dx[:, 1] - dt[:, 1] * dx[:, 0]).sum())
+            turn = math.atan2(cross, dot) if abs(cross) + abs(dot) > 1e-15 else 0.0
+            rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
+            c = rot @ (c - tm) + xm
+            a = rot @ a
+        t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
+        d2 = ((x[:, None, :] - t[None, :, :]) ** 2).sum(-1)
+        rows, cols = linear_sum_assignment(d2)
+        cost = float(d2[rows, cols].sum())
+        if best is None or cost < best[3] - 1e-12:
+            best = (k, (float(c[0]), float(c[1])), (float(a[0]), float(a[1])), cost)
+    assert best is not None
+    if len(_FIT_MEMO) >= _MEMO_MAX:
+        del _FIT_MEMO[next(iter(_FIT_MEMO))]
+    _FIT_MEMO[memo_key] = best
+    return best
 
 
 def choose_candidate(avg: list[float], centre: tuple[float, float], axis: tuple[float, float],

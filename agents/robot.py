@@ -436,7 +436,7 @@ class Robot(Actor):
         of a connected team is on my board (the argument of agents/board.py) and I place
         the formation from the starts themselves: their centroid and the axis of their
         second moments — the values the consensus rounds converge to — then, with
-        ``candidates``, the cheapest turn (agents/placement.py, team_shares)."""
+        ``candidates``, the cheapest turn, fitted (agents/placement.py, fit_candidates)."""
         view = self._team_view()
         assert view is not None
         if not self.board.own.stable and all(j in view for j in self._live_nbrs(now)):
@@ -507,9 +507,8 @@ class Robot(Actor):
             self.agreed = (centre[0], centre[1], self.q[0], self.q[1])
             team = self._team_view()
             if team is not None:
-                est = placement.team_shares(team, self.template, centre, self.q, self.cfg.candidates)
-                k, centre, axis, _ = placement.choose_candidate(est, centre, self.q, self.cfg.candidates,
-                                                                len(self.template) < len(team))
+                k, centre, axis, _ = placement.fit_candidates(team, self.template, centre, self.q,
+                                                              self.cfg.candidates)
                 self.iterations = self.round
                 self._finalize(centre, axis, now, candidate=k)
                 return

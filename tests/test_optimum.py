@@ -73,3 +73,36 @@ def test_team_choice_of_candidates_beats_the_papers_placement(tpl: list[list[flo
         best.append(_hungarian_cost(x, np.array(P.place(tpl, c2, ax2))) / opt)
     assert np.mean(best) < 1.01 and max(best) < 1.1
     assert np.mean(paper) > 1.08 and np.mean(best) < np.mean(paper)
+
+
+@pytest.mark.parametrize("tpl", [TRIANGLE, X5, CIRCLE], ids=["triangle", "X-with-a-surplus-robot", "circle"])
+def test_a_robot_with_the_whole_team_in_view_fits_the_optimum(tpl: list[list[float]]) -> None:
+    """The same 200 starts, the team view's choice (agents/placement.py, fit_candidates):
+    12 turns of the axis, each fitted by alternating assignment and Kabsch, from the
+    robots' centroid and axis — the optimum's cost (within 1 % on average), surplus robot
+    or not."""
+    rng = np.random.default_rng(11)
+    ratios = []
+    for _ in range(200):
+        x = rng.uniform(0, 2, size=(6, 2))
+        c, ax = tuple(x.mean(0)), P.principal_axis(x)
+        opt = optimum(x, np.array(tpl), coarse=72).cost
+        pos = {i: (float(x[i, 0]), float(x[i, 1])) for i in range(6)}
+        _, c2, ax2, cost = P.fit_candidates(pos, tpl, c, ax, 12)
+        got = _hungarian_cost(x, np.array(P.place(tpl, c2, ax2)))
+        assert got == pytest.approx(cost)
+        ratios.append(got / opt)
+    assert np.mean(ratios) < 1.01 and max(ratios) < 1.1
+
+
+def test_with_surplus_robots_the_fit_leaves_the_centroid_of_all() -> None:
+    """Three robots nearly on a line (the template), two surplus robots 1 m away pulling
+    the centroid of all five off it: the fit lands on the three (the optimum's cost), the
+    centroid placement costs 200 times more."""
+    tpl = [[0.0, 0.0], [0.4, 0.0], [0.8, 0.0]]
+    x = np.array([(0.0, 0.0), (0.4, 0.05), (0.8, 0.0), (0.3, 1.0), (0.5, 1.1)])
+    pos = {i: (float(p[0]), float(p[1])) for i, p in enumerate(x)}
+    c, ax = tuple(x.mean(0)), P.principal_axis(x)
+    _, c2, ax2, cost = P.fit_candidates(pos, tpl, c, ax, 12)
+    assert cost == pytest.approx(optimum(x, np.array(tpl)).cost, abs=1e-9)
+    assert _hungarian_cost(x, np.array(P.place(tpl, c, ax))) > 200 * cost

@@ -169,15 +169,3 @@ def test_place_isotropic_x_puts_its_first_arm_along_the_axis() -> None:
     assert out[0] == pytest.approx((1.0, 1.0))      # the centre point stays at the centre
     assert out[1] == pytest.approx((1.0, 1.0 + 0.35 * math.sqrt(2)))
 
-
-@pytest.mark.parametrize("m", [6, 5])
-def test_team_shares_are_the_mean_of_every_robots_share(m: int) -> None:
-    """With the whole team in view, one robot's computation equals the candidates round's
-    average (each robot's share from the same view), M = N and M < N."""
-    rng = np.random.default_rng(3)
-    x = rng.uniform(0, 2, size=(6, 2))
-    pos = {i: (float(x[i, 0]), float(x[i, 1])) for i in range(6)}
-    tpl = TRIANGLE if m == 6 else X
-    c, ax = (float(x[:, 0].mean()), float(x[:, 1].mean())), pl.principal_axis(x)
-    avg = np.mean([pl.candidate_shares(i, pos, tpl, c, ax, 12) for i in range(6)], axis=0)
-    assert pl.team_shares(pos, tpl, c, ax, 12) == pytest.approx(avg.tolist(), abs=1e-12)
