@@ -345,12 +345,10 @@ class Robot(Actor):
 
     def _round_values(self, now: float) -> list[float]:
         sx, sy = self.snapshot  # type: ignore[misc]
-        if self.choosing:
-            known = self._team_view()
-            if known is None:
-                known = {j: (p.x, p.y) for j in self._live_nbrs(now)
-                         if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
-                known[self.id] = (sx, sy)
+        if self.choosing:          # (with the team view a robot chooses alone: _finalize)
+            known = {j: (p.x, p.y) for j in self._live_nbrs(now)
+                     if (p := self.peers.get(j)) is not None and p.epoch == self.epoch}
+            known[self.id] = (sx, sy)
             return placement.candidate_shares(self.id, known, self.template, self.centre,  # type: ignore[arg-type]
                                               self.q, self.cfg.candidates)
         if self.cfg.method == "moments":
