@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from agents import placement as P
@@ -106,3 +108,23 @@ def test_with_surplus_robots_the_fit_leaves_the_centroid_of_all() -> None:
     _, c2, ax2, cost = P.fit_candidates(pos, tpl, c, ax, 12)
     assert cost == pytest.approx(optimum(x, np.array(tpl)).cost, abs=1e-9)
     assert _hungarian_cost(x, np.array(P.place(tpl, c, ax))) > 200 * cost
+
+
+_xy = st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(robots=st.lists(_xy, min_size=2, max_size=9, unique=True), tpl=st.lists(_xy, min_size=2, max_size=9),
+       count=st.integers(1, 12))
+def test_the_fit_is_never_worse_than_the_placement_it_starts_from(robots, tpl, count) -> None:
+    """Any robots, any template, N > M, N = M or N < M: each alternation step lowers the
+    cost and turn 0 starts from the given placement, so the fit costs at most what the
+    best assignment to the unfitted placement costs — and the returned cost is that of
+    the returned placement."""
+    x = np.array(robots)
+    pos = {i: (float(p[0]), float(p[1])) for i, p in enumerate(x)}
+    c, ax = (float(x[:, 0].mean()), float(x[:, 1].mean())), P.principal_axis(x)
+    points = [list(p) for p in tpl]
+    _, c2, ax2, cost = P.fit_candidates(pos, points, c, ax, count)
+    assert cost <= _hungarian_cost(x, np.array(P.place(points, c, ax))) + 1e-9
+    assert cost == pytest.approx(_hungarian_cost(x, np.array(P.place(points, c2, ax2))), abs=1e-9)
