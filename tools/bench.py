@@ -13,9 +13,11 @@ choice, optimal; ``--sizes`` runs every variant at every size given):
     team      the team view: every robot's start on the board; placement computed from
               the starts once every robot is known ("gather"), Hungarian on all of them
     choice    our additions: team, then the cheapest of 12 turns of the axis, fitted
-              (agents/placement.py, "candidates"), and eq. 10 with tanh(e / 0.15 m)
-              instead of the paper's tanh(e / 1 m): full speed until the last 15 cm, not a
-              slow exponential approach over the last metre
+              (agents/placement.py, "candidates"), eq. 10 with tanh(e / 0.15 m) instead
+              of the paper's tanh(e / 1 m) (full speed until the last 15 cm, not a slow
+              exponential approach over the last metre), and eq. 11 with k_z = 2 instead
+              of 0.5 (the board's confirmation already rules out an early switch; z's
+              lag after the last robot is done is only delay)
     optimal   baseline: a central planner's optimum placement and roles (tools/optimum.py)
     nearest   baseline: the paper's placement, each robot heads for its nearest point,
               conflicts settled by id
@@ -61,6 +63,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "nearest": {"rule": "nearest"},
 }
 CHOICE_LENGTH_SCALE = 0.15    # m
+CHOICE_FORGETTING = 2.0       # eq. 11's k_z for "choice" (the paper's 0.5): with the board's
+                              # confirmation a switch never comes early, and z's lag (1 / k_z s)
+                              # after the last robot is done is pure delay
 SIZES = (6, 25, 100, 250)
 QUICK_SIZES = (6, 12)
 LARGE = 100                                 # by default, above this size only ...
@@ -77,6 +82,7 @@ def variant_scenario(n: int, variant: str, seed: int, duration: float | None = N
     data["placement"] = dict(VARIANTS[variant])
     if variant == "choice":
         data["control"] = {"length_scale": CHOICE_LENGTH_SCALE}
+        data.setdefault("sequencing", {})["forgetting"] = CHOICE_FORGETTING
     return data
 
 
