@@ -42,7 +42,8 @@ CHOOSE = 4096               # the candidates round's number: past any power iter
 NEGOTIATE_RETRY = 0.5       # s before a negotiation request (or a trade offer) is sent again
 TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate with each other
 TEAM_GRACE = 2.0            # s a robot the team view leaves without a role waits before taking a
-                            # point the board shows free (the others' claims are still on their way)
+                            # point the board shows free (the others' claims are still on their
+                            # way); and at most this long for every start before its Hungarian
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
@@ -114,6 +115,7 @@ class Robot(Actor):
         self.role: int | None = None
         self.assigned = False
         self.surplus_since = -math.inf    # when the team view left me without a role
+        self.moving_since: float | None = None   # first move tick of this formation
         self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
@@ -152,6 +154,21 @@ class Robot(Actor):
             if (p is None and now - self.agree_since > stale) or (p is not None and now - p.heard > stale):
                 if not self.board.is_live(j):
                     self.peer_down(j)
+
+    def _check_taken_by_done(self) -> None:
+        """The board shows another robot done on my role: a robot that is done always wins
+        Algorithm 1 (assignment.wins), so I have lost the role without asking — the nearest
+        available one instead.  Negotiation is between radio neighbours: out of range of
+        each other the two would never settle it, and I would drive for a point a robot
+        stands on (seen at N = 250 with 30 % loss: a formation held up for 50 s)."""
+        if self.phase != MOVE or self.role is None or self.done or self.cfg.rule != "negotiate":
+            return
+        entries = self.board.entries
+        for j, r in self.board.claims(self.epoch).items():
+            if r == self.role and j != self.id and (e := entries.get(j)) is not None and e.done \
+                    and e.epoch == self.epoch:
+                self._lose(self.role, j)
+                return
 
     def _check_quorum(self, now: float) -> None:
         """Without a majority for a while, drive towards where the others were last seen:
@@ -301,6 +318,7 @@ class Robot(Actor):
             self.board.heartbeat()
             self._check_silent_neighbours(now)
             self._check_quorum(now)
+            self._check_taken_by_done()
         if self.phase == WAIT:
             if self.pose is not None and self.nbrs is not None and len(self.recent) >= 3:
                 self._begin_agree(now)
@@ -580,6 +598,11 @@ class Robot(Actor):
             pass                                   # the planner's roles stand
         elif not self.assigned:
             team = self._team_view()
+            if self.moving_since is None:
+                self.moving_since = now
+            if team is not None and not self.board.all_settled(self.epoch, 0) \
+                    and now - self.moving_since < TEAM_GRACE:
+                return      # the placement came before every start reached me: wait for them
             known = team if team is not None else {j: (p.x, p.y) for j, p in peers.items()}
             if team is None:
                 known[self.id] = pos

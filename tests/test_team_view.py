@@ -35,17 +35,20 @@ def config(view: str) -> RobotConfig:
 @pytest.fixture
 def robot_at():
     """A robot 0 that has begun agreeing at ``pos`` and hears nobody (its radio
-    neighbours: none), whose board holds the lines ``others`` (robot -> start)."""
+    neighbours: none), whose board holds the lines ``others`` (robot -> start), every
+    line settled unless ``settled=False``."""
     made: list[tuple[VirtualClockLoop, Robot]] = []
 
-    def make(view: str, pos: tuple[float, float], others: dict[int, tuple[float, float]]) -> Robot:
+    def make(view: str, pos: tuple[float, float], others: dict[int, tuple[float, float]],
+             settled: bool = True) -> Robot:
         loop = VirtualClockLoop(5.0)
         r = Robot(0, config(view), MemoryBus())
         made.append((loop, r))
 
-        async def move_tick(now: float) -> None:
-            r._move_tick(now)
-        r.move_tick = lambda now: loop.run_until_complete(move_tick(now))  # type: ignore[attr-defined]
+        async def call(fn) -> None:
+            fn()
+        r.on_loop = lambda fn: loop.run_until_complete(call(fn))  # type: ignore[attr-defined]
+        r.move_tick = lambda now: r.on_loop(lambda: r._move_tick(now))  # type: ignore[attr-defined]
 
         async def setup() -> None:
             r._dispatch(key(TEAM, "nbrs", 0), m.encode(m.Neighbours(0, 0.0, [])))
@@ -53,8 +56,9 @@ def robot_at():
                 r._dispatch(key(TEAM, "pose", 0), m.encode(m.Pose(0, 0.1 * k, *pos, 0.0)))
             r._tick(loop.time())
             assert r.phase == AGREE
-            r.board.merge([m.Entry(j, 1, 0, 0, False, False, -1, False, start=(0, x, y))
+            r.board.merge([m.Entry(j, 1, 0, 0, settled, False, -1, False, start=(0, x, y))
                            for j, (x, y) in others.items()])
+            r.board.set_own(stable=True)
             r._set_placement(PLACEMENT, 0)
             assert r.phase == MOVE
         loop.run_until_complete(setup())
@@ -79,6 +83,22 @@ def test_the_hungarian_sees_robots_that_are_no_neighbours(robot_at) -> None:
         r = robot_at(view, (0.4, 0.0), {1: (-0.2, 0.0)})
         r.move_tick(5.0)
         assert r.role == role, view
+
+
+def test_before_every_start_has_come_a_robot_waits_for_them_a_while(robot_at) -> None:
+    """The placement can reach a robot (flooded by a neighbour) before every start has:
+    the robots it knows have not all said "settled".  It waits for their lines rather
+    than claim from part of the team, and after TEAM_GRACE goes with what it has."""
+    r = robot_at("team", (0.4, 0.0), {1: (-0.2, 0.0)}, settled=False)
+    r.move_tick(5.0)
+    assert r.role is None and not r.assigned                 # waiting, not surplus
+    r.board.merge([m.Entry(1, 2, 0, 0, True, False, -1, False, start=(0, -0.2, 0.0))])
+    r.move_tick(5.1)
+    assert r.role == 1                                        # every line settled: it claims
+    late = robot_at("team", (0.4, 0.0), {1: (-0.2, 0.0)}, settled=False)
+    late.move_tick(5.0)
+    late.move_tick(5.0 + TEAM_GRACE)
+    assert late.role == 1                                     # nobody settled in time: it goes
 
 
 def test_a_line_from_another_formation_is_not_in_the_view(robot_at) -> None:
@@ -150,3 +170,16 @@ def test_a_team_view_run_takes_the_best_roles_at_its_placement(method: str, seed
         best = float(d2[rows, cols].sum())
         assert cost <= 1.05 * best, (rec["name"], cost / best)
         start = float(rec["completed_at"])
+
+
+def test_a_robot_gives_up_a_role_the_board_shows_a_done_robot_holding(robot_at) -> None:
+    """Out of radio range the two claimants never negotiate; the board says robot 1 is
+    done on role 1, and a done robot always wins Algorithm 1, so robot 0 takes another
+    role (at its next once-a-second check) instead of driving for an occupied point."""
+    r = robot_at("neighbours", (0.9, 0.0), {})
+    r.on_loop(lambda: r._set_role(1, "test"))
+    r.on_loop(r._check_taken_by_done)
+    assert r.role == 1                                               # nobody else claims it
+    r.board.merge([m.Entry(1, 5, 0, 0, True, False, 1, True)])       # robot 1: done on role 1
+    r.on_loop(r._check_taken_by_done)
+    assert r.role == 0
