@@ -21,6 +21,7 @@ import asyncio
 from collections.abc import Callable
 
 from agents.board import Board
+from agents.memo import remember
 from transport import messages as m
 from transport.bus import Bus, Inbox, key, robot_of
 
@@ -46,11 +47,8 @@ def _decode_radio(payload: bytes) -> m.Message:
     if type(payload) is not bytes:
         return m.decode(payload)
     msg = _DECODED.get(payload)
-    if msg is None:
-        msg = m.decode(payload)
-        if len(_DECODED) >= _CACHE_MAX:
-            del _DECODED[next(iter(_DECODED))]      # the oldest: its deliveries are over
-        _DECODED[payload] = msg
+    if msg is None:                 # (the oldest goes first: its deliveries are over)
+        msg = remember(_DECODED, payload, m.decode(payload), _CACHE_MAX)
     return msg
 
 

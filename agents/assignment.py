@@ -21,6 +21,8 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from agents.memo import remember
+
 _MEMO: dict[tuple, dict[int, int]] = {}
 _MEMO_MAX = 64
 
@@ -39,10 +41,8 @@ def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
         t = np.array(targets, dtype=float)
         cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
         rows, cols = linear_sum_assignment(cost)
-        roles = {ids[r]: int(c) for r, c in zip(rows.tolist(), cols.tolist())}
-        if len(_MEMO) >= _MEMO_MAX:
-            del _MEMO[next(iter(_MEMO))]
-        _MEMO[memo_key] = roles
+        roles = remember(_MEMO, memo_key, {ids[r]: int(c) for r, c in zip(rows.tolist(), cols.tolist())},
+                         _MEMO_MAX)
     return roles.get(me)
 
 

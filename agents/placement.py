@@ -23,6 +23,8 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from agents.memo import remember
+
 Q0 = (1.0, 0.0)     # every robot starts the power method from the same vector
 
 
@@ -182,14 +184,21 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
     if got is not None:
         return got
     x = np.array([positions[i] for i in sorted(positions)], dtype=float)
+
+    def assign(c: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The points placed at (c, a), the optimal assignment to them and its cost."""
+        t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
+        d2 = ((x[:, None, :] - t[None, :, :]) ** 2).sum(-1)
+        rows, cols = linear_sum_assignment(d2)
+        return t, rows, cols, float(d2[rows, cols].sum())
+
     best: tuple[int, tuple[float, float], tuple[float, float], float] | None = None
     for k in range(count):
         c = np.asarray(centre, dtype=float)
         a = np.asarray(candidate_axis(axis, k, count), dtype=float)
         prev = None
         for _ in range(rounds):
-            t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
-            rows, cols = linear_sum_assignment(((x[:, None, :] - t[None, :, :]) ** 2).sum(-1))
+            t, rows, cols, _ = assign(c, a)
             step = (rows.tobytes(), cols.tobytes())
             if step == prev:
                 break
@@ -203,17 +212,11 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
             rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
             c = rot @ (c - tm) + xm
             a = rot @ a
-        t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
-        d2 = ((x[:, None, :] - t[None, :, :]) ** 2).sum(-1)
-        rows, cols = linear_sum_assignment(d2)
-        cost = float(d2[rows, cols].sum())
+        cost = assign(c, a)[3]
         if best is None or cost < best[3] - 1e-12:
             best = (k, (float(c[0]), float(c[1])), (float(a[0]), float(a[1])), cost)
     assert best is not None
-    if len(_FIT_MEMO) >= _MEMO_MAX:
-        del _FIT_MEMO[next(iter(_FIT_MEMO))]
-    _FIT_MEMO[memo_key] = best
-    return best
+    return remember(_FIT_MEMO, memo_key, best, _MEMO_MAX)
 
 
 def choose_candidate(avg: list[float], centre: tuple[float, float], axis: tuple[float, float],

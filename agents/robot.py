@@ -453,12 +453,13 @@ class Robot(Actor):
         the formation from the starts themselves: their centroid and the axis of their
         second moments — the values the consensus rounds converge to — then, with
         ``candidates``, the cheapest turn, fitted (agents/placement.py, fit_candidates)."""
-        view = self._team_view()
-        assert view is not None
-        if not self.board.own.stable and all(j in view for j in self._live_nbrs(now)):
-            self.board.set_own(stable=True, more=False)
-        if self.board.own.stable and (self.board.all_settled(self.epoch, 0) or self._team_moved_on()) \
-                and self.board.quorum():
+        board, ep = self.board, self.epoch
+        if not board.own.stable and all((e := board.entries.get(j)) is not None and e.start is not None
+                                        and e.start[0] == ep for j in self._live_nbrs(now)):
+            board.set_own(stable=True, more=False)
+        if board.own.stable and (board.all_settled(ep, 0) or self._team_moved_on()) and board.quorum():
+            view = self._team_view()
+            assert view is not None
             moments = [sum(col) / len(view) for col in zip(*(placement.moments_input(x, y) for x, y in view.values()))]
             self._finalize(*placement.axis_from_moments(moments), now)
 
@@ -597,12 +598,12 @@ class Robot(Actor):
         elif rule == "optimal":
             pass                                   # the planner's roles stand
         elif not self.assigned:
-            team = self._team_view()
             if self.moving_since is None:
                 self.moving_since = now
-            if team is not None and not self.board.all_settled(self.epoch, 0) \
+            if self.cfg.view == "team" and not self.board.all_settled(self.epoch, 0) \
                     and now - self.moving_since < TEAM_GRACE:
                 return      # the placement came before every start reached me: wait for them
+            team = self._team_view()
             known = team if team is not None else {j: (p.x, p.y) for j, p in peers.items()}
             if team is None:
                 known[self.id] = pos

@@ -324,12 +324,13 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
         return (fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
                 fit_exponent([r["n"] for r in ok], [r["wall"] / r["sim"] for r in ok]))
 
+    fits = {v: exponents(v) for v in variants}
     report = {
         "machine": machine(), "seed": seed, "jobs": jobs, "sizes": sorted(sizes), "variants": variants,
         "rows": rows, "runs": runs, "paper_scenario": paper,
-        "exponent_wall": exponents(variants[0])[0],
-        "exponent_wall_per_sim_s": exponents(variants[0])[1],
-        "exponents_wall_per_sim_s": {v: exponents(v)[1] for v in variants},
+        "exponent_wall": fits[variants[0]][0],
+        "exponent_wall_per_sim_s": fits[variants[0]][1],
+        "exponents_wall_per_sim_s": {v: f[1] for v, f in fits.items()},
     }
     (out / "results.json").write_text(json.dumps(report, indent=1))
     plot(rows, out / "bench.png")
