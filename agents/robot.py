@@ -324,11 +324,13 @@ class Robot(Actor):
                 self._begin_agree(now)
             else:
                 return
-        if self.phase == AGREE:
+        phase = self.phase
+        if phase == AGREE:
             self._agree_tick(now)
-        elif self.phase == MOVE:
-            self._move_tick(now)
-        self._estimate(now)
+        peers = self._same_epoch_peers(now) if self.phase != FINISHED else {}
+        if phase == MOVE:
+            self._move_tick(now, peers)
+        self._estimate(now, peers)
         if self.phase == MOVE:
             self._maybe_switch(now)
         self._broadcast(now)
@@ -388,7 +390,9 @@ class Robot(Actor):
         known = {e.robot: (e.start[1], e.start[2]) for e in self.board.live()
                  if e.start is not None and e.start[0] == ep}
         known[self.id] = self.snapshot
-        return known
+        # in id order: robots with the same view then sum the moments in the same order and
+        # place the formation on the same floats (and the memoised fit is asked once)
+        return dict(sorted(known.items()))
 
     def _start_round(self, now: float) -> None:
         self.cons = RatioConsensus(self._round_values(now))
@@ -588,9 +592,8 @@ class Robot(Actor):
         tx, ty = self.targets[self.role]
         return math.hypot(tx - self.pose[0], ty - self.pose[1])
 
-    def _move_tick(self, now: float) -> None:
+    def _move_tick(self, now: float, peers: dict[int, Peer]) -> None:
         pos = (self.pose[0], self.pose[1])  # type: ignore[index]
-        peers = self._same_epoch_peers(now)
         m_roles = len(self.targets)
         rule = self.cfg.rule
         if rule == "nearest":
@@ -817,13 +820,13 @@ class Robot(Actor):
         self.report("done", role=self.role, d=self._dist_to_role() if self.role is not None else None)
 
     # -- task sequencing (Section IV-C) --
-    def _estimate(self, now: float) -> None:
+    def _estimate(self, now: float, peers: dict[int, Peer]) -> None:
+        """``peers``: ``_same_epoch_peers(now)``, as the move tick had them."""
         if self.phase == FINISHED or self.last_est_t is None:
             self.last_est_t = now
             return
         dt = now - self.last_est_t
         self.last_est_t = now
-        peers = self._same_epoch_peers(now)
         zs = [p.z for p in peers.values()]
         etas = [p.eta for p in peers.values()]
         z = self.estimator.step(dt, 0.0 if self.done else 1.0, zs, etas)

@@ -48,7 +48,7 @@ def robot_at():
         async def call(fn) -> None:
             fn()
         r.on_loop = lambda fn: loop.run_until_complete(call(fn))  # type: ignore[attr-defined]
-        r.move_tick = lambda now: r.on_loop(lambda: r._move_tick(now))  # type: ignore[attr-defined]
+        r.move_tick = lambda now: r.on_loop(lambda: r._move_tick(now, r._same_epoch_peers(now)))  # type: ignore[attr-defined]
 
         async def setup() -> None:
             r._dispatch(key(TEAM, "nbrs", 0), m.encode(m.Neighbours(0, 0.0, [])))
