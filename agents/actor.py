@@ -2,11 +2,12 @@
 its reader, the checks every message passes before the robot's mind sees it, the ticker,
 and the reports to the world.
 
-Two tasks: the inbox reader (pose observations drive the controller at the camera
-rate) and the ticker (broadcasts, consensus steps, task sequencing) at ``_tick_rate()``.
-On the in-memory bus a delayed radio message that finds the reader idle is handled as
-it arrives, without waking the reader (``RobotInbox``): the same order, one wake-up
-less per message.
+The inbox reader (pose observations drive the controller at the camera rate) and the
+ticker (broadcasts, consensus steps, task sequencing) at ``_tick_rate()``.
+On the in-memory bus a message that finds the reader idle is handled as it arrives,
+without waking the reader (``transport.bus.HandlingInbox``): the same order, one wake-up
+less per message.  The ticker is a chain of timer callbacks, not a task: one wake-up
+less per tick.
 
 Checks, in order: it decodes and validates (transport/messages.py), it is a kind the
 key may carry, and a radio message names the key's robot as its sender (not me), my
@@ -18,12 +19,11 @@ radio messages from robots the world's topology says are out of range are droppe
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
 
 from agents.board import Board
 from agents.memo import remember
 from transport import messages as m
-from transport.bus import Bus, Inbox, key, robot_of
+from transport.bus import Bus, HandlingInbox, key, robot_of
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
@@ -52,29 +52,6 @@ def _decode_radio(payload: bytes) -> m.Message:
     return msg
 
 
-class RobotInbox(Inbox):
-    """A robot's inbox.  A radio message the in-memory bus delivers from a timer of its
-    own (``deliver``, transport/memory.py) is handled at once when the robot is idle —
-    its reader parked, nothing queued: exactly what waking the reader would do first
-    thing, without the wake-up.  Anything else is queued in order, as by ``put``."""
-
-    def __init__(self, handle: Callable[[str, bytes], None]) -> None:
-        super().__init__()
-        self.handle = handle
-        self.failed: Exception | None = None     # raised by the reader: a robot's bug stays loud
-
-    def deliver(self, k: str, payload: bytes) -> None:
-        w = self._waiter
-        if self._items or w is None or w.done() or self._closed:
-            self.put(k, payload)
-            return
-        try:
-            self.handle(k, payload)
-        except Exception as exc:
-            self.failed = exc
-            self.close()
-
-
 class Actor:
     """The shell of a robot: subclasses set ``phase`` and ``epoch`` and implement
     ``_on_radio``, ``_on_pose``, ``_tick`` and ``_tick_rate``."""
@@ -86,7 +63,7 @@ class Actor:
         self.bus = bus
         self.n_formations = n_formations
         self.board = board
-        self.inbox = RobotInbox(self._take)
+        self.inbox = HandlingInbox(self._take)
         self._subs = [
             bus.subscribe(key(team, "r2r", None) + "/*", self.inbox, owner=rid),
             bus.subscribe(key(team, "pose", rid), self.inbox),
@@ -104,10 +81,13 @@ class Actor:
         self.stopped = False
         self.counts: dict[str, int] = {}
         self.filter_range = bool(getattr(bus, "filters_range", False))
+        self._ticker: asyncio.TimerHandle | None = None
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
-        ticker = asyncio.create_task(self._tick_loop(), name=f"robot{self.id}-tick")
+        loop = asyncio.get_running_loop()
+        # spread the robots' ticks
+        self._ticker = loop.call_at(loop.time() + 0.001 * (self.id % 50), self._tick_step)
         try:
             async for k, payload in self.inbox:
                 self._dispatch(k, payload)
@@ -116,11 +96,8 @@ class Actor:
             if self.inbox.failed is not None:
                 raise self.inbox.failed
         finally:
-            ticker.cancel()
-            try:
-                await ticker
-            except asyncio.CancelledError:
-                pass
+            if self._ticker is not None:
+                self._ticker.cancel()
             if self.filter_range:      # one process per robot: tell the world our counters
                 self.report("stats", **self.bus.counters.as_dict())
             for s in self._subs:
@@ -129,7 +106,7 @@ class Actor:
             self.inbox.drain()
 
     def _take(self, k: str, payload: bytes) -> None:
-        """A message handled as it arrives (RobotInbox.deliver), as the reader would."""
+        """A message handled as it arrives (HandlingInbox.deliver), as the reader would."""
         self._dispatch(k, payload)
         if self.stopped:
             self.inbox.close()
@@ -143,12 +120,20 @@ class Actor:
             self.board.readmit(rid)
             self.report("peer_up", peer=rid)
 
-    async def _tick_loop(self) -> None:
+    def _tick_step(self) -> None:
+        """One tick, and the timer for the next ``1 / _tick_rate()`` s on.  A robot's bug
+        in a tick ends it as one in a message does: the reader raises it."""
+        if self.stopped or self.inbox.closed:
+            return
         loop = asyncio.get_running_loop()
-        await asyncio.sleep(0.001 * (self.id % 50))      # spread the robots' ticks
-        while not self.stopped:
+        try:
             self._tick(loop.time())
-            await asyncio.sleep(1.0 / self._tick_rate())
+        except Exception as exc:
+            self.inbox.failed = exc
+            self.inbox.close()
+            return
+        if not self.stopped:
+            self._ticker = loop.call_at(loop.time() + 1.0 / self._tick_rate(), self._tick_step)
 
     def _tick(self, now: float) -> None:
         raise NotImplementedError

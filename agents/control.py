@@ -51,6 +51,7 @@ def _seg_dist(px: float, py: float, dx: float, dy: float, length: float, ox: flo
 
 
 _OFFSETS = [0.0] + [s * k * math.pi / 12 for k in range(1, 13) for s in (-1.0, 1.0)][:-1]
+_HEADINGS = [(off, math.cos(off)) for off in _OFFSETS]      # (turn, its progress score)
 
 
 def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
@@ -63,25 +64,29 @@ def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, fl
     progress (cos of the turn) minus the repulsive potential (1/d - 1/rho0)^2 summed along
     each heading's segment, and the target is moved onto the best heading at the goal's
     distance.  Candidates are tried right-first, so two robots meeting head-on both turn
-    to their right and pass."""
+    to their right and pass.  (The segment distance of ``_seg_dist`` is written out in
+    the loop over headings: this runs for every robot in the way at the camera rate.)"""
     ex, ey = gx - x, gy - y
     e = math.hypot(ex, ey)
     if e < 1e-9:
         return gx, gy
     ux, uy = ex / e, ey / e
     look = min(e, 2.0 * influence)
-    near = [(ox, oy) for ox, oy in others
-            if math.hypot(ox - x, oy - y) < min(e + 0.5 * diameter, look + influence)]
-    if not near or all(_seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy in near):
+    hypot = math.hypot
+    reach = min(e + 0.5 * diameter, look + influence)
+    near = [(ox, oy, ox - x, oy - y) for ox, oy in others if hypot(ox - x, oy - y) < reach]
+    if not near or all(_seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy, _, _ in near):
         return gx, gy
     theta_g = math.atan2(uy, ux)
     best, best_score = (ux, uy), -math.inf
     floor = 0.5 * diameter
-    for off in _OFFSETS:
-        dx, dy = math.cos(theta_g + off), math.sin(theta_g + off)
-        score = math.cos(off)
-        for ox, oy in near:
-            d = _seg_dist(x, y, dx, dy, look, ox, oy)
+    cos, sin = math.cos, math.sin
+    for off, score in _HEADINGS:
+        dx, dy = cos(theta_g + off), sin(theta_g + off)
+        for ox, oy, rx, ry in near:
+            t = rx * dx + ry * dy
+            t = 0.0 if t < 0.0 else (look if t > look else t)
+            d = hypot(x + t * dx - ox, y + t * dy - oy)
             if d < influence:
                 d = max(d - floor, 1e-3)
                 rep = 1.0 / d - 1.0 / (influence - floor)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -126,6 +126,32 @@ class Inbox:
     async def __aiter__(self) -> AsyncIterator[tuple[str, bytes]]:
         while (item := await self.get()) is not None:
             yield item
+
+
+class HandlingInbox(Inbox):
+    """An inbox whose owner handles a message as it arrives when it is idle.  The
+    in-memory bus delivers from a timer of its own (``deliver``, transport/memory.py),
+    at the top of the loop — never inside another actor's code — and a message that
+    finds the reader parked and nothing queued is handled there and then: exactly what
+    waking the reader would do first thing, without the wake-up.  Anything else is
+    queued in order, as by ``put``.  An exception from ``handle`` is kept in ``failed``
+    and closes the inbox: the reader raises it (an actor's bug stays loud)."""
+
+    def __init__(self, handle: Callable[[str, bytes], None]) -> None:
+        super().__init__()
+        self.handle = handle
+        self.failed: Exception | None = None
+
+    def deliver(self, k: str, payload: bytes) -> None:
+        w = self._waiter
+        if self._items or w is None or w.done() or self._closed:
+            self.put(k, payload)
+            return
+        try:
+            self.handle(k, payload)
+        except Exception as exc:
+            self.failed = exc
+            self.close()
 
 
 class Subscription(Protocol):

@@ -17,9 +17,10 @@ counted as sent and dropped (out of range) without a call, and the draws of the 
 model (made only for receivers in range, in subscription order) are the same as when
 every receiver is asked.
 
-Every delivery calls the inbox's ``put``, except a delayed one to an inbox that also has
-``deliver(k, payload)``: that is called instead, from the bus's timer at the top of the
-loop — never from inside a publish, so never inside another actor's code — and the
+Every delivery calls the inbox's ``put``, except one to an inbox that also has
+``deliver(k, payload)`` (transport/bus.py, HandlingInbox): that is called instead, from a
+timer of the bus's own at the top of the loop — after the delay, or at once for a local
+link — never from inside a publish, so never inside another actor's code, and the
 receiver may handle the message there and then rather than wake a task to do it.
 """
 
@@ -46,14 +47,16 @@ class NetworkModel:
 
 
 class _Sub:
-    __slots__ = ("pattern", "inbox", "owner", "bus", "exact", "deliver")
+    __slots__ = ("pattern", "inbox", "owner", "bus", "exact", "deliver", "handles")
 
     def __init__(self, bus: MemoryBus, pattern: str, inbox: Inbox, owner: int | None) -> None:
         self.bus, self.pattern, self.inbox, self.owner = bus, pattern, inbox, owner
         self.exact = "*" not in pattern
-        # a delayed delivery comes from a timer of the bus's own, never from inside a
-        # publish: an inbox with ``deliver`` may then take the message at once
-        self.deliver: Callable[[str, bytes], None] = getattr(inbox, "deliver", None) or inbox.put
+        # a delivery from a timer of the bus's own comes never from inside a publish: an
+        # inbox with ``deliver`` may then take the message at once
+        handles = getattr(inbox, "deliver", None)
+        self.handles = handles is not None
+        self.deliver: Callable[[str, bytes], None] = handles or inbox.put
 
     def close(self) -> None:
         self.bus._remove(self)
@@ -129,8 +132,15 @@ class MemoryBus:
         route = self._route(k)
         subs: list[_Sub] = route.subs
         if not route.r2r:
+            post = None
             for s in subs:
-                s.inbox.put(k, payload)
+                if not s.handles:
+                    s.inbox.put(k, payload)
+                    continue
+                if post is None:
+                    loop = asyncio.get_running_loop()
+                    now, post = loop.time(), getattr(loop, "post_at", loop.call_at)
+                post(now, s.deliver, k, payload)      # now, from the bus's own timer
             return
         sender = route.sender
         net, rng, c = self.network, self.rng, self.counters

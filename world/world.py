@@ -24,7 +24,7 @@ import numpy as np
 
 from scenarios.schema import Scenario
 from transport import messages as m
-from transport.bus import Bus, Inbox, key, robot_of
+from transport.bus import Bus, HandlingInbox, key, robot_of
 from world import dynamics, radio
 from world.pathmetrics import PathLog
 from world.trace import TraceWriter
@@ -161,7 +161,7 @@ class World:
         # path following (Section V): the header's path, frames kept for summary.json's errors
         self.pathlog = PathLog(sc) if sc.path is not None else None
         self.trace = TraceWriter(out / "trace.jsonl", self._header()) if out is not None else None
-        self.inbox = Inbox()
+        self.inbox = HandlingInbox(self._handle)
         self._subs = [bus.subscribe(key(self.team, "cmd", None) + "/*", self.inbox),
                       bus.subscribe(key(self.team, "report", None) + "/*", self.inbox)]
         self.finished = asyncio.Event()
@@ -379,26 +379,33 @@ class World:
         self._nbrs = nbrs
 
     async def _read(self) -> None:
-        loop = asyncio.get_running_loop()
-        sc = self.sc
         async for k, payload in self.inbox:
-            try:
-                msg = m.decode(payload)
-            except m.Rejected as exc:
-                self.bus.counters.reject(exc.reason)
-                continue
-            sender = m.sender_of(msg)
-            if sender is None or sender != robot_of(k) or not 0 <= sender < self.n:
-                self.bus.counters.reject("wrong-sender")
-                continue
-            if isinstance(msg, m.Command):
-                self._advance(loop.time())        # the old command holds up to now
-                self.v[sender], self.omega[sender] = (
-                    max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
-                    max(-sc.omega_max, min(sc.omega_max, msg.omega)))
-                self.last_cmd[sender] = loop.time()
-            elif isinstance(msg, m.Report):
-                self._on_report(loop.time(), msg)
+            self._handle(k, payload)
+        if self.inbox.failed is not None:
+            raise self.inbox.failed
+
+    def _handle(self, k: str, payload: bytes) -> None:
+        """A command or a report from a robot (from the reader, or as it arrives: the
+        inbox's ``deliver``)."""
+        now = asyncio.get_running_loop().time()
+        try:
+            msg = m.decode(payload)
+        except m.Rejected as exc:
+            self.bus.counters.reject(exc.reason)
+            return
+        sender = m.sender_of(msg)
+        if sender is None or sender != robot_of(k) or not 0 <= sender < self.n:
+            self.bus.counters.reject("wrong-sender")
+            return
+        if isinstance(msg, m.Command):
+            sc = self.sc
+            self._advance(now)        # the old command holds up to now
+            self.v[sender], self.omega[sender] = (
+                max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
+                max(-sc.omega_max, min(sc.omega_max, msg.omega)))
+            self.last_cmd[sender] = now
+        elif isinstance(msg, m.Report):
+            self._on_report(now, msg)
 
     def _event(self, robot: int | None, kind: str, **data: Any) -> None:
         self.events[kind] = self.events.get(kind, 0) + 1
