@@ -259,6 +259,11 @@ class Board:
             if r not in stale:
                 yield e
 
+    def not_live(self, robots) -> set[int]:
+        """Those of ``robots`` (a set or a dict's keys) whose line is not counted — stale,
+        gone or not on the board — by set operations, without a pass over them."""
+        return (robots - self.entries.keys()) | (self._stale & robots)
+
     def is_live(self, robot: int) -> bool:
         """Is ``robot``'s line on the board and still counted?"""
         return robot in self.entries and robot not in self._stale

@@ -652,10 +652,12 @@ class Robot(Actor):
         of robots presumed dead whose body stands at (or next to) their point — the body
         fills the place, and nobody could get there anyway."""
         claims = self.board.claims(self.epoch)
-        taken = set(claims.values())
-        for role in self._body_roles():
-            if role not in taken:
-                claims[BODY - role] = role          # one pseudo-claimant per blocked point
+        bodies = self._body_roles()
+        if bodies:
+            taken = set(claims.values())
+            for role in bodies:
+                if role not in taken:
+                    claims[BODY - role] = role      # one pseudo-claimant per blocked point
         return claims
 
     def _body_roles(self) -> dict[int, int]:
@@ -663,12 +665,11 @@ class Robot(Actor):
         (any formation: a body stays where it died)."""
         if not self.targets:
             return {}
-        is_live = self.board.is_live
         reach = self.cfg.tolerance + self.cfg.diameter
         out: dict[int, int] = {}
-        for j, p in sorted(self.peers.items()):
-            if j == self.id or is_live(j):
-                continue
+        peers = self.peers
+        for j in sorted(self.board.not_live(peers.keys()) - {self.id}):    # (usually none)
+            p = peers[j]
             for k, (tx, ty) in enumerate(self.targets):
                 if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
                     out[k] = j
