@@ -8,7 +8,7 @@ import asyncio
 import pytest
 
 from transport import vtime
-from transport.bus import Inbox, is_r2r, key, matches, robot_of
+from transport.bus import HandlingInbox, Inbox, is_r2r, key, matches, robot_of
 from transport.memory import MemoryBus, NetworkModel
 
 TEAM = "team"
@@ -275,3 +275,34 @@ async def test_inbox_close_wakes_a_waiting_consumer() -> None:
     await asyncio.sleep(0)
     inbox.close()
     assert await task is None
+
+
+def test_local_link_to_a_handling_inbox_is_handled_from_a_timer_in_order() -> None:
+    """A local link (world <-> robot) to an inbox that can handle a message as it arrives
+    (transport/bus.HandlingInbox): handled with the reader parked, in publication order —
+    and never inside the publisher's code (publish returns first)."""
+    handled: list[bytes] = []
+    read: list[bytes] = []
+
+    async def main() -> None:
+        bus = MemoryBus(NetworkModel(delay=0.05, jitter=0.01, loss=0.5), seed=0)
+        inbox = HandlingInbox(lambda k, p: handled.append(p))
+        bus.subscribe(key(TEAM, "cmd") + "/*", inbox)
+
+        async def reader() -> None:
+            async for _, p in inbox:
+                read.append(p)
+        task = asyncio.create_task(reader())
+        await asyncio.sleep(0)                   # the reader parks
+        for n in range(20):
+            bus.publish(key(TEAM, "cmd", 3), bytes([n]))
+        assert handled == [] and read == []      # nothing ran inside publish
+        t0 = asyncio.get_running_loop().time()
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        assert asyncio.get_running_loop().time() == t0      # at once: no delay on a local link
+        inbox.close()
+        await task
+
+    vtime.run(main())
+    assert handled == [bytes([n]) for n in range(20)] and read == []
