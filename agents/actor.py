@@ -63,7 +63,7 @@ class Actor:
         self.bus = bus
         self.n_formations = n_formations
         self.board = board
-        self.inbox = HandlingInbox(self._take)
+        self.inbox = HandlingInbox(self._dispatch)     # (a "stop" closes the inbox)
         self._subs = [
             bus.subscribe(key(team, "r2r", None) + "/*", self.inbox, owner=rid),
             bus.subscribe(key(team, "pose", rid), self.inbox),
@@ -104,12 +104,6 @@ class Actor:
                 s.close()
             self.inbox.close()
             self.inbox.drain()
-
-    def _take(self, k: str, payload: bytes) -> None:
-        """A message handled as it arrives (HandlingInbox.deliver), as the reader would."""
-        self._dispatch(k, payload)
-        if self.stopped:
-            self.inbox.close()
 
     def stop(self) -> None:
         self.stopped = True
@@ -190,6 +184,7 @@ class Actor:
             self._nbr_set = frozenset(self.nbrs)
         elif isinstance(msg, m.Control) and msg.kind == "stop":
             self.stopped = True
+            self.inbox.close()
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         raise NotImplementedError

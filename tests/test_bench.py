@@ -84,3 +84,22 @@ def test_the_default_plan_leaves_the_slow_variants_out_at_250() -> None:
     assert {v for n, v in default if n == 250} == set(bench.AT_LARGE)
     assert {(n, v) for n, v in default if n <= bench.LARGE} == {(n, v) for n, v in every if n <= bench.LARGE}
     assert default[0][0] == 250                  # the long ones first
+
+
+def test_floor_runs_the_same_sim_time_with_idle_robots() -> None:
+    """tools/bench_floor: the real run, then robots that only receive and broadcast for the
+    same sim time — at twice the broadcast rate about twice the radio messages."""
+    from tools.bench_floor import floor
+
+    real, moving, agreeing = floor("scenarios/paper_switching.toml", repeats=1)
+    assert real["sim"] == moving["sim"] == agreeing["sim"] > 0
+    assert 1.7 < agreeing["delivered"] / moving["delivered"] < 2.3
+    assert moving["delivered"] > 0.3 * real["delivered"]
+
+
+def test_floor_bad_scenario_is_one_line(capsys) -> None:
+    from tools.bench_floor import main
+
+    assert main(["no/such/scenario.toml"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no/such/scenario.toml" in err[0]

@@ -95,14 +95,6 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
             self._timer_cancelled_count -= 1
             heapq.heappop(timers)[2]._scheduled = False
 
-    def _run_posted(self, entry: tuple) -> None:
-        try:
-            entry[3](*entry[4])
-        except (SystemExit, KeyboardInterrupt):
-            raise
-        except BaseException as exc:           # as asyncio's Handle._run
-            self.call_exception_handler({"message": f"Exception in callback {entry[3]!r}", "exception": exc})
-
     def _poll(self) -> None:
         self._process_events(self._selector.select(0))
 
@@ -139,10 +131,17 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         self._take_due(timers, ready)
         while True:
             # run what is ready now; callbacks scheduled by these run on the next iteration
+            popleft = ready.popleft
             for _ in range(len(ready)):
-                handle = ready.popleft()
+                handle = popleft()
                 if type(handle) is tuple:
-                    self._run_posted(handle)
+                    try:                            # a posted callback (post_at): as Handle._run
+                        handle[3](*handle[4])
+                    except (SystemExit, KeyboardInterrupt):
+                        raise
+                    except BaseException as exc:
+                        self.call_exception_handler({"message": f"Exception in callback {handle[3]!r}",
+                                                     "exception": exc})
                 elif not handle._cancelled:
                     handle._run()
             # Nothing became ready and the next timer is one of the bus's deliveries: jump to
