@@ -97,9 +97,10 @@ def test_floor_runs_the_same_sim_time_with_idle_robots() -> None:
     assert moving["delivered"] > 0.3 * real["delivered"]
 
 
-def test_floor_bad_scenario_is_one_line(capsys) -> None:
+@pytest.mark.parametrize("spec", ["no/such/scenario.toml", "6:bogus", "1:team"])
+def test_floor_bad_scenario_is_one_line(spec: str, capsys) -> None:
     from tools.bench_floor import main
 
-    assert main(["no/such/scenario.toml"]) == 2
+    assert main([spec]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "no/such/scenario.toml" in err[0]
+    assert len(err) == 1 and spec in err[0]
