@@ -39,6 +39,10 @@ def test_quick_bench_runs_every_variant_and_size(quick: tuple[int, dict, str]) -
     assert sum(line.split()[:1] in (["6"], ["12"]) for line in text.splitlines()) >= 2 * len(bench.VARIANTS)
     assert "paper scenario in-memory" in text and "machine:" in text
     assert res["paper_scenario"]["ratio_median"] > 0 and math.isfinite(res["exponent_wall_per_sim_s"])
+    # and the floor under it: the same run with robots that think nothing, at both rates
+    floor = res["paper_scenario"]["floor"]
+    assert len(floor) == 2 and all(f["ratio"] > 0 and f["radio_messages"] > 0 for f in floor)
+    assert "its floor, robots that think nothing" in text
 
 
 def test_quick_bench_figures_are_sane(quick: tuple[int, dict, str]) -> None:

@@ -319,6 +319,10 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
     runs.sort(key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
     rows = summarise(runs)
     paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
+    if paper is not None:      # what the architecture allows there at all (tools/bench_floor.py)
+        from tools.bench_floor import floor
+        paper["floor"] = [{"what": r["what"], "ratio": r["sim"] / r["wall"], "radio_messages": r["delivered"]}
+                          for r in floor(str(PAPER), paper_repeats, sim=paper["sim"])]
     def exponents(v: str) -> tuple[float | None, float | None]:
         ok = [r for r in rows if "error" not in r and r["variant"] == v and r["sim"] > 0]
         return (fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
@@ -370,6 +374,9 @@ def report_text(report: dict[str, Any]) -> str:
     if p:
         lines.append(f"paper scenario in-memory: {p['ratio_median']:.0f}x real time (median of {p['repeats']}: "
                      f"{p['sim']:.1f} s sim in {p['wall_median']:.2f} s wall)")
+        if p.get("floor"):
+            lines.append("  its floor, robots that think nothing (tools/bench_floor.py): " + ", ".join(
+                f"{f['ratio']:.0f}x {f['what'].removeprefix('floor, ')}" for f in p["floor"]))
     m = report["machine"]
     lines.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; {report['jobs']} runs side by side")
     return "\n".join(lines)

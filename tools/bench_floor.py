@@ -74,11 +74,17 @@ def scenario(spec: str) -> Any:
     return from_dict(variant_scenario(int(n), variant, 1, None), f"<bench {variant} {n}>")
 
 
-def floor(spec: str, repeats: int = 3) -> list[dict[str, Any]]:
+def floor(spec: str, repeats: int = 3, sim: float | None = None) -> list[dict[str, Any]]:
+    """Rows of (what, sim, wall, delivered): the real run, then the floor at the two
+    rates for the real run's sim time.  Given ``sim`` (the real run's, measured by the
+    caller), the real run is not repeated here."""
     sc = scenario(spec)
-    wall, s = timed(sc, repeats)
-    rows = [{"what": "real run", "sim": s["sim_time"], "wall": wall, "delivered": s["messages"]["delivered"]}]
-    fixed = msgspec.structs.replace(sc, duration=s["sim_time"])      # the same sim time, run out
+    rows = []
+    if sim is None:
+        wall, s = timed(sc, repeats)
+        sim = float(s["sim_time"])
+        rows.append({"what": "real run", "sim": sim, "wall": wall, "delivered": s["messages"]["delivered"]})
+    fixed = msgspec.structs.replace(sc, duration=sim)      # the same sim time, run out
     for what, rate in (("floor, moving rate", sc.protocol.rate), ("floor, agreeing rate", sc.protocol.agree_rate)):
         with mock.patch("tools.run.Robot", idle_robot(rate)):
             wall, f = timed(fixed, repeats)
