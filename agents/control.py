@@ -52,6 +52,7 @@ def _seg_dist(px: float, py: float, dx: float, dy: float, length: float, ox: flo
 
 _OFFSETS = [0.0] + [s * k * math.pi / 12 for k in range(1, 13) for s in (-1.0, 1.0)][:-1]
 _HEADINGS = [(off, math.cos(off)) for off in _OFFSETS]      # (turn, its progress score)
+assert all(a[1] >= b[1] for a, b in zip(_HEADINGS, _HEADINGS[1:]))    # avoid() relies on the order
 
 
 def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
@@ -82,6 +83,11 @@ def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, fl
     floor = 0.5 * diameter
     cos, sin = math.cos, math.sin
     for off, score in _HEADINGS:
+        # the headings come in order of |turn|, so their progress cos(turn) never grows,
+        # and repulsion only lowers a score: once progress alone cannot beat the best
+        # score, no later heading can (the same choice as scoring them all)
+        if score <= best_score + 1e-12:
+            break
         dx, dy = cos(theta_g + off), sin(theta_g + off)
         for ox, oy, rx, ry in near:
             t = rx * dx + ry * dy
@@ -91,6 +97,8 @@ def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, fl
                 d = max(d - floor, 1e-3)
                 rep = 1.0 / d - 1.0 / (influence - floor)
                 score -= 0.02 * rep * rep
+                if score <= best_score + 1e-12:
+                    break                   # this heading has lost already
         if score > best_score + 1e-12:
             best, best_score = (dx, dy), score
     return x + e * best[0], y + e * best[1]

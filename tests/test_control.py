@@ -212,3 +212,37 @@ def test_surplus_goal_escapes_from_inside_the_triangle() -> None:
     for start in [(0.46, 0.25), (0.2, 0.1), centre]:
         g = control.surplus_goal(*start, targets, centre, CLEARANCE, keep)
         assert clearance_of(g, targets) >= CLEARANCE - 1e-3, (start, g)
+
+
+def _avoid_scoring_every_heading(x, y, gx, gy, others, diameter, influence):
+    """avoid() as documented, without its shortcuts: every candidate heading scored."""
+    e = math.hypot(gx - x, gy - y)
+    if e < 1e-9:
+        return gx, gy
+    ux, uy = (gx - x) / e, (gy - y) / e
+    look = min(e, 2.0 * influence)
+    near = [(ox, oy) for ox, oy in others if math.hypot(ox - x, oy - y) < min(e + 0.5 * diameter, look + influence)]
+    if not near or all(control._seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy in near):
+        return gx, gy
+    best, best_score = (ux, uy), -math.inf
+    for off in control._OFFSETS:
+        dx, dy = math.cos(math.atan2(uy, ux) + off), math.sin(math.atan2(uy, ux) + off)
+        score = math.cos(off)
+        for ox, oy in near:
+            d = control._seg_dist(x, y, dx, dy, look, ox, oy)
+            if d < influence:
+                rep = 1.0 / max(d - 0.5 * diameter, 1e-3) - 1.0 / (influence - 0.5 * diameter)
+                score -= 0.02 * rep * rep
+        if score > best_score + 1e-12:
+            best, best_score = (dx, dy), score
+    return x + e * best[0], y + e * best[1]
+
+
+coord = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@given(st.tuples(coord, coord), st.tuples(coord, coord), st.lists(st.tuples(coord, coord), max_size=8))
+def test_avoid_chooses_as_if_it_scored_every_heading(me, goal, others) -> None:
+    """avoid() stops scoring once no heading left can win: the same target, to the bit."""
+    d = 0.12
+    assert control.avoid(*me, *goal, others, d, 3 * d) == _avoid_scoring_every_heading(*me, *goal, others, d, 3 * d)
