@@ -99,7 +99,7 @@ def swap_gain(pos: tuple[float, float], mine: tuple[float, float] | None,
               yours: tuple[float, float] | None) -> float:
     """One robot's share of what trading the point ``mine`` for ``yours`` saves, m^2 (None:
     no point; a robot without one adds nothing to the cost)."""
-    def d2(q: tuple[float, float] | None) -> float:
-        return 0.0 if q is None else (q[0] - pos[0]) ** 2 + (q[1] - pos[1]) ** 2
-
-    return d2(mine) - d2(yours)
+    px, py = pos
+    a = 0.0 if mine is None else (mine[0] - px) ** 2 + (mine[1] - py) ** 2
+    b = 0.0 if yours is None else (yours[0] - px) ** 2 + (yours[1] - py) ** 2
+    return a - b

@@ -618,14 +618,12 @@ class Robot(Actor):
                 self.surplus_since = now
             else:
                 self._set_role(assignment.nearest(pos, self.targets), "nearest")
-        claims = self._claims()
         if self.role is not None:
             body = self._body_roles().get(self.role)
             if body is not None:                   # a dead robot's body stands on my point
                 self._lose(self.role, body)
-                claims = self._claims()
         if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE:
-            free = assignment.available(m_roles, claims, self.id)
+            free = assignment.available(m_roles, self._claims(), self.id)
             if free:
                 self._set_role(assignment.nearest(pos, self.targets, free), "available")
         if rule == "negotiate":
