@@ -27,6 +27,14 @@ _MEMO: dict[tuple, dict[int, int]] = {}
 _MEMO_MAX = 64
 
 
+def min_sq_assignment(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The assignment of positions ``p`` (K x 2) to points ``t`` (M x 2) of least summed
+    squared distance (Hungarian; K != M leaves some out): (rows, cols, its cost)."""
+    cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
+    rows, cols = linear_sum_assignment(cost)
+    return rows, cols, float(cost[rows, cols].sum())
+
+
 def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
                     targets: list[tuple[float, float]]) -> int | None:
     """Role for ``me`` from the optimal assignment of the known robots (squared
@@ -37,10 +45,8 @@ def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
     memo_key = (tuple((i, positions[i]) for i in ids), tuple(targets))
     roles = _MEMO.get(memo_key)
     if roles is None:
-        p = np.array([positions[i] for i in ids], dtype=float)
-        t = np.array(targets, dtype=float)
-        cost = ((p[:, None, :] - t[None, :, :]) ** 2).sum(-1)
-        rows, cols = linear_sum_assignment(cost)
+        rows, cols, _ = min_sq_assignment(np.array([positions[i] for i in ids], dtype=float),
+                                          np.array(targets, dtype=float))
         roles = remember(_MEMO, memo_key, {ids[r]: int(c) for r, c in zip(rows.tolist(), cols.tolist())},
                          _MEMO_MAX)
     return roles.get(me)

@@ -30,8 +30,8 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
+from agents.assignment import min_sq_assignment
 from agents.pathfollow import Offset
 
 Offsets = Sequence[Sequence[float]]
@@ -69,8 +69,7 @@ def role_maps(formations: Sequence[Offsets]) -> list[list[int]]:
     for prev, nxt in zip(formations, formations[1:]):
         a = np.asarray(prev, dtype=float)
         b = np.asarray(nxt, dtype=float)
-        cost = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
-        rows, cols = linear_sum_assignment(cost)
+        rows, cols, _ = min_sq_assignment(a, b)
         to = dict(zip(rows.tolist(), cols.tolist()))
         roles.append([int(to[r]) for r in roles[-1]])
     return roles

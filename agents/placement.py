@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
+from agents.assignment import min_sq_assignment
 from agents.memo import remember
 
 Q0 = (1.0, 0.0)     # every robot starts the power method from the same vector
@@ -151,8 +151,7 @@ def candidate_shares(me: int, positions: dict[int, tuple[float, float]], points:
     out: list[float] = []
     for k in range(count):
         t = np.array(place(points, centre, candidate_axis(axis, k, count)), dtype=float)
-        diff = p[:, None, :] - t[None, :, :]
-        rows, cols = linear_sum_assignment((diff ** 2).sum(-1))
+        rows, cols, _ = min_sq_assignment(p, t)
         hit = np.flatnonzero(rows == mine)
         if hit.size:
             c = int(cols[hit[0]])
@@ -188,9 +187,7 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
     def assign(c: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """The points placed at (c, a), the optimal assignment to them and its cost."""
         t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
-        d2 = ((x[:, None, :] - t[None, :, :]) ** 2).sum(-1)
-        rows, cols = linear_sum_assignment(d2)
-        return t, rows, cols, float(d2[rows, cols].sum())
+        return (t, *min_sq_assignment(x, t))
 
     best: tuple[int, tuple[float, float], tuple[float, float], float] | None = None
     for k in range(count):

@@ -182,18 +182,24 @@ def run_isolated(n: int, variant: str, seed: int, out: Path, duration: float | N
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def paper_speed(repeats: int) -> dict[str, Any]:
-    """The paper scenario in-memory: times real time, median of ``repeats`` runs."""
-    from scenarios.load import load
+def run_timed(sc: Any, repeats: int) -> tuple[list[float], dict[str, Any]]:
+    """Run a scenario in-memory ``repeats`` times (no files): the wall times, the last summary."""
     from tools.run import run
 
-    sc = load(PAPER)
-    ratios, walls = [], []
+    walls, s = [], {}
     for _ in range(repeats):
         t0 = time.perf_counter()
         s = run(sc, out=None)
         walls.append(time.perf_counter() - t0)
-        ratios.append(s["sim_time"] / walls[-1])
+    return walls, s
+
+
+def paper_speed(repeats: int) -> dict[str, Any]:
+    """The paper scenario in-memory: times real time, median of ``repeats`` runs."""
+    from scenarios.load import load
+
+    walls, s = run_timed(load(PAPER), repeats)
+    ratios = [s["sim_time"] / w for w in walls]
     return {"repeats": repeats, "sim": s["sim_time"], "wall_median": statistics.median(walls),
             "ratio_median": statistics.median(ratios), "ratios": [round(r, 1) for r in ratios]}
 

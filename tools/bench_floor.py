@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from typing import Any
 from unittest import mock
 
@@ -26,9 +25,8 @@ import msgspec
 
 from agents.robot import Robot
 from scenarios.load import ScenarioError, load
+from tools.bench import PAPER, VARIANTS, run_timed, variant_scenario
 from transport import messages as m
-
-PAPER = "scenarios/paper_switching.toml"
 
 
 def idle_robot(rate: float) -> type[Robot]:
@@ -52,13 +50,7 @@ def idle_robot(rate: float) -> type[Robot]:
 
 
 def timed(sc: Any, repeats: int) -> tuple[float, dict[str, Any]]:
-    from tools.run import run
-
-    walls, s = [], {}
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        s = run(sc, out=None)
-        walls.append(time.perf_counter() - t0)
+    walls, s = run_timed(sc, repeats)
     return statistics.median(walls), s
 
 
@@ -68,7 +60,6 @@ def scenario(spec: str) -> Any:
     if not n.isdigit():
         return load(spec)
     from scenarios.load import from_dict
-    from tools.bench import VARIANTS, variant_scenario
     if variant not in VARIANTS or int(n) < 2:
         raise ScenarioError(f"{spec}: want N:VARIANT with N >= 2 and VARIANT one of {', '.join(VARIANTS)}")
     return from_dict(variant_scenario(int(n), variant, 1, None), f"<bench {variant} {n}>")
@@ -95,7 +86,7 @@ def floor(spec: str, repeats: int = 3, sim: float | None = None) -> list[dict[st
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.bench_floor", description=__doc__.splitlines()[0])
-    p.add_argument("scenario", nargs="?", default=PAPER, help="a scenario file, or N:VARIANT (a bench scenario)")
+    p.add_argument("scenario", nargs="?", default=str(PAPER), help="a scenario file, or N:VARIANT (a bench scenario)")
     p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args(argv)
     if a.repeats < 1:
