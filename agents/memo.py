@@ -3,15 +3,20 @@ candidate fits): robots of one process that ask the same question share one answ
 
 from __future__ import annotations
 
+from itertools import islice
 from typing import TypeVar
 
 V = TypeVar("V")
 
 
 def remember(table: dict, key: object, value: V, limit: int) -> V:
-    """Store ``value`` under ``key``, first dropping the oldest entry once ``table`` holds
-    ``limit`` (insertion order: the oldest question is the one least likely asked again)."""
+    """Store ``value`` under ``key``, first dropping the oldest quarter of the entries once
+    ``table`` holds ``limit`` (insertion order: the oldest question is the one least likely
+    asked again).  A quarter at a time: finding a dict's oldest entry walks past the slots
+    of those deleted before it, so dropping one per call cost a walk of hundreds of slots
+    each time (one per broadcast in a large run)."""
     if len(table) >= limit:
-        del table[next(iter(table))]
+        for old in list(islice(table, max(1, limit // 4))):
+            del table[old]
     table[key] = value
     return value

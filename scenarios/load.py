@@ -134,7 +134,16 @@ def check(sc: Scenario, source: str) -> None:
             _fail(source, f"formations[{i}]", f"formation '{f.name}' needs 'points'")
         if not pts:
             _fail(source, f"formations[{i}].points", f"formation '{f.name}' has no points")
-        _check_pairs(source, i, f.name, "points", "[x, y]", pts, r.diameter)
+        a = _check_pairs(source, i, f.name, "points", "[x, y]", pts, r.diameter)
+        if f.points is not None and not connected(a, sc.radio.range):
+            # distances are those of any placement: robots standing on these points could
+            # not all hear each other, so nobody could learn that the formation is complete
+            # (a robot cut off looks dead to the others, who give its point away)
+            gap = _widest_gap(a, sc.radio.range)
+            _fail(source, f"formations[{i}].points",
+                  f"formation '{f.name}' is not connected within radio.range {sc.radio.range} m: robots on "
+                  f"its points could not all hear each other (its points fall apart in groups {gap:.3f} m "
+                  f"or more apart)")
 
 
 def _check_pairs(source: str, i: int, name: str, what: str, shape: str, pairs: list[list[float]],
@@ -280,17 +289,25 @@ def starts(sc: Scenario, seed: int) -> np.ndarray:
                         f"with a connected radio graph (range {rng_r} m)")
 
 
-def connected(xy: np.ndarray, radius: float) -> bool:
-    n = len(xy)
-    if n <= 1:
-        return True
-    adj = np.linalg.norm(xy[:, None] - xy[None], axis=-1) < radius
-    seen = np.zeros(n, bool)
+def _component(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(which points are radio-connected to point 0, the matrix of distances)."""
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+    seen = np.zeros(len(xy), bool)
     seen[0] = True
     frontier = [0]
     while frontier:
         i = frontier.pop()
-        for j in np.flatnonzero(adj[i] & ~seen):
+        for j in np.flatnonzero((d[i] < radius) & ~seen):
             seen[j] = True
             frontier.append(int(j))
-    return bool(seen.all())
+    return seen, d
+
+
+def _widest_gap(xy: np.ndarray, radius: float) -> float:
+    """The shortest distance from the points radio-connected to point 0 to the others."""
+    seen, d = _component(xy, radius)
+    return float(d[seen][:, ~seen].min())
+
+
+def connected(xy: np.ndarray, radius: float) -> bool:
+    return len(xy) <= 1 or bool(_component(xy, radius)[0].all())

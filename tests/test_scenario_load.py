@@ -106,6 +106,9 @@ MALFORMED = {
     "one-candidate": (BASE + "[placement]\ncandidates = 1\n", "placement.candidates"),
     "negative-candidates": (BASE + "[placement]\ncandidates = -3\n", "placement.candidates"),
     "unknown-rule": (BASE + '[placement]\nrule = "auction"\n', "placement.rule"),
+    # robots on points 1.3 m apart with a 1.2 m radio range could never confirm completion
+    "formation-out-of-radio-range": (BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]",
+                                                  "[[0.0, 0.0], [0.3, 0.0], [1.6, 0.0]]"), "formations[0].points"),
 }
 
 
@@ -222,9 +225,20 @@ def test_spawn_many_robots_in_a_crowded_area(tmp_path: Path) -> None:
 
 def test_spawn_that_cannot_be_connected_is_a_scenario_error(tmp_path: Path) -> None:
     text = BASE.replace(START, "spawn = [[0, 100], [0, 100]]")
-    sc = load_text(text.replace("range = 1.2", "range = 0.3").replace("count = 3", "count = 8"), tmp_path)
+    sc = load_text(text.replace("range = 1.2", "range = 0.35").replace("count = 3", "count = 8"), tmp_path)
     with pytest.raises(ScenarioError, match="robots.spawn"):
         starts(sc, 0)
+
+
+def test_a_formation_must_be_radio_connected_at_its_points(tmp_path: Path) -> None:
+    """Any placement keeps the template's distances: a formation whose points fall apart
+    in groups farther than the radio range is refused, with the gap; one whose groups are
+    bridged within range (a chain, not a clique) is fine."""
+    bad = BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "[[0.0, 0.0], [0.3, 0.0], [1.6, 0.0]]")
+    with pytest.raises(ScenarioError, match=r"not connected within radio.range 1.2 m.* 1.300 m"):
+        load_text(bad, tmp_path)
+    chain = BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "[[0.0, 0.0], [1.1, 0.0], [2.2, 0.0]]")
+    assert len(load_text(chain, tmp_path).formations[0].points) == 3
 
 
 def test_connected() -> None:
