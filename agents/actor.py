@@ -135,6 +135,10 @@ class Actor:
     def _tick_rate(self) -> float:
         raise NotImplementedError
 
+    @staticmethod
+    def _now() -> float:
+        return asyncio.get_running_loop().time()
+
     # ------------------------------------------------------------------ inputs
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
@@ -150,7 +154,7 @@ class Actor:
         except m.Rejected as exc:
             self._reject(exc.reason)
             return
-        now = asyncio.get_running_loop().time()
+        now = self._now()
         # each key carries one kind of message: a "stop" or a pose on a radio key is forged
         if not isinstance(msg, kinds):
             self._reject("wrong-key")
@@ -194,5 +198,5 @@ class Actor:
 
     # ------------------------------------------------------------------ outputs
     def report(self, kind: str, **data: int | float | str | bool | None) -> None:
-        now = asyncio.get_running_loop().time()
+        now = self._now()
         self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))

@@ -307,9 +307,20 @@ class Board:
     def all_done(self, epoch: int) -> bool:
         return all(ep > epoch or (ep == epoch and done) for ep, done in self._done)
 
-    def claims(self, epoch: int) -> dict[int, int]:
-        """robot -> claimed role, for robots on formation ``epoch`` that claim one."""
-        return dict(self._claims.get(epoch, {}))
+    def claims(self, epoch: int, stale_too: bool = False) -> dict[int, int]:
+        """robot -> claimed role, for robots on formation ``epoch`` that claim one (with
+        ``stale_too``, the claims of stale lines as well: their robots may still be there)."""
+        out = dict(self._claims.get(epoch, {}))
+        if stale_too:
+            for r in self._stale:
+                e = self.entries[r]
+                if e.epoch == epoch and e.role >= 0:
+                    out[r] = e.role
+        return out
+
+    def stale_robots(self) -> frozenset[int]:
+        """Robots whose line is on the board but no longer counted."""
+        return frozenset(self._stale)
 
     def population(self, epoch: int) -> int:
         """Robots known to be on formation ``epoch`` or later (for counting roles)."""

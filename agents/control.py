@@ -129,14 +129,18 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
 
 
 def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre: tuple[float, float],
-                 clearance: float, keep: float, iterations: int = 60) -> tuple[float, float]:
+                 clearance: float, keep: float, iterations: int = 60,
+                 standing: list[tuple[float, float]] = (), room: float = 0.0) -> tuple[float, float]:  # type: ignore[assignment]
     """Where a robot without a role should stand (Section III, N > M): at least
     ``clearance`` from every target point (repulsion) and no farther than ``keep`` from
     the formation's centre (attraction, so that it stays connected).
 
     The forces are followed downhill from the robot's position; where they cancel short
-    of the clearance (a robot inside a ring of targets), the nearest clear point on the
-    circles of radius ``clearance`` around the targets is taken instead."""
+    of the clearance (a robot inside a ring of targets), or where the spot is taken —
+    less than ``room`` from a robot ``standing`` still there (another robot without a
+    role that came first: waiting for it to leave would wait for ever) —, the nearest
+    clear and free point on the circles of radius ``clearance`` around the targets is
+    taken instead."""
     px, py = x, y
     step = 0.25 * clearance
     for _ in range(iterations):
@@ -165,18 +169,22 @@ def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre:
         s = min(step, n * clearance)
         px += s * fx / n
         py += s * fy / n
-    if _clear(px, py, targets, clearance * 0.999):
+    if _clear(px, py, targets, clearance * 0.999) and _clear(px, py, standing, room):
         return px, py
     best, best_d = (px, py), math.inf
-    for tx, ty in targets:
-        for k in range(24):
-            a = k * TWO_PI / 24
-            qx, qy = tx + 1.02 * clearance * math.cos(a), ty + 1.02 * clearance * math.sin(a)
-            if not _clear(qx, qy, targets, clearance) or math.hypot(qx - centre[0], qy - centre[1]) > keep + clearance:
-                continue
-            d = math.hypot(qx - x, qy - y)
-            if d < best_d:
-                best, best_d = (qx, qy), d
+    for free in (True, False):            # a free spot; none (a crowd): a clear one
+        for tx, ty in targets:
+            for k in range(24):
+                a = k * TWO_PI / 24
+                qx, qy = tx + 1.02 * clearance * math.cos(a), ty + 1.02 * clearance * math.sin(a)
+                if not _clear(qx, qy, targets, clearance) or (free and not _clear(qx, qy, standing, room)) \
+                        or math.hypot(qx - centre[0], qy - centre[1]) > keep + clearance:
+                    continue
+                d = math.hypot(qx - x, qy - y)
+                if d < best_d:
+                    best, best_d = (qx, qy), d
+        if best_d < math.inf:
+            break
     return best
 
 

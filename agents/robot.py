@@ -44,9 +44,11 @@ TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate 
 TEAM_GRACE = 2.0            # s a robot the team view leaves without a role waits before taking a
                             # point the board shows free (the others' claims are still on their
                             # way); and at most this long for every start before its Hungarian
+UNHEARD = -1                # who holds a point blocked by a body sensed, never heard (_watch_my_point)
 BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's body
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
+STANDING = 0.05            # a robot commanding under this fraction of v_max stands (nearly) still
 ESTIMATE_EVERY = 0.5        # s between "estimate" reports of z_i (eq. 11) for the trace
 
 
@@ -86,6 +88,8 @@ class Robot(Actor):
         self.no_quorum_since: float | None = None
         self.regroup: tuple[float, float] | None = None     # where to drive to rejoin the team
         self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
+        self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
+        self._unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
         self._last_cmd: tuple[float, float] | None = None
         self._last_cmd_t = -math.inf
         self.agree_since = 0.0
@@ -193,6 +197,13 @@ class Robot(Actor):
                 self.done = self.arrived = False
                 self.board.set_own(done=False)
                 self.report("undone", role=self.role, reason="regroup")
+            if self.role is not None:
+                # nor do I hold it: a majority on the other side of the cut counts my line
+                # stale and gives the point to another robot — claiming it still would
+                # hold the role twice when they complete.  Back in touch, I take a point
+                # that is free, like any robot without a role.
+                self._set_role(None, "regroup")
+                self.surplus_since = now
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         if isinstance(msg, m.State):
@@ -275,6 +286,15 @@ class Robot(Actor):
                 continue
             out.append(q)
         return out
+
+    def _standing(self, now: float) -> list[tuple[float, float]]:
+        """Where other robots stand (nearly) still, as far as I know: neighbours heard
+        lately whose last broadcast said a speed under STANDING of v_max — one holding its
+        place creeps at a fraction of a mm/s —, and the bodies of robots presumed dead."""
+        timeout, is_live = self.cfg.peer_timeout, self.board.is_live
+        slow = STANDING * self.cfg.v_max
+        return [(p.x, p.y) for j, p in self.peers.items()
+                if (abs(p.v) < slow if now - p.heard <= timeout else not is_live(j))]
 
     def _current_goal(self) -> tuple[float, float] | None:
         if self.role is not None and self.targets:
@@ -618,11 +638,13 @@ class Robot(Actor):
                 self.surplus_since = now
             else:
                 self._set_role(assignment.nearest(pos, self.targets), "nearest")
+        self._watch_my_point(now)
         if self.role is not None:
             body = self._body_roles().get(self.role)
             if body is not None:                   # a dead robot's body stands on my point
                 self._lose(self.role, body)
-        if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE:
+        if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
+                and self.board.quorum():          # (a minority cut off decides nothing)
             free = assignment.available(m_roles, self._claims(), self.id)
             if free:
                 self._set_role(assignment.nearest(pos, self.targets, free), "available")
@@ -631,7 +653,8 @@ class Robot(Actor):
             self._offer_trade(now, peers)
         if self.role is None:
             self.goal = control.surplus_goal(pos[0], pos[1], self.targets, (self.placement[0], self.placement[1]),
-                                             self.cfg.clearance, self._keep_radius())
+                                             self.cfg.clearance, self._keep_radius(),
+                                             standing=self._standing(now), room=2.0 * self.cfg.diameter)
         self._check_done(now, pos, peers)
 
     def _nearest_rule(self, pos: tuple[float, float]) -> None:
@@ -649,8 +672,9 @@ class Robot(Actor):
         """robot -> role it holds on this formation: the board's live claims, and the roles
         of robots presumed dead whose body stands at (or next to) their point — the body
         fills the place, and nobody could get there anyway."""
-        claims = self.board.claims(self.epoch)
-        bodies = self._body_roles()
+        trusted = not self.board.stale_robots() or self._absence_trusted(self._now())
+        claims = self.board.claims(self.epoch, stale_too=not trusted)
+        bodies = self._body_roles(trusted)
         if bodies:
             taken = set(claims.values())
             for role in bodies:
@@ -658,20 +682,80 @@ class Robot(Actor):
                     claims[BODY - role] = role      # one pseudo-claimant per blocked point
         return claims
 
-    def _body_roles(self) -> dict[int, int]:
+    def _body_roles(self, trusted: bool | None = None) -> dict[int, int]:
         """role -> presumed-dead robot whose body stands within reach of that role's point
-        (any formation: a body stays where it died)."""
+        (any formation: a body stays where it died).  Presumed dead: known gone, or — when
+        absence can be judged (``_absence_trusted``) — its line stale."""
         if not self.targets:
             return {}
         reach = self.cfg.tolerance + self.cfg.diameter
         out: dict[int, int] = {}
         peers = self.peers
-        for j in sorted(self.board.not_live(peers.keys()) - {self.id}):    # (usually none)
+        silent = self.board.not_live(peers.keys()) - {self.id}          # (usually none)
+        if not silent and not self.ghosts:
+            return out
+        stale = self.board.stale_robots() & silent
+        if stale and not (self._absence_trusted(self._now()) if trusted is None else trusted):
+            silent -= stale
+        for j in sorted(silent):
             p = peers[j]
             for k, (tx, ty) in enumerate(self.targets):
                 if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
                     out[k] = j
+        for gx, gy in self.ghosts:
+            for k, (tx, ty) in enumerate(self.targets):
+                if k not in out and math.hypot(gx - tx, gy - ty) <= reach:
+                    out[k] = UNHEARD
         return out
+
+    def _watch_my_point(self, now: float) -> None:
+        """The proximity sensor sees robots the radio does not: one that died before I came
+        into its range never told me where it lies.  A robot sensed within reach of my
+        point that no robot heard lately accounts for, standing there for ``stale_after``
+        s, is a body — remembered in ``ghosts`` (a body does not move), and the point is
+        blocked (``_body_roles``): without it I would drive at the point for ever, kept
+        off it by the body (seen with 21 robots, one dead since 12 s).  A body I would
+        sense if it were there but do not (a robot restarted, and drove off) is forgotten."""
+        if self.ghosts and self.pose is not None:
+            x, y, d = self.pose[0], self.pose[1], self.cfg.diameter
+            near = 0.9 * self.cfg.proximity
+            self.ghosts = [(gx, gy) for gx, gy in self.ghosts if math.hypot(gx - x, gy - y) >= near
+                           or any(math.hypot(gx - qx, gy - qy) < d for qx, qy in self.nearby)]
+        if self.role is None or self.done or not self.nearby:
+            self._unexplained = []
+            return
+        cfg = self.cfg
+        tx, ty = self.targets[self.role]
+        reach = cfg.tolerance + cfg.diameter
+        seen = [q for q in self.nearby if math.hypot(q[0] - tx, q[1] - ty) <= reach]
+        if not seen:
+            self._unexplained = []
+            return
+        heard = [(p.x, p.y, p.v * min(max(now - p.t, 0.0), 0.5), p.th) for p in self.peers.values()
+                 if now - p.heard <= cfg.peer_timeout]
+        match = 2.0 * cfg.diameter
+        still: list[tuple[float, float, float]] = []
+        for qx, qy in seen:
+            if any(math.hypot(x + s * math.cos(th) - qx, y + s * math.sin(th) - qy) < match for x, y, s, th in heard):
+                continue                      # a robot I hear is there
+            since = next((t for x, y, t in self._unexplained if math.hypot(x - qx, y - qy) < 0.5 * cfg.diameter), now)
+            if now - since < cfg.stale_after:
+                still.append((qx, qy, since))
+            elif all(math.hypot(x - qx, y - qy) >= cfg.diameter for x, y in self.ghosts):
+                self.ghosts.append((qx, qy))
+                self.report("body_sensed", x=round(qx, 4), y=round(qy, 4), role=self.role)
+        self._unexplained = still
+
+    def _absence_trusted(self, now: float) -> bool:
+        """May a stale line mean its robot is gone — its claim void, its body in the way?
+        Not when I am the one cut off: having heard no robot for SILENT_AFTER s, every
+        line on my board ages for the same reason, me (a robot left over that strayed out
+        of range took a point another robot was driving to, and the team completed with
+        the role held twice); nor without a majority, as for every decision a partition
+        could split (agents/board.py, quorum)."""
+        if not self.board.quorum():
+            return False
+        return any(now - p.heard < SILENT_AFTER for p in self.peers.values())
 
     def _keep_radius(self) -> float:
         cx, cy = self.placement[0], self.placement[1]  # type: ignore[index]
@@ -738,6 +822,7 @@ class Robot(Actor):
         mine = self._point(self.role)
         entries, n = self.board.entries, len(self.targets)
         best: tuple[float, int, int, float] | None = None
+        blocked: dict[int, int] | None = None        # points a body stands on: not worth taking
         for j, p in peers.items():
             e = entries.get(j)
             if (j > self.id and self.role is not None) or e is None or e.epoch != self.epoch or e.done \
@@ -746,7 +831,10 @@ class Robot(Actor):
             share = assignment.swap_gain(pos, mine, self.targets[e.role])
             gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)
             if gain > assignment.SWAP_MARGIN and (best is None or gain > best[0]):
-                best = (gain, j, e.role, share)
+                if blocked is None:
+                    blocked = self._body_roles()
+                if e.role not in blocked:
+                    best = (gain, j, e.role, share)
         if best is None:
             return
         _, j, yours, share = best
@@ -767,7 +855,7 @@ class Robot(Actor):
         if ok:
             pos = (self.pose[0], self.pose[1])  # type: ignore[index]
             ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
-                > assignment.SWAP_MARGIN
+                > assignment.SWAP_MARGIN and (mine is None or mine not in self._body_roles())
         self.bus.publish(self._r2r_key, m.encode(m.Verdict(
             self.id, self.team, self.epoch, msg.sender, msg.yours, msg.sender if ok else -1, msg.nonce)))
         if ok:

@@ -214,6 +214,26 @@ def test_surplus_goal_escapes_from_inside_the_triangle() -> None:
         assert clearance_of(g, targets) >= CLEARANCE - 1e-3, (start, g)
 
 
+def test_surplus_goal_leaves_a_spot_taken_by_a_standing_robot() -> None:
+    """Two robots without a role must not want the same spot: the first stands there, and
+    the second, blocked, would never be done (a one-point formation with four robots left
+    over never completed).  The second takes the nearest clear point with room."""
+    targets, centre = [(0.0, 0.0)], (0.0, 0.0)
+    keep, room = CLEARANCE, 0.24
+    start = (0.0, 0.25)
+    alone = control.surplus_goal(*start, targets, centre, CLEARANCE, keep)
+    g = control.surplus_goal(*start, targets, centre, CLEARANCE, keep, standing=[alone], room=room)
+    assert math.dist(g, alone) >= room
+    assert clearance_of(g, targets) >= CLEARANCE - 1e-3
+    assert math.dist(g, centre) <= keep + CLEARANCE
+    # a spot nobody stands on is kept, whoever stands elsewhere
+    assert control.surplus_goal(*start, targets, centre, CLEARANCE, keep, standing=[(0.0, -0.3)], room=room) == alone
+    # the ring all taken: a clear point still (standing in the way beats standing on a point)
+    ring = [(CLEARANCE * math.cos(a), CLEARANCE * math.sin(a)) for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)]
+    crowded = control.surplus_goal(*start, targets, centre, CLEARANCE, keep, standing=ring, room=room)
+    assert clearance_of(crowded, targets) >= CLEARANCE - 1e-3
+
+
 def _avoid_scoring_every_heading(x, y, gx, gy, others, diameter, influence):
     """avoid() as documented, without its shortcuts: every candidate heading scored."""
     e = math.hypot(gx - x, gy - y)

@@ -98,6 +98,52 @@ def test_generated_scenarios_complete(tmp_path: Path, seed: int) -> None:
     assert verify(tmp_path).startswith("ok")
 
 
+GRID10 = [[0.4530295336198452 * (k % 4), 0.4530295336198452 * (k // 4)] for k in range(10)]
+
+
+@pytest.mark.parametrize("case", [
+    # five robots, one point: four without a role crowd its clearance circle — each must
+    # find a spot another has not taken, or it never counts as done
+    {"name": "one-point", "robots": {"count": 5, "spawn": [[0.0, 1.57], [0.0, 1.12]]}, "radio": {"range": 0.8},
+     "placement": {"view": "team"}, "formations": [{"name": "point", "points": [[0.38, 0.0]]}]},
+    # fourteen robots on a grid of ten through 30 % loss: two of the four left over wanted
+    # the same spot between two points, and the formation never completed
+    {"name": "grid-surplus", "robots": {"count": 14, "spawn": [[0.0, 2.619160170741759], [0.0, 1.8708286933869707]]},
+     "network": {"delay": 0.1, "jitter": 0.005, "loss": 0.3}, "sensing": {"position_noise": 0.003},
+     "formations": [{"name": "grid10", "points": GRID10}]},
+], ids=["one-point", "grid-surplus"])
+def test_robots_left_over_do_not_wait_for_each_other(tmp_path: Path, case: dict) -> None:
+    """Found by a campaign of random scenarios (seeds 1316 and 1252 of that campaign)."""
+    seed = {"one-point": 1316, "grid-surplus": 1252}[case["name"]]
+    s = run(from_dict({**case, "duration": 300.0}), seed=seed, out=tmp_path)
+    assert s["completed"], s
+    assert s["collisions"] == 0
+    assert verify(tmp_path).startswith("ok")
+
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("name", [
+    # 19 robots; a partition cuts three off: the majority gives their points to robots left
+    # over and completes — the three, regrouping, must not claim their old points still
+    "partition-majority",
+    # 24 robots with a 0.8 m radio: a robot left over strays out of range of everyone, all
+    # its board goes stale at once, and it must not take a point another robot drives to
+    "surplus-out-of-range",
+])
+def test_no_role_is_held_twice_when_robots_lose_touch(tmp_path: Path, name: str) -> None:
+    """Scenarios from a campaign of random ones (seeds 5024 and 5036 of it), trimmed."""
+    data = json.loads((DATA / f"{name}.json").read_text())
+    s = run(from_dict(data), seed=data["seed"], out=tmp_path)
+    assert s["completed"], s
+    assert s["collisions"] == 0
+    for f in s["formations"]:
+        roles = [r for r in f["assignment"] if r is not None]
+        assert len(roles) == len(set(roles)), f
+    assert verify(tmp_path).startswith("ok")
+
+
 def test_scenario_files_all_run(tmp_path: Path) -> None:
     """Every shipped scenario loads and runs (briefly) without error."""
     files = sorted((ROOT / "scenarios").rglob("*.toml"))

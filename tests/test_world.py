@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from scenarios.load import from_dict
+from transport import messages as m
 from transport.memory import MemoryBus
 from world import dynamics, radio
 from world.world import World
@@ -94,3 +95,22 @@ def test_receivers_are_who_is_in_range_now() -> None:
             assert all(w.in_range(a, b) == (b in expect) for b in range(n) if b != a)
             checked += len(expect)
     assert checked > 500
+
+
+def _report(w: World, robot: int, kind: str, **data: object) -> None:
+    w._on_report(0.0, m.Report(robot, 0.0, kind, 0, data))
+
+
+def test_a_robot_that_died_done_on_its_point_still_holds_it_when_the_formation_completes() -> None:
+    """Its body stands on the point and the others count it as filled (agents/robot.py,
+    _body_roles): the record says so.  One that died on its way holds nothing."""
+    w = _world([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    for i in range(3):
+        _report(w, i, "role", role=i)
+    _report(w, 0, "done", role=0)
+    _report(w, 1, "done", role=1)
+    _report(w, 1, "undone", role=1, reason="regroup")      # it left its point again
+    w.fault(0, "robot_down")
+    w.fault(1, "robot_down")
+    _report(w, 2, "switch", **{"from": 0, "to": 1, "by": "estimate"})
+    assert w.formations[0].assignment == [0, None, 2]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -231,7 +232,29 @@ def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: f
 
 
 # ---------------------------------------------------------------------------- launcher
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands out as a connection's source port (Linux)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_port() -> int:
+    """A loopback TCP port free now, for a process about to listen on it.  Taken below the
+    ephemeral range: a port from bind(0) is one the kernel may give the very next outgoing
+    connection as its source port (another robot connecting, say) before the listener
+    binds it — "address already in use"."""
+    low = _ephemeral_low()
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randrange(max(1024, low // 2), low) if low > 2048 else 0
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return int(s.getsockname()[1])
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])

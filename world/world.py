@@ -147,6 +147,9 @@ class World:
         self.roles: list[dict[int, int | None]] = [{} for _ in sc.formations]
         self.events: dict[str, int] = {}
         self.done_robots: list[set[int]] = [set() for _ in sc.formations]
+        self._done_now: list[set[int]] = [set() for _ in sc.formations]   # done and not undone since
+        # formation -> {dead robot: the role it was done on}: its body stands on that point
+        self._bodies: list[dict[int, int]] = [{} for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
         self.in_range = RadioRange(self)      # tools/run.py hands it to the in-memory bus
@@ -295,9 +298,17 @@ class World:
         """Record something that happened to the run (a process died, came back, ...)."""
         if robot is not None and 0 <= robot < self.n:
             self.alive[robot] = kind != "robot_down"
-            if kind == "robot_down":      # a dead robot holds no role
-                for roles in self.roles:
+            for k, roles in enumerate(self.roles):
+                self._bodies[k].pop(robot, None)
+                if kind == "robot_down":
+                    # a dead robot holds no role — but one that died done on its point
+                    # leaves its body there, and the others count it as filling the point
+                    # (agents/robot.py, _body_roles): so does the record of who held what
+                    role = roles.get(robot)
+                    if role is not None and robot in self._done_now[k]:
+                        self._bodies[k][robot] = role
                     roles[robot] = None
+                    self._done_now[k].discard(robot)
         self._event(robot, "fault", fault=kind, **data)
 
     def close_trace(self) -> None:
@@ -428,6 +439,9 @@ class World:
             self.roles[k][r.sender] = role if isinstance(role, int) and role >= 0 else None
         elif r.kind == "done":
             self.done_robots[k].add(r.sender)
+            self._done_now[k].add(r.sender)
+        elif r.kind == "undone":
+            self._done_now[k].discard(r.sender)
         elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
             self.early_estimates += 1
         elif r.kind == "switch":
@@ -436,9 +450,21 @@ class World:
             rec = self.formations[k]
             if rec.completed_at is None:
                 rec.completed_at = now - self.t0
-                rec.assignment = [self.roles[k].get(i) if self.alive[i] else None for i in range(self.n)]
+                rec.assignment = self._assignment(k)
                 if self.completed and self._done_at is None:
                     self._done_at = now + self.linger
+
+    def _assignment(self, k: int) -> list[int | None]:
+        """Robot -> role held as formation k completes: the live robots' roles, and the
+        role of a robot that died done on its point, its body still there (unless a live
+        robot holds that role now)."""
+        out = [self.roles[k].get(i) if self.alive[i] else None for i in range(self.n)]
+        held = {r for r in out if r is not None}
+        for i, role in sorted(self._bodies[k].items()):
+            if not self.alive[i] and role not in held:
+                out[i] = role
+                held.add(role)
+        return out
 
     def summary(self) -> dict[str, Any]:
         out = {"formations": [{"name": f.name,
