@@ -52,12 +52,24 @@ def _seg_dist(px: float, py: float, dx: float, dy: float, length: float, ox: flo
 
 _OFFSETS = [0.0] + [s * k * math.pi / 12 for k in range(1, 13) for s in (-1.0, 1.0)][:-1]
 _HEADINGS = [(off, math.cos(off)) for off in _OFFSETS]      # (turn, its progress score)
+_TURNS = frozenset(_OFFSETS)
 assert all(a[1] >= b[1] for a, b in zip(_HEADINGS, _HEADINGS[1:]))    # avoid() relies on the order
+
+
+STICK = 0.1           # score: the turn chosen last time stays unless another beats it by this
 
 
 def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
           diameter: float, influence: float) -> tuple[float, float]:
-    """The modified target: attraction to the goal plus repulsion from robots in the way.
+    """The modified target (see ``detour``), with no memory of the turn taken before."""
+    tx, ty, _ = detour(x, y, gx, gy, others, diameter, influence)
+    return tx, ty
+
+
+def detour(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
+           diameter: float, influence: float, prefer: float | None = None) -> tuple[float, float, float | None]:
+    """The modified target: attraction to the goal plus repulsion from robots in the way,
+    and the turn off the goal direction it took (None: the way is clear).
 
     Only robots nearer than the goal count (a neighbour standing beside the goal must not
     push the robot off it).  If one of them comes within ``influence`` of the straight
@@ -65,29 +77,36 @@ def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, fl
     progress (cos of the turn) minus the repulsive potential (1/d - 1/rho0)^2 summed along
     each heading's segment, and the target is moved onto the best heading at the goal's
     distance.  Candidates are tried right-first, so two robots meeting head-on both turn
-    to their right and pass.  (The segment distance of ``_seg_dist`` is written out in
-    the loop over headings: this runs for every robot in the way at the camera rate.)"""
+    to their right and pass.  ``prefer``, the turn taken last time, scores STICK more:
+    without it a robot facing a wall of robots with two ways round, nearly as good, took
+    one and then the other at every camera frame, and stood there for ever.  (The
+    segment distance of ``_seg_dist`` is written out in the loop over headings: this runs
+    for every robot in the way at the camera rate.)"""
     ex, ey = gx - x, gy - y
     e = math.hypot(ex, ey)
     if e < 1e-9:
-        return gx, gy
+        return gx, gy, None
     ux, uy = ex / e, ey / e
     look = min(e, 2.0 * influence)
     hypot = math.hypot
     reach = min(e + 0.5 * diameter, look + influence)
     near = [(ox, oy, ox - x, oy - y) for ox, oy in others if hypot(ox - x, oy - y) < reach]
     if not near or all(_seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy, _, _ in near):
-        return gx, gy
+        return gx, gy, None
     theta_g = math.atan2(uy, ux)
-    best, best_score = (ux, uy), -math.inf
+    best, best_score, best_off = (ux, uy), -math.inf, None
     floor = 0.5 * diameter
     cos, sin = math.cos, math.sin
-    for off, score in _HEADINGS:
-        # the headings come in order of |turn|, so their progress cos(turn) never grows,
-        # and repulsion only lowers a score: once progress alone cannot beat the best
-        # score, no later heading can (the same choice as scoring them all)
+    # the turn taken last time first, with its bonus; then the others in order of |turn|
+    first = ((prefer, cos(prefer) + STICK),) if prefer is not None and prefer in _TURNS else ()
+    for off, score in (*first, *_HEADINGS):
+        # after the first, the headings come in order of |turn|, so their progress
+        # cos(turn) never grows, and repulsion only lowers a score: once progress alone
+        # cannot beat the best score, no later heading can (the same choice as scoring them all)
         if score <= best_score + 1e-12:
             break
+        if off == prefer and best_off is not None:
+            continue                        # scored first
         dx, dy = cos(theta_g + off), sin(theta_g + off)
         for ox, oy, rx, ry in near:
             t = rx * dx + ry * dy
@@ -100,8 +119,8 @@ def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, fl
                 if score <= best_score + 1e-12:
                     break                   # this heading has lost already
         if score > best_score + 1e-12:
-            best, best_score = (dx, dy), score
-    return x + e * best[0], y + e * best[1]
+            best, best_score, best_off = (dx, dy), score, off
+    return x + e * best[0], y + e * best[1], best_off
 
 
 def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, float]],

@@ -91,6 +91,7 @@ class Robot(Actor):
         self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
         self._unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
         self._last_cmd: tuple[float, float] | None = None
+        self._turn: float | None = None      # the detour taken at the last frame (control.detour)
         self._last_cmd_t = -math.inf
         self.agree_since = 0.0
         self._estimate_report_at = -math.inf
@@ -260,7 +261,8 @@ class Robot(Actor):
             return
         others = self._others(now)
         cfg = self.cfg
-        gx, gy = control.avoid(x, y, goal[0], goal[1], others, cfg.diameter, 3.0 * cfg.diameter)
+        gx, gy, self._turn = control.detour(x, y, goal[0], goal[1], others, cfg.diameter, 3.0 * cfg.diameter,
+                                            self._turn)
         v, w = control.navigate(x, y, th, gx, gy, cfg.v_max, cfg.k_c, cfg.length_scale)
         v = control.guard(v, x, y, th, others, cfg.diameter)
         self._command(now, v, max(-cfg.omega_max, min(cfg.omega_max, w)))
@@ -733,7 +735,7 @@ class Robot(Actor):
             return
         heard = [(p.x, p.y, p.v * min(max(now - p.t, 0.0), 0.5), p.th) for p in self.peers.values()
                  if now - p.heard <= cfg.peer_timeout]
-        match = 2.0 * cfg.diameter
+        match = 0.5 * cfg.diameter     # two robots are a diameter apart at least: nearer is the same one
         still: list[tuple[float, float, float]] = []
         for qx, qy in seen:
             if any(math.hypot(x + s * math.cos(th) - qx, y + s * math.sin(th) - qy) < match for x, y, s, th in heard):

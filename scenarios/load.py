@@ -134,16 +134,30 @@ def check(sc: Scenario, source: str) -> None:
             _fail(source, f"formations[{i}]", f"formation '{f.name}' needs 'points'")
         if not pts:
             _fail(source, f"formations[{i}].points", f"formation '{f.name}' has no points")
-        a = _check_pairs(source, i, f.name, "points", "[x, y]", pts, r.diameter)
-        if f.points is not None and not connected(a, sc.radio.range):
-            # distances are those of any placement: robots standing on these points could
-            # not all hear each other, so nobody could learn that the formation is complete
-            # (a robot cut off looks dead to the others, who give its point away)
-            gap = _widest_gap(a, sc.radio.range)
-            _fail(source, f"formations[{i}].points",
-                  f"formation '{f.name}' is not connected within radio.range {sc.radio.range} m: robots on "
-                  f"its points could not all hear each other (its points fall apart in groups {gap:.3f} m "
-                  f"or more apart)")
+        _check_pairs(source, i, f.name, "points", "[x, y]", pts, r.diameter)
+
+
+def cautions(sc: Scenario) -> list[str]:
+    """What may keep a valid scenario from completing, one line each (the commands print
+    them on stderr).  A formation whose points fall apart, at the radio range, in groups:
+    distances are those of any placement, so robots standing on its points cannot all hear
+    each other.  Robots left over may stand in the gap and relay; if none does, nobody can
+    learn that the formation is complete — a robot cut off at its point looks dead, and its
+    point is given to another (a random 12-robot scenario completed with a role held
+    twice).  Not an error: with robots to spare such scenarios do complete."""
+    out = []
+    for i, f in enumerate(sc.formations if sc.path is None else []):
+        if f.points is None or len(f.points) < 2:
+            continue
+        a = np.asarray(f.points, dtype=float)
+        if not connected(a, sc.radio.range):
+            spare = sc.robots.count - len(a)
+            out.append(f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
+                       f"{sc.radio.range} m: its points fall apart in groups {_widest_gap(a, sc.radio.range):.3f} m "
+                       f"or more apart, so robots on them cannot all hear each other"
+                       + (f"; {spare} robot(s) left over may bridge the gap" if spare > 0 else
+                          "; with no robot left over to bridge it, the team may never learn that it is complete"))
+    return out
 
 
 def _check_pairs(source: str, i: int, name: str, what: str, shape: str, pairs: list[list[float]],

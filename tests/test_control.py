@@ -234,35 +234,54 @@ def test_surplus_goal_leaves_a_spot_taken_by_a_standing_robot() -> None:
     assert clearance_of(crowded, targets) >= CLEARANCE - 1e-3
 
 
-def _avoid_scoring_every_heading(x, y, gx, gy, others, diameter, influence):
-    """avoid() as documented, without its shortcuts: every candidate heading scored."""
+def _detour_scoring_every_heading(x, y, gx, gy, others, diameter, influence, prefer=None):
+    """detour() as documented, without its shortcuts: every candidate heading scored, the
+    preferred one first and with its bonus."""
     e = math.hypot(gx - x, gy - y)
     if e < 1e-9:
-        return gx, gy
+        return gx, gy, None
     ux, uy = (gx - x) / e, (gy - y) / e
     look = min(e, 2.0 * influence)
     near = [(ox, oy) for ox, oy in others if math.hypot(ox - x, oy - y) < min(e + 0.5 * diameter, look + influence)]
     if not near or all(control._seg_dist(x, y, ux, uy, look, ox, oy) >= influence for ox, oy in near):
-        return gx, gy
-    best, best_score = (ux, uy), -math.inf
-    for off in control._OFFSETS:
+        return gx, gy, None
+    best, best_score, best_off = (ux, uy), -math.inf, None
+    order = ([prefer] if prefer in control._OFFSETS else []) + [o for o in control._OFFSETS if o != prefer]
+    for off in order:
         dx, dy = math.cos(math.atan2(uy, ux) + off), math.sin(math.atan2(uy, ux) + off)
-        score = math.cos(off)
+        score = math.cos(off) + (control.STICK if off == prefer else 0.0)
         for ox, oy in near:
             d = control._seg_dist(x, y, dx, dy, look, ox, oy)
             if d < influence:
                 rep = 1.0 / max(d - 0.5 * diameter, 1e-3) - 1.0 / (influence - 0.5 * diameter)
                 score -= 0.02 * rep * rep
         if score > best_score + 1e-12:
-            best, best_score = (dx, dy), score
-    return x + e * best[0], y + e * best[1]
+            best, best_score, best_off = (dx, dy), score, off
+    return x + e * best[0], y + e * best[1], best_off
 
 
 coord = st.floats(-1.0, 1.0, allow_nan=False)
 
 
-@given(st.tuples(coord, coord), st.tuples(coord, coord), st.lists(st.tuples(coord, coord), max_size=8))
-def test_avoid_chooses_as_if_it_scored_every_heading(me, goal, others) -> None:
-    """avoid() stops scoring once no heading left can win: the same target, to the bit."""
+@given(st.tuples(coord, coord), st.tuples(coord, coord), st.lists(st.tuples(coord, coord), max_size=8),
+       st.one_of(st.none(), st.sampled_from(control._OFFSETS)))
+def test_detour_chooses_as_if_it_scored_every_heading(me, goal, others, prefer) -> None:
+    """detour() stops scoring once no heading left can win: the same target, to the bit."""
     d = 0.12
-    assert control.avoid(*me, *goal, others, d, 3 * d) == _avoid_scoring_every_heading(*me, *goal, others, d, 3 * d)
+    got = control.detour(*me, *goal, others, d, 3 * d, prefer)
+    assert got == _detour_scoring_every_heading(*me, *goal, others, d, 3 * d, prefer)
+    assert control.avoid(*me, *goal, others, d, 3 * d) == control.detour(*me, *goal, others, d, 3 * d)[:2]
+
+
+def test_a_detour_once_taken_is_kept_until_another_is_clearly_better() -> None:
+    """A wall of robots across the way, two ways round nearly as good: the side taken at
+    the last frame is taken again (it stood still, switching sides at every frame)."""
+    d = 0.12
+    wall = [(0.3, -0.1), (0.3, 0.1)]
+    _, _, right = control.detour(0.0, 0.0, 1.0, 0.0, wall, d, 3 * d)
+    assert right is not None and right < 0                  # right first, as documented
+    left = -right
+    gx, gy, again = control.detour(0.0, 0.0, 1.0, 0.0, wall, d, 3 * d, prefer=left)
+    assert again == left and gy > 0                         # having gone left, it goes on left
+    # with the way clear there is no detour to keep
+    assert control.detour(0.0, 0.0, 1.0, 0.0, [], d, 3 * d, prefer=left) == (1.0, 0.0, None)

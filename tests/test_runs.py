@@ -180,6 +180,18 @@ def test_cli_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
         assert len(err) == 1 and "Traceback" not in err[0], (argv, err)
 
 
+def test_a_formation_the_radio_cannot_hold_is_warned_about_and_run(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    paper = ROOT / "scenarios" / "paper_switching.toml"
+    wide = tmp_path / "wide.toml"
+    wide.write_text(paper.read_text().replace("duration = 600.0", "duration = 3.0")
+                    .replace("[0.0, 0.0], [0.35, 0.35], [-0.35, 0.35]", "[0.0, 0.0], [1.5, 1.5], [-0.35, 0.35]"))
+    assert cli(["run", str(wide), "--out", str(tmp_path / "w"), "--quiet"]) == 1      # (too short to finish)
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warned) == 1 and warned[0].startswith("formation run: warning: formation 'X'"), warned
+    assert (tmp_path / "w" / "summary.json").is_file()
+
+
 def test_garbage_and_forged_messages_are_rejected_and_the_run_completes(tmp_path: Path) -> None:
     """Hostile payloads on the radio keys: counted as rejected, the team still finishes."""
     import asyncio

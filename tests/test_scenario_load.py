@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.load import ScenarioError, connected, load, starts
+from scenarios.load import ScenarioError, cautions, connected, load, starts
 from scenarios.schema import Scenario
 from tools.cli import main
 
@@ -106,9 +106,6 @@ MALFORMED = {
     "one-candidate": (BASE + "[placement]\ncandidates = 1\n", "placement.candidates"),
     "negative-candidates": (BASE + "[placement]\ncandidates = -3\n", "placement.candidates"),
     "unknown-rule": (BASE + '[placement]\nrule = "auction"\n', "placement.rule"),
-    # robots on points 1.3 m apart with a 1.2 m radio range could never confirm completion
-    "formation-out-of-radio-range": (BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]",
-                                                  "[[0.0, 0.0], [0.3, 0.0], [1.6, 0.0]]"), "formations[0].points"),
 }
 
 
@@ -230,15 +227,20 @@ def test_spawn_that_cannot_be_connected_is_a_scenario_error(tmp_path: Path) -> N
         starts(sc, 0)
 
 
-def test_a_formation_must_be_radio_connected_at_its_points(tmp_path: Path) -> None:
+def test_a_formation_the_radio_cannot_hold_is_cautioned_about_not_refused(tmp_path: Path) -> None:
     """Any placement keeps the template's distances: a formation whose points fall apart
-    in groups farther than the radio range is refused, with the gap; one whose groups are
-    bridged within range (a chain, not a clique) is fine."""
+    in groups farther apart than the radio range gets one line naming it and the gap —
+    and loads (robots left over may bridge the gap); one bridged within range (a chain,
+    not a clique) gets none."""
     bad = BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "[[0.0, 0.0], [0.3, 0.0], [1.6, 0.0]]")
-    with pytest.raises(ScenarioError, match=r"not connected within radio.range 1.2 m.* 1.300 m"):
-        load_text(bad, tmp_path)
+    (line,) = cautions(load_text(bad, tmp_path))
+    assert "'line'" in line and "radio.range 1.2 m" in line and "1.300 m" in line and "no robot left over" in line
+    assert "\n" not in line
+    spare = bad.replace("count = 3", "count = 4").replace(START, "spawn = [[0.0, 1.0], [0.0, 1.0]]")
+    assert "1 robot(s) left over" in cautions(load_text(spare, tmp_path))[0]
     chain = BASE.replace("[[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]]", "[[0.0, 0.0], [1.1, 0.0], [2.2, 0.0]]")
-    assert len(load_text(chain, tmp_path).formations[0].points) == 3
+    assert cautions(load_text(chain, tmp_path)) == []
+    assert cautions(load(PAPER)) == []
 
 
 def test_connected() -> None:

@@ -50,10 +50,18 @@ def _distributed_only(sc, command: str) -> None:
                          "and runs in-process only (--transport memory)")
 
 
+def _caution(sc, command: str) -> None:
+    from scenarios.load import cautions
+
+    for line in cautions(sc):
+        print(f"formation {command}: warning: {line}", file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from scenarios.load import load
 
     sc = load(args.scenario)
+    _caution(sc, "run")
     if args.transport == "zenoh":
         _distributed_only(sc, "run")
     if args.seed is not None and args.seed < 0:
@@ -150,6 +158,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     from tools.deploy import world_main
 
     sc = load(args.scenario)
+    _caution(sc, "world")
     _distributed_only(sc, "world")
     _check_speed(args.speed)
     seed = sc.seed if args.seed is None else args.seed
