@@ -206,6 +206,26 @@ def cmd_stress(args: argparse.Namespace) -> int:
     return 0 if all(r["errors"] == 0 for r in report["scenarios"]) else 1
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from tools.campaign import campaign, parse_cases
+
+    try:
+        cases = parse_cases(args.cases)
+        if args.jobs is not None and args.jobs < 1:
+            raise ValueError("--jobs must be at least 1")
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {out} exists and is not a folder")
+    except ValueError as exc:
+        raise UsageError(f"formation campaign: {exc}") from None
+    report = campaign(cases, out, faults=args.faults, jobs=args.jobs)
+    failed = report["failed"]
+    print(f"{report['passed']}/{len(cases)} cases passed in {report['wall_time']} s on {report['jobs']} workers"
+          + (f"; failed: {', '.join(map(str, failed))}" if failed else "")
+          + f"; results in {out / 'results.json'}")
+    return 0 if not failed else 1
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from tools import bench
 
@@ -330,6 +350,13 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", required=True, help="folder for every run, results.json and stress.png")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core, at most 2)")
     st.set_defaults(func=cmd_stress)
+
+    ca = sub.add_parser("campaign", help="random scenarios nobody tuned for: run, check, list the failures")
+    ca.add_argument("--cases", default="1-100", help="case numbers, e.g. 1-100 or 5,17 (each seeds one scenario)")
+    ca.add_argument("--faults", action="store_true", help="4-30 robots, with crashes, restarts and partitions")
+    ca.add_argument("--out", required=True, help="folder for every run and results.json")
+    ca.add_argument("--jobs", type=int, default=None, help="worker processes (default: up to 2)")
+    ca.set_defaults(func=cmd_campaign)
     b = sub.add_parser("bench", help="scale and quality: sizes x variants against the optimum and the bound")
     b.add_argument("--out", required=True, help="folder for every run, results.json and bench.png")
     b.add_argument("--quick", action="store_true", help="small sizes (6, 12), one paper-scenario repeat")

@@ -1,0 +1,169 @@
+"""`formation campaign`: scenarios nobody tuned for, run in-memory and checked.
+
+Each case number seeds one scenario: 2-14 robots (4-30 with ``--faults``), one to four
+formations of random shape — ring, line, grid, V or random points, 2.5-4 diameters apart,
+as many points as robots or up to four (five) fewer —, a radio range of 0.8, 1.2 or 2 m,
+a lossy, delayed, jittered or duplicating network in three cases of five, sensing noise
+or none, and any of the placement variants (the paper's, moments, candidates, the team
+view).  ``--faults`` adds to some a crash (M < N then: a robot to spare), a crash and a
+restart, or a partition of the team in two.  A case passes when every formation
+completes with no contact, no role held twice, and the assigned robots within
+tolerance + 2 cm of their points by the best rigid fit (tools/analysis.py) — what
+shared/tools/verify_run.py checks, less its count of roles held.
+
+The same case number gives the same scenario and the same run, byte for byte: a failure
+is reproduced by its number alone (``--cases N``); its scenario is in
+OUT/caseN/scenario.json (for scenarios.load.from_dict) beside the run's trace.  The
+campaign that found the fifth session's fixes was cases 1000-1399 and, with faults,
+5000-5049 and 6000-6064.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import random
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from tools.stress import _job
+
+SHAPES = ("ring", "line", "grid", "random", "vee")
+DIAMETER = 0.12
+
+
+def _points(rng: random.Random, m: int, kind: str, spacing: float) -> list[list[float]]:
+    if kind == "ring":
+        r = max(spacing * m / (2 * math.pi), spacing)
+        return [[r * math.cos(2 * math.pi * k / m), r * math.sin(2 * math.pi * k / m)] for k in range(m)]
+    if kind == "line":
+        return [[spacing * k, 0.0] for k in range(m)]
+    if kind == "grid":
+        c = math.ceil(math.sqrt(m))
+        return [[spacing * (k % c), spacing * (k // c)] for k in range(m)]
+    if kind == "vee":
+        return [[spacing * (k // 2 + 1) * (1 if k % 2 else -1) * 0.7, -spacing * (k // 2)] if k else [0.0, 0.0]
+                for k in range(m)]
+    side = spacing * math.sqrt(m) * 1.6
+    pts: list[list[float]] = []
+    while len(pts) < m:
+        p = [rng.uniform(0, side), rng.uniform(0, side)]
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= spacing for q in pts):
+            pts.append(p)
+    return pts
+
+
+def scenario(case: int, faults: bool = False) -> dict[str, Any]:
+    """The scenario of one case (a dict for scenarios.load.from_dict)."""
+    rng = random.Random(case)
+    n = rng.randint(4, 30) if faults else rng.randint(2, 14)
+    radio = rng.choice([0.8, 1.2, 2.0])
+    forms = []
+    for k in range(rng.randint(1, 4)):
+        m = rng.randint(max(2, n - 5), n - 1) if faults else rng.randint(max(1, n - 4), n)
+        kind = rng.choice(SHAPES)
+        forms.append({"name": f"f{k}-{kind}{m}", "points": _points(rng, m, kind, rng.uniform(2.5, 4.0) * DIAMETER)})
+    side = max(1.0, 0.5 * math.sqrt(n))
+    network: dict[str, float] = {}
+    if rng.random() < 0.6:
+        network = {"delay": rng.choice([0.0, 0.02, 0.1]), "jitter": rng.choice([0.0, 0.005, 0.05]),
+                   "loss": rng.choice([0.0, 0.1, 0.3]), "duplicate": rng.choice([0.0, 0.0, 0.2])}
+    placement: dict[str, Any] = {}
+    r = rng.random()
+    if r < 0.25:
+        placement = {"view": "team", "candidates": rng.choice([0, 4])}
+    elif r < 0.4:
+        placement = {"method": "moments"}
+    elif r < 0.5:
+        placement = {"candidates": 4}
+    data: dict[str, Any] = {
+        "name": f"campaign-{case}", "seed": case, "duration": 1200.0,
+        "robots": {"count": n, "diameter": DIAMETER, "v_max": 0.2, "spawn": [[0.0, side * 1.4], [0.0, side]]},
+        "radio": {"range": radio}, "network": network,
+        "sensing": {"rate": 25.0, "position_noise": rng.choice([0.0, 0.003]),
+                    "heading_noise": rng.choice([0.0, 0.01])},
+        "placement": placement, "formations": forms}
+    if faults:
+        data["faults"] = _faults(rng, n)
+    return data
+
+
+def _faults(rng: random.Random, n: int) -> list[dict[str, Any]]:
+    r = rng.random()
+    if r < 0.35:
+        who, at = rng.randrange(n), rng.uniform(2.0, 60.0)
+        out: list[dict[str, Any]] = [{"at": at, "kind": "crash", "robot": who}]
+        if rng.random() < 0.5:
+            out.append({"at": at + rng.uniform(5.0, 30.0), "kind": "restart", "robot": who})
+        return out
+    if r < 0.6:
+        ids = list(range(n))
+        rng.shuffle(ids)
+        k, at = rng.randint(1, n // 2), rng.uniform(2.0, 40.0)
+        return [{"at": at, "until": at + rng.uniform(5.0, 40.0), "kind": "partition",
+                 "groups": [sorted(ids[:k]), sorted(ids[k:])]}]
+    return []
+
+
+def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
+    """Why a run (tools.stress._job's figures) fails the campaign's checks; [] = passes."""
+    if "error" in figures:
+        return [f"error: {figures['error']}"]
+    out = []
+    if not figures["completed"]:
+        out.append(f"not completed in {figures['sim_time']:.0f} s")
+    if figures["collisions"]:
+        out.append(f"{figures['collisions']} contact(s)")
+    if not figures["roles_unique"]:
+        out.append("a role held twice")
+    if figures["max_error"] is not None and figures["max_error"] > tolerance + 0.02:
+        out.append(f"a robot {100 * figures['max_error']:.1f} cm off its point")
+    return out
+
+
+def parse_cases(text: str) -> list[int]:
+    from tools.stress import parse_seeds
+
+    try:
+        return parse_seeds(text)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("--seeds", "--cases")) from None
+
+
+def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None = None,
+             log=print) -> dict[str, Any]:
+    """Run every case (``jobs`` worker processes), write out/results.json, return it."""
+    from scenarios.load import from_dict
+
+    work = []
+    for c in cases:
+        data = scenario(c, faults)
+        from_dict(data, f"case {c}")             # (a generated scenario always loads)
+        case_dir = out / f"case{c}"
+        case_dir.mkdir(parents=True, exist_ok=True)
+        (case_dir / "scenario.json").write_text(json.dumps(data, indent=1) + "\n")
+        work.append((f"case{c}", data, c, str(case_dir)))
+    jobs = jobs or max(1, min(os.cpu_count() or 1, 2))
+    t0 = time.perf_counter()
+    results = []
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        for i, (c, fig) in enumerate(zip(cases, pool.map(_job, work, chunksize=1)), 1):
+            why = problems(fig)
+            results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
+                            "problems": why, **{k: fig.get(k) for k in ("completed", "sim_time", "collisions",
+                                                                       "max_error", "roles_unique", "wall")}})
+            if why:
+                log(f"formation campaign: case {c}: " + "; ".join(why), file=sys.stderr)
+            if i % 20 == 0 or i == len(work):
+                log(f"formation campaign: {i}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    report = {"cases": cases, "faults": faults, "jobs": jobs, "wall_time": round(time.perf_counter() - t0, 1),
+              "passed": sum(r["passed"] for r in results), "failed": [r["case"] for r in results if not r["passed"]],
+              "results": results}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+    return report
