@@ -66,6 +66,13 @@ class Peer:
     seq: int
 
 
+def _where(p: Peer, now: float) -> tuple[float, float]:
+    """Where a neighbour is now, from its latest broadcast: carried on along its heading
+    at its speed, for at most half a second."""
+    age = min(max(now - p.t, 0.0), 0.5)
+    return p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)
+
+
 # a central planner, for the "optimal" baseline only: epoch -> (placement, robot -> role)
 Oracle = Callable[[int], tuple[tuple[float, float, float, float], dict[int, int]]]
 
@@ -277,8 +284,7 @@ class Robot(Actor):
         near = 0.9 * self.cfg.proximity
         for j, p in self.peers.items():
             if now - p.heard <= self.cfg.peer_timeout:
-                age = min(max(now - p.t, 0.0), 0.5)
-                q = (p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th))
+                q = _where(p, now)
             else:
                 if self.board.is_live(j):
                     continue
@@ -733,12 +739,11 @@ class Robot(Actor):
         if not seen:
             self._unexplained = []
             return
-        heard = [(p.x, p.y, p.v * min(max(now - p.t, 0.0), 0.5), p.th) for p in self.peers.values()
-                 if now - p.heard <= cfg.peer_timeout]
+        heard = [_where(p, now) for p in self.peers.values() if now - p.heard <= cfg.peer_timeout]
         match = 0.5 * cfg.diameter     # two robots are a diameter apart at least: nearer is the same one
         still: list[tuple[float, float, float]] = []
         for qx, qy in seen:
-            if any(math.hypot(x + s * math.cos(th) - qx, y + s * math.sin(th) - qy) < match for x, y, s, th in heard):
+            if any(math.hypot(x - qx, y - qy) < match for x, y in heard):
                 continue                      # a robot I hear is there
             since = next((t for x, y, t in self._unexplained if math.hypot(x - qx, y - qy) < 0.5 * cfg.diameter), now)
             if now - since < cfg.stale_after:
