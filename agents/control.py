@@ -18,6 +18,7 @@ stops forward motion when another robot is right in front.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 TWO_PI = 2.0 * math.pi
 GUARD_STOP = 1.25     # diameters: no forward motion towards a robot this close in front
@@ -53,17 +54,10 @@ def _seg_dist(px: float, py: float, dx: float, dy: float, length: float, ox: flo
 _OFFSETS = [0.0] + [s * k * math.pi / 12 for k in range(1, 13) for s in (-1.0, 1.0)][:-1]
 _HEADINGS = [(off, math.cos(off)) for off in _OFFSETS]      # (turn, its progress score)
 _TURNS = frozenset(_OFFSETS)
-assert all(a[1] >= b[1] for a, b in zip(_HEADINGS, _HEADINGS[1:]))    # avoid() relies on the order
+assert all(a[1] >= b[1] for a, b in zip(_HEADINGS, _HEADINGS[1:]))    # detour() relies on the order
 
 
 STICK = 0.1           # score: the turn chosen last time stays unless another beats it by this
-
-
-def avoid(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
-          diameter: float, influence: float) -> tuple[float, float]:
-    """The modified target (see ``detour``), with no memory of the turn taken before."""
-    tx, ty, _ = detour(x, y, gx, gy, others, diameter, influence)
-    return tx, ty
 
 
 def detour(x: float, y: float, gx: float, gy: float, others: list[tuple[float, float]],
@@ -149,7 +143,7 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
 
 def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre: tuple[float, float],
                  clearance: float, keep: float, iterations: int = 60,
-                 standing: list[tuple[float, float]] = (), room: float = 0.0) -> tuple[float, float]:  # type: ignore[assignment]
+                 standing: Sequence[tuple[float, float]] = (), room: float = 0.0) -> tuple[float, float]:
     """Where a robot without a role should stand (Section III, N > M): at least
     ``clearance`` from every target point (repulsion) and no farther than ``keep`` from
     the formation's centre (attraction, so that it stays connected).
@@ -207,5 +201,5 @@ def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre:
     return best
 
 
-def _clear(px: float, py: float, targets: list[tuple[float, float]], clearance: float) -> bool:
+def _clear(px: float, py: float, targets: Sequence[tuple[float, float]], clearance: float) -> bool:
     return all(math.hypot(px - tx, py - ty) >= clearance for tx, ty in targets)

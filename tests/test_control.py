@@ -98,7 +98,7 @@ def test_avoid_leaves_goal_alone_when_the_way_is_clear() -> None:
         [(1.3, 0.0)],                         # beyond the goal
     ]
     for others in cases:
-        assert control.avoid(0.0, 0.0, *goal, others, D, 3 * D) == goal, others
+        assert control.detour(0.0, 0.0, *goal, others, D, 3 * D)[:2] == goal, others
 
 
 def direction(x: float, y: float, p: tuple[float, float]) -> tuple[float, float]:
@@ -109,7 +109,7 @@ def direction(x: float, y: float, p: tuple[float, float]) -> tuple[float, float]
 @pytest.mark.parametrize("obstacle", [(0.25, 0.0), (0.2, 0.03), (0.3, -0.05)])
 def test_avoid_bends_the_goal_away_from_a_robot_in_the_way(obstacle: tuple[float, float]) -> None:
     goal = (1.0, 0.0)
-    new = control.avoid(0.0, 0.0, *goal, [obstacle], D, 3 * D)
+    new = control.detour(0.0, 0.0, *goal, [obstacle], D, 3 * D)[:2]
     assert new != goal
     u_old, u_new = direction(0.0, 0.0, goal), direction(0.0, 0.0, new)
     u_obs = direction(0.0, 0.0, obstacle)
@@ -124,8 +124,8 @@ def test_avoid_bends_the_goal_away_from_a_robot_in_the_way(obstacle: tuple[float
 def test_avoid_head_on_robots_swerve_to_opposite_sides() -> None:
     """Two robots meeting head-on: the vortex term turns each to the same hand, so they
     pass each other instead of stalling face to face."""
-    a = control.avoid(0.0, 0.0, 1.0, 0.0, [(0.3, 0.0)], D, 3 * D)
-    b = control.avoid(0.3, 0.0, -0.7, 0.0, [(0.0, 0.0)], D, 3 * D)
+    a = control.detour(0.0, 0.0, 1.0, 0.0, [(0.3, 0.0)], D, 3 * D)[:2]
+    b = control.detour(0.3, 0.0, -0.7, 0.0, [(0.0, 0.0)], D, 3 * D)[:2]
     assert a[1] != 0.0 and b[1] != 0.0
     assert (a[1] > 0) != (b[1] > 0)
 
@@ -270,7 +270,6 @@ def test_detour_chooses_as_if_it_scored_every_heading(me, goal, others, prefer) 
     d = 0.12
     got = control.detour(*me, *goal, others, d, 3 * d, prefer)
     assert got == _detour_scoring_every_heading(*me, *goal, others, d, 3 * d, prefer)
-    assert control.avoid(*me, *goal, others, d, 3 * d) == control.detour(*me, *goal, others, d, 3 * d)[:2]
 
 
 def test_a_detour_once_taken_is_kept_until_another_is_clearly_better() -> None:

@@ -22,16 +22,13 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
-import os
 import random
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from tools.stress import _job
+from tools.stress import default_jobs, run_jobs
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
 DIAMETER = 0.12
@@ -148,19 +145,18 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
         case_dir.mkdir(parents=True, exist_ok=True)
         (case_dir / "scenario.json").write_text(json.dumps(data, indent=1) + "\n")
         work.append((f"case{c}", data, c, str(case_dir)))
-    jobs = jobs or max(1, min(os.cpu_count() or 1, 2))
+    jobs = default_jobs(jobs)
     t0 = time.perf_counter()
     results = []
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        for i, (c, fig) in enumerate(zip(cases, pool.map(_job, work, chunksize=1)), 1):
-            why = problems(fig)
-            results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
-                            "problems": why, **{k: fig.get(k) for k in ("completed", "sim_time", "collisions",
-                                                                       "max_error", "roles_unique", "wall")}})
-            if why:
-                log(f"formation campaign: case {c}: " + "; ".join(why), file=sys.stderr)
-            if i % 20 == 0 or i == len(work):
-                log(f"formation campaign: {i}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    for i, (c, fig) in enumerate(zip(cases, run_jobs(work, jobs)), 1):
+        why = problems(fig)
+        results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
+                        "problems": why, **{k: fig.get(k) for k in ("completed", "sim_time", "collisions",
+                                                                   "max_error", "roles_unique", "wall")}})
+        if why:
+            log(f"formation campaign: case {c}: " + "; ".join(why), file=sys.stderr)
+        if i % 20 == 0 or i == len(work):
+            log(f"formation campaign: {i}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     report = {"cases": cases, "faults": faults, "jobs": jobs, "wall_time": round(time.perf_counter() - t0, 1),
               "passed": sum(r["passed"] for r in results), "failed": [r["case"] for r in results if not r["passed"]],
               "results": results}

@@ -20,6 +20,7 @@ import statistics
 import sys
 import time
 import tomllib
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -100,6 +101,17 @@ def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
                                            if "axis_error_deg" in r and r["axis_conditioning"] < 0.5), default=None),
         "messages": s["messages"], "faults": s.get("faults", 0), "wall": time.perf_counter() - t0,
     }
+
+
+def default_jobs(jobs: int | None) -> int:
+    """Worker processes: as asked, else one per core, at most 2 (this machine's kind)."""
+    return jobs or max(1, min(os.cpu_count() or 1, 2))
+
+
+def run_jobs(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Iterator[dict[str, Any]]:
+    """``_job`` over ``work`` in ``jobs`` fresh (spawned) processes; results in order."""
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        yield from pool.map(_job, work, chunksize=1)
 
 
 def _agg(values: list[float | None], fn) -> float | None:
@@ -186,14 +198,13 @@ def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = Non
         for s in seeds:
             work.append((name, data, s, str(out / name / f"seed{s}")))
             work.append((f"{name}~base", fault_free(data), s, str(out / name / f"seed{s}-fault-free")))
-    jobs = jobs or max(1, min(os.cpu_count() or 1, 2))
+    jobs = default_jobs(jobs)
     t0 = time.perf_counter()
     results: list[dict] = []
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        for i, r in enumerate(pool.map(_job, work, chunksize=1), 1):
-            results.append(r)
-            if i % 10 == 0 or i == len(work):
-                log(f"formation stress: {i}/{len(work)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    for i, r in enumerate(run_jobs(work, jobs), 1):
+        results.append(r)
+        if i % 10 == 0 or i == len(work):
+            log(f"formation stress: {i}/{len(work)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     rows = []
     for name, data in specs:
         runs = [r for r in results if r["label"] == name]

@@ -147,9 +147,8 @@ class World:
         self.roles: list[dict[int, int | None]] = [{} for _ in sc.formations]
         self.events: dict[str, int] = {}
         self.done_robots: list[set[int]] = [set() for _ in sc.formations]
-        self._done_now: list[set[int]] = [set() for _ in sc.formations]   # done and not undone since
-        # formation -> {dead robot: the role it was done on}: its body stands on that point
-        self._bodies: list[dict[int, int]] = [{} for _ in sc.formations]
+        # done and not undone since (a dead robot: when it died — its body holds that point)
+        self._done_now: list[set[int]] = [set() for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
         self.in_range = RadioRange(self)      # tools/run.py hands it to the in-memory bus
@@ -298,17 +297,11 @@ class World:
         """Record something that happened to the run (a process died, came back, ...)."""
         if robot is not None and 0 <= robot < self.n:
             self.alive[robot] = kind != "robot_down"
-            for k, roles in enumerate(self.roles):
-                self._bodies[k].pop(robot, None)
-                if kind == "robot_down":
-                    # a dead robot holds no role — but one that died done on its point
-                    # leaves its body there, and the others count it as filling the point
-                    # (agents/robot.py, _body_roles): so does the record of who held what
-                    role = roles.get(robot)
-                    if role is not None and robot in self._done_now[k]:
-                        self._bodies[k][robot] = role
-                    roles[robot] = None
+            if kind == "robot_up":        # a new incarnation: it holds nothing yet
+                for k, roles in enumerate(self.roles):
+                    roles.pop(robot, None)
                     self._done_now[k].discard(robot)
+            # (a dead robot's last role and done stay as they were: see _assignment)
         self._event(robot, "fault", fault=kind, **data)
 
     def close_trace(self) -> None:
@@ -439,8 +432,9 @@ class World:
             self.roles[k][r.sender] = role if isinstance(role, int) and role >= 0 else None
         elif r.kind == "done":
             self.done_robots[k].add(r.sender)
-            self._done_now[k].add(r.sender)
-        elif r.kind == "undone":
+            if self.alive[r.sender]:
+                self._done_now[k].add(r.sender)
+        elif r.kind == "undone" and self.alive[r.sender]:
             self._done_now[k].discard(r.sender)
         elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
             self.early_estimates += 1
@@ -456,12 +450,15 @@ class World:
 
     def _assignment(self, k: int) -> list[int | None]:
         """Robot -> role held as formation k completes: the live robots' roles, and the
-        role of a robot that died done on its point, its body still there (unless a live
-        robot holds that role now)."""
-        out = [self.roles[k].get(i) if self.alive[i] else None for i in range(self.n)]
+        role of a robot that died done on its point — its body stands there, and the
+        others count it as filling the point (agents/robot.py, _body_roles) — unless a
+        live robot holds that role now.  Any other dead robot holds none."""
+        roles = self.roles[k]
+        out = [roles.get(i) if self.alive[i] else None for i in range(self.n)]
         held = {r for r in out if r is not None}
-        for i, role in sorted(self._bodies[k].items()):
-            if not self.alive[i] and role not in held:
+        for i in sorted(self._done_now[k]):
+            role = roles.get(i)
+            if not self.alive[i] and role is not None and role not in held:
                 out[i] = role
                 held.add(role)
         return out
