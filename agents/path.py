@@ -47,7 +47,12 @@ Curve = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]   # u -> (r(u) (K 
 
 
 class Path:
-    """A C² planar path s -> (x, y), s in [0, length] metres of arc length."""
+    """A C² planar path s -> (x, y), s in [0, length] metres of arc length.
+
+    Before its start it runs on as its tangent line there (s < 0: a run-up, curvature
+    0), so that a robot starting behind the path, or one whose place is behind the
+    formation's centre at the start, has a reference that moves with its s; past the
+    end it stays at the end point."""
 
     def __init__(self, curve: Curve, u0: float, u1: float, knot: float = KNOT) -> None:
         if not (math.isfinite(u0) and math.isfinite(u1) and u1 > u0):
@@ -83,6 +88,7 @@ class Path:
         # plain-float copies for scalar evaluation: per segment (x3, x2, x1, x0, y3, y2, y1, y0)
         self._seg = [tuple(float(v) for v in (*self._c[:, i, 0], *self._c[:, i, 1])) for i in range(k)]
         self._knots_xy = pts
+        self._start = self.frame(0.0)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -142,7 +148,7 @@ class Path:
     # ---------------------------------------------------------------- evaluation
     def _local(self, s: float) -> tuple[tuple[float, ...], float]:
         if s <= 0.0:
-            return self._seg[0], 0.0 if s < 0.0 else s
+            return self._seg[0], 0.0
         i = int(s / self.h)
         if i >= self.n_seg:
             i = self.n_seg - 1
@@ -150,7 +156,11 @@ class Path:
         return self._seg[i], s - i * self.h
 
     def frame(self, s: float) -> Frame:
-        """Point, tangent, curvature and its rate at arc length s (clamped to the path)."""
+        """Point, tangent, curvature and its rate at arc length s (before the start: on
+        the tangent line there; past the end: the end)."""
+        if s < 0.0:
+            f = self._start
+            return Frame(f.x + s * f.tx, f.y + s * f.ty, f.tx, f.ty, 0.0, 0.0)
         (x3, x2, x1, x0, y3, y2, y1, y0), d = self._local(s)
         x = ((x3 * d + x2) * d + x1) * d + x0
         y = ((y3 * d + y2) * d + y1) * d + y0
@@ -196,14 +206,33 @@ class Path:
         k = math.ceil(self.length / step)
         return self.points(np.linspace(0.0, self.length, k + 1)).tolist()
 
+    def curvature_range(self) -> tuple[float, float]:
+        """The smallest and largest signed curvature (right turns negative), 1/m."""
+        k = [self.frame(float(v)).kappa for v in np.linspace(0.0, self.length, 4 * self.n_seg + 1)]
+        return min(k), max(k)
+
     def max_curvature(self) -> float:
-        s = np.linspace(0.0, self.length, 4 * self.n_seg + 1)
-        return float(max(abs(self.frame(float(v)).kappa) for v in s))
+        return max(abs(k) for k in self.curvature_range())
 
     # ---------------------------------------------------------------- projection
+    def enter(self, xy: Sequence[float], margin: float = 0.5) -> tuple[float, float]:
+        """Where a robot at ``xy`` joins the path: the closest point of the earliest
+        stretch that comes within ``margin`` m of the closest distance.  A path that
+        passes a place more than once (a figure-eight's crossing, a second lap) is
+        joined on its first pass, so that robots starting together start together."""
+        qx, qy = float(xy[0]), float(xy[1])
+        k = self._knots_xy
+        d2 = (k[:, 0] - qx) ** 2 + (k[:, 1] - qy) ** 2
+        near = d2 <= (math.sqrt(float(d2.min())) + margin) ** 2
+        first = int(np.argmax(near))
+        end = first + int(np.argmin(near[first:])) if not near[first:].all() else len(near)
+        best = first + int(np.argmin(d2[first:end]))          # the closest knot of that stretch
+        return self.project(xy, hint=best * self.h, window=2.0 * self.h)
+
     def project(self, xy: Sequence[float], hint: float | None = None, window: float = 0.5) -> tuple[float, float]:
         """Closest point of the path to ``xy``: its arc length and the signed lateral
-        offset of ``xy`` (left of the direction of travel positive).
+        offset of ``xy`` (left of the direction of travel positive).  Behind the start
+        (on the run-up) the arc length is negative; past the end, it is the end.
 
         With ``hint`` the search is local (knots within ``window`` m of it), which is what
         a robot wants near a self-crossing; without, global.  Newton's method on
@@ -225,7 +254,7 @@ class Path:
             lat = -rx * f.ty + ry * f.tx
             denom = max(1.0 - f.kappa * lat, 0.1)
             step = along / denom
-            s_new = min(max(s + step, 0.0), self.length)
+            s_new = min(s + step, self.length)
             if abs(s_new - s) < 1e-12:
                 s = s_new
                 break

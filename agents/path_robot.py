@@ -42,6 +42,7 @@ from transport.bus import Bus
 WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
 MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
+APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,8 @@ class PathRobot(Actor):
         self.v_cmd = 0.0
         self.at_end = False
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
+        self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
+        self._turn: float | None = None      # the detour taken at the last observation (control.detour)
         self._reset_epoch()
 
     def _reset_epoch(self) -> None:
@@ -178,9 +181,19 @@ class PathRobot(Actor):
             out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
         return out
 
+    def _in_the_way(self, heard: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        """The robots to avoid: those heard (extrapolated), and those my proximity sensor
+        sees that no broadcast explains (a message lost or late)."""
+        if not self.nearby:
+            return heard
+        half = 0.5 * self.cfg.diameter
+        return heard + [(qx, qy) for qx, qy in self.nearby
+                        if all(math.hypot(qx - hx, qy - hy) >= half for hx, hy in heard)]
+
     # ------------------------------------------------------------------ inputs
     def _on_pose(self, p: m.Pose, now: float) -> None:
         self.pose = (p.x, p.y, p.theta)
+        self.nearby = [(q[0], q[1]) for q in p.nearby if len(q) == 2]
         if self.t_start is None:
             self.t_start = p.t
         if self.phase == WAIT:
@@ -191,9 +204,10 @@ class PathRobot(Actor):
         self._control(now)
 
     def _begin(self, now: float) -> None:
-        """Start following: the virtual vehicle starts at my closest path point, at rest."""
+        """Start following: the virtual vehicle starts at my closest path point (of the
+        path's first pass near me: ``Path.enter``), at rest."""
         x, y, _ = self.pose  # type: ignore[misc]
-        self.sigma, _ = self.path.project((x, y))
+        self.sigma, _ = self.path.enter((x, y))
         self.sigma_dot = 0.0
         self.phase = FOLLOW
         self.started = now
@@ -233,6 +247,18 @@ class PathRobot(Actor):
             self.report("repulsion", along=push[0], lateral=push[1])
         self.off = Offset(plan.along + rep.along, plan.lateral + rep.lateral, plan.d_along + ra,
                           plan.d_lateral + rl, plan.dd_along, plan.dd_lateral)
+        # On my way to my reference point (the start, a robot that fell behind), robots may
+        # lie across my way: as in the core (Section IV-B), the reference the law steers
+        # to is moved round them (control.detour), and the guard stops me short of one.
+        rx, ry = f.x - self.off.lateral * f.ty, f.y + self.off.lateral * f.tx
+        approach = math.hypot(rx - x, ry - y) > APPROACH * cfg.diameter
+        seen = self._in_the_way(others) if approach or not rep.idle else others
+        if approach:
+            gx, gy, self._turn = control.detour(x, y, rx, ry, seen, cfg.diameter, 3.0 * cfg.diameter, self._turn)
+            if self._turn is not None:
+                f = f._replace(x=f.x + gx - rx, y=f.y + gy - ry)
+        else:
+            self._turn = None
         s_hat, s_hat_dot = self._centre()
         coord = rate = 0.0
         worst = 0.0
@@ -245,8 +271,8 @@ class PathRobot(Actor):
         out = law(f, cfg.gains, cfg.speed, self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
-        if not rep.idle:     # something went wrong: the core's last safety layer too
-            v = control.guard(v, x, y, th, others, cfg.diameter)
+        if approach or not rep.idle:     # the core's last safety layer too
+            v = control.guard(v, x, y, th, seen, cfg.diameter)
         w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
         self._command(now, v, w)

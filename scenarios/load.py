@@ -157,6 +157,35 @@ def cautions(sc: Scenario) -> list[str]:
                        f"or more apart, so robots on them cannot all hear each other"
                        + (f"; {spare} robot(s) left over may bridge the gap" if spare > 0 else
                           "; with no robot left over to bridge it, the team may never learn that it is complete"))
+    if sc.path is not None:
+        out += _path_cautions(sc)
+    return out
+
+
+def _path_cautions(sc: Scenario) -> list[str]:
+    """A path-following formation that cannot be held: a robot on the outside of a bend
+    must go faster than v_d (by 1 - kappa l), and one above v_max falls behind there; a
+    formation the radio cannot hold; a path too short for the formations' hold times."""
+    p, out = sc.path, []
+    assert p is not None
+    ref = build_path(p)
+    lo, hi = ref.curvature_range()
+    for i, f in enumerate(sc.formations):
+        offs = np.asarray(f.offsets, dtype=float)
+        g, lat = max((max(1.0 - lo * l, 1.0 - hi * l), l) for l in offs[:, 1])
+        if p.speed * g > sc.robots.v_max:
+            out.append(f"formation '{f.name}' (formations[{i}]) has a robot {abs(lat):.2f} m sideways: on the "
+                       f"outside of the path's sharpest bend it needs {p.speed * g:.3f} m/s, more than "
+                       f"robots.v_max ({sc.robots.v_max}), and falls behind there")
+        if len(offs) > 1 and not connected(offs, sc.radio.range):
+            out.append(f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
+                       f"{sc.radio.range} m: its offsets fall apart in groups "
+                       f"{_widest_gap(offs, sc.radio.range):.3f} m or more apart")
+    n = len(sc.formations)
+    need = n * p.hold + (n - 1) * p.transition
+    if p.schedule is None and ref.length / p.speed < need:
+        out.append(f"the path ends after {ref.length / p.speed:.0f} s at path.speed {p.speed} m/s, but its "
+                   f"{n} formation(s) need at least {need:.0f} s (hold, and transition between them)")
     return out
 
 

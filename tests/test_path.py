@@ -110,13 +110,35 @@ def test_project_recovers_arc_length_and_lateral_offset(snake: Path) -> None:
             assert lat2 == pytest.approx(lat, abs=1e-7)
 
 
-def test_project_clamps_to_the_ends(snake: Path) -> None:
-    s, _ = snake.project((-3.0, 0.0))
-    assert s == 0.0
+def test_before_its_start_the_path_runs_on_as_its_tangent_line(snake: Path) -> None:
+    """A robot behind the start (or whose place is behind the formation's centre) gets a
+    reference that moves with its s, not one stuck at the start point."""
+    f0 = snake.frame(0.0)
+    f = snake.frame(-0.8)
+    assert (f.x, f.y) == pytest.approx((f0.x - 0.8 * f0.tx, f0.y - 0.8 * f0.ty))
+    assert (f.tx, f.ty, f.kappa, f.dkappa) == pytest.approx((f0.tx, f0.ty, 0.0, 0.0))
+    q = (f.x - 0.3 * f0.ty, f.y + 0.3 * f0.tx)           # 0.3 m to the left of that point
+    s, lat = snake.project(q)
+    assert (s, lat) == pytest.approx((-0.8, 0.3), abs=1e-9)
+
+
+def test_project_clamps_to_the_end(snake: Path) -> None:
     s, _ = snake.project((20.0, 0.7))
     assert s == pytest.approx(snake.length)
-    assert snake.point(-1.0) == snake.point(0.0)
     assert snake.point(snake.length + 1.0) == pytest.approx(snake.point(snake.length))
+
+
+def test_a_robot_joins_a_path_that_passes_twice_on_its_first_pass() -> None:
+    """At a figure-eight's crossing, or on a second lap, the closest point may be a pass
+    a lap later; robots starting together must start together."""
+    eight = Path.figure8(1.5, laps=2.0)
+    for q in [(0.02, 0.01), (0.05, -0.04), (-0.1, 0.0)]:
+        s, _ = eight.enter(q)
+        assert s < 0.3, q
+        assert math.dist(eight.point(s), q) < 0.12
+    far = eight.length * 0.3                                # a robot only near one stretch
+    q = eight.point(far)
+    assert eight.enter(q)[0] == pytest.approx(far, abs=1e-6)
 
 
 def test_sample_is_a_fine_polyline_in_the_direction_of_travel(snake: Path) -> None:

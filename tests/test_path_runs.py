@@ -242,3 +242,24 @@ def test_seeds_1_to_10_meet_the_issue_s_targets(tmp_path: Path, seed: int) -> No
     if VERIFY.is_file():
         code, outp = verify(tmp_path)
         assert code == 0, outp
+
+
+# Random path-following scenarios that failed before the run-up, the approach avoidance
+# and the first-pass join (agents/path.py, agents/path_robot.py): robots spawned at random
+# behind the path's start, whose places (robot i: role i) lie across each other's way.
+DATA = ROOT / "tests" / "data"
+
+
+@pytest.mark.parametrize("name, verified", [
+    ("path-behind-start", True),        # a place behind the centre, robots behind the start: stood still for ever
+    ("path-crossing-start", True),      # places across each other's way: three contacts
+    ("path-figure8-two-laps", False),   # started at the crossing of a two-lap figure-eight: robots a lap apart
+])
+def test_random_starts_complete_without_contact(tmp_path: Path, name: str, verified: bool) -> None:
+    s = run(from_dict(json.loads((DATA / f"{name}.json").read_text()), name), out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    # verify_path projects every robot onto the closest point of the whole path: on a path
+    # that passes the same place twice that is ambiguous, so the two-lap case is not judged
+    if verified and VERIFY.is_file():
+        code, outp = verify(tmp_path)
+        assert code == 0, outp

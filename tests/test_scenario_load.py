@@ -4,17 +4,19 @@ input (also through the CLI), and seeded start poses."""
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from scenarios.load import ScenarioError, cautions, connected, load, starts
+from scenarios.load import ScenarioError, cautions, connected, from_dict, load, starts
 from scenarios.schema import Scenario
 from tools.cli import main
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 PAPER = SCENARIOS / "paper_switching.toml"
+PAPER_PATH = SCENARIOS / "paper_path_following.toml"
 
 BASE = """\
 name = "small"
@@ -264,3 +266,23 @@ def test_the_central_planner_baseline_is_refused_across_processes(tmp_path: Path
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "in-process only" in err
+
+
+def test_a_path_formation_that_cannot_be_held_is_cautioned_about() -> None:
+    """A robot far out on the outside of a bend must go faster than v_max (it falls
+    behind); offsets the radio cannot hold; a path too short for the hold times."""
+    data = tomllib.loads(PAPER_PATH.read_text())
+    assert cautions(from_dict(data)) == []
+    data["path"] = {"kind": "sine", "amplitude": 0.27, "wavelength": 3.0, "length": 30.0, "speed": 0.15}
+    data["formations"][0]["offsets"] = [[0.0, 0.0], [0.0, 0.65], [0.0, -0.65]]
+    (line,) = cautions(from_dict(data))
+    assert "'line'" in line and "0.65 m sideways" in line and "robots.v_max (0.2)" in line
+    data["formations"][0]["offsets"] = [[0.0, 0.3], [0.0, 0.0], [0.0, -0.3]]
+    data["radio"] = {"range": 0.25}
+    assert [c for c in cautions(from_dict(data)) if "not connected" in c][0] == (
+        "formation 'line' (formations[0]) is not connected within radio.range 0.25 m: its offsets fall apart "
+        "in groups 0.300 m or more apart")
+    data["radio"] = {"range": 1.2}
+    data["path"] = {"waypoints": [[0.0, 0.0], [3.0, 0.0]], "speed": 0.1}
+    (line,) = cautions(from_dict(data))
+    assert line.startswith("the path ends after 30 s") and "3 formation(s) need at least 80 s" in line
