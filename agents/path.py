@@ -217,12 +217,18 @@ class Path:
     # ---------------------------------------------------------------- projection
     def enter(self, xy: Sequence[float], margin: float = 0.5) -> tuple[float, float]:
         """Where a robot at ``xy`` joins the path: the closest point of the earliest
-        stretch that comes within ``margin`` m of the closest distance.  A path that
-        passes a place more than once (a figure-eight's crossing, a second lap) is
+        stretch — the run-up before the start first — that comes within ``margin`` m of
+        the closest distance.  A path that passes a place more than once (a
+        figure-eight's crossing, a second lap, a closed path's end at its start) is
         joined on its first pass, so that robots starting together start together."""
         qx, qy = float(xy[0]), float(xy[1])
         k = self._knots_xy
         d2 = (k[:, 0] - qx) ** 2 + (k[:, 1] - qy) ** 2
+        f = self._start                     # the run-up (s < 0) comes first of all
+        along = (qx - f.x) * f.tx + (qy - f.y) * f.ty
+        lateral = -(qx - f.x) * f.ty + (qy - f.y) * f.tx
+        if along < 0.0 and abs(lateral) <= math.sqrt(float(d2.min())) + margin:
+            return along, lateral
         near = d2 <= (math.sqrt(float(d2.min())) + margin) ** 2
         first = int(np.argmax(near))
         end = first + int(np.argmin(near[first:])) if not near[first:].all() else len(near)

@@ -43,6 +43,9 @@ WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
 MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
+YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
+YIELD_FOR = 3.0         # s the step aside lasts (at most)
+STEP_K_C = 2.0          # eq. 10's k_c for the step aside
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,8 @@ class PathConfig:
     confirm: bool = True                # a switch also needs the board's word that all are done
     rate: float = 10.0                  # Hz of broadcasts
     peer_timeout: float = 1.0           # s: a neighbour not heard for this long is not counted
+    stale_after: float = 4.0            # s: a robot whose board line has not advanced for this long
+                                        # (it beats once a second) is no longer waited for
 
     @property
     def reach(self) -> float:
@@ -92,7 +97,8 @@ class PathPeer:
 
 class PathRobot(Actor):
     def __init__(self, rid: int, cfg: PathConfig, bus: Bus, incarnation: int = 0) -> None:
-        super().__init__(rid, cfg.team, bus, Board(rid, incarnation), len(cfg.formations), incarnation)
+        super().__init__(rid, cfg.team, bus, Board(rid, incarnation, stale_after=cfg.stale_after),
+                         len(cfg.formations), incarnation)
         self.cfg = cfg
         self.path = cfg.path
         self.roles = role_maps([offs for _, offs in cfg.formations])
@@ -114,6 +120,9 @@ class PathRobot(Actor):
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
         self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
         self._turn: float | None = None      # the detour taken at the last observation (control.detour)
+        self._beat_at = -math.inf
+        self._blocked_since: float | None = None     # the guard has held me still since
+        self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
         self._reset_epoch()
 
     def _reset_epoch(self) -> None:
@@ -183,7 +192,7 @@ class PathRobot(Actor):
 
     def _in_the_way(self, heard: list[tuple[float, float]]) -> list[tuple[float, float]]:
         """The robots to avoid: those heard (extrapolated), and those my proximity sensor
-        sees that no broadcast explains (a message lost or late)."""
+        sees that no broadcast explains (a message lost or late, a robot that died)."""
         if not self.nearby:
             return heard
         half = 0.5 * self.cfg.diameter
@@ -237,7 +246,8 @@ class PathRobot(Actor):
         f = self.path.frame(self.sigma)
         plan = self._planned(now)
         rep = self.repulsion
-        others = self._others(now)
+        heard = self._others(now)
+        others = self._in_the_way(heard)     # and bodies: robots sensed that no broadcast explains
         ll = plan.lateral + rep.lateral
         ref = (f.x - ll * f.ty, f.y + ll * f.tx)
         was_idle = rep.idle
@@ -252,17 +262,21 @@ class PathRobot(Actor):
         # to is moved round them (control.detour), and the guard stops me short of one.
         rx, ry = f.x - self.off.lateral * f.ty, f.y + self.off.lateral * f.tx
         approach = math.hypot(rx - x, ry - y) > APPROACH * cfg.diameter
-        seen = self._in_the_way(others) if approach or not rep.idle else others
         if approach:
-            gx, gy, self._turn = control.detour(x, y, rx, ry, seen, cfg.diameter, 3.0 * cfg.diameter, self._turn)
+            gx, gy, self._turn = control.detour(x, y, rx, ry, others, cfg.diameter, 3.0 * cfg.diameter,
+                                                self._turn)
             if self._turn is not None:
                 f = f._replace(x=f.x + gx - rx, y=f.y + gy - ry)
         else:
             self._turn = None
         s_hat, s_hat_dot = self._centre()
         coord = rate = 0.0
-        worst = 0.0
-        for p in self._peers_live(now):
+        # alone in a team (cut off, or every neighbour gone) my coordination is not known
+        worst = math.inf if len(cfg.formations[0][1]) > 1 else 0.0
+        live = self._peers_live(now)
+        if live:
+            worst = 0.0
+        for p in live:
             age = min(max(now - p.t, 0.0), MAX_AGE)
             d = s_hat - (p.s + p.s_dot * age)
             coord += d
@@ -271,11 +285,46 @@ class PathRobot(Actor):
         out = law(f, cfg.gains, cfg.speed, self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
-        if approach or not rep.idle:     # the core's last safety layer too
-            v = control.guard(v, x, y, th, seen, cfg.diameter)
         w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
+        if approach or not rep.idle or len(others) > len(heard):     # the core's last safety layer too
+            wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter)
+            v, w = self._unblock(now, wanted, v, w, others)
+        else:
+            self._blocked_since = self._aside = None
         self._command(now, v, w)
+
+    def _unblock(self, now: float, wanted: float, v: float, w: float,
+                 others: list[tuple[float, float]]) -> tuple[float, float]:
+        """Two robots each in the other's way (one to pass the other, which must back into
+        it) wait for each other for ever: after YIELD_AFTER held still by the guard, step
+        aside — two diameters to the left of the way to the robot in front, so that two
+        robots stepping aside at once part — then go on."""
+        cfg = self.cfg
+        x, y, th = self.pose  # type: ignore[misc]
+        if self._aside is not None:
+            ax, ay, until = self._aside
+            if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
+                gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
+                va, wa = control.navigate(x, y, th, gx, gy, cfg.v_max, STEP_K_C)
+                return (control.guard(va, x, y, th, others, cfg.diameter),
+                        max(-cfg.omega_max, min(cfg.omega_max, wa)))
+            self._aside = None
+            self._blocked_since = now          # (a new wait before the next step aside)
+        if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:
+            self._blocked_since = None
+            return v, w
+        if self._blocked_since is None:
+            self._blocked_since = now
+            return v, w
+        if now - self._blocked_since < YIELD_AFTER:
+            return v, w
+        ox, oy = min(others, key=lambda o: math.hypot(o[0] - x, o[1] - y))
+        d = max(math.hypot(ox - x, oy - y), 1e-9)
+        ux, uy = (ox - x) / d, (oy - y) / d
+        self._aside = (x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux, now + YIELD_FOR)
+        self.report("step_aside", x=self._aside[0], y=self._aside[1])
+        return v, w
 
     def _on_state(self, s: m.PathState, now: float) -> None:
         p = self.peers.get(s.sender)
@@ -295,6 +344,10 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
+        self.board.tick(now)
+        if now - self._beat_at >= 1.0:      # I am still here (a silent robot stops counting)
+            self._beat_at = now
+            self.board.heartbeat()
         if self.phase == WAIT:
             return
         if self.phase == FOLLOW:
@@ -342,7 +395,9 @@ class PathRobot(Actor):
             return
         if self.estimator.z >= cfg.threshold:
             return
-        if cfg.confirm and not self.board.all_done(self.epoch):
+        # every robot I still count is done — and I count a majority: a robot that died
+        # stops counting after stale_after, and of two sides of a partition only one goes on
+        if cfg.confirm and not (self.board.all_done(self.epoch) and self.board.quorum()):
             return
         self._switch(self.epoch + 1, now, by="estimate", at=now)
 

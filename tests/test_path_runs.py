@@ -263,3 +263,29 @@ def test_random_starts_complete_without_contact(tmp_path: Path, name: str, verif
     if verified and VERIFY.is_file():
         code, outp = verify(tmp_path)
         assert code == 0, outp
+
+
+def test_a_crash_does_not_hold_the_team_up(tmp_path: Path) -> None:
+    """A robot that dies stops counting once its board line is stale: the others switch
+    without it (a majority), drive round its body, and its places are empty in the record."""
+    data = paper(faults=[{"at": 40.0, "kind": "crash", "robot": 2}])
+    s = run(from_dict(data), seed=1, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    assert [f["assignment"][2] for f in s["formations"]] == [2, None, None]
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path)
+        assert code == 0, outp
+
+
+def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: Path) -> None:
+    """Alone, a robot's coordination error is unknown: it does not count as done, so the
+    formation completes only once the team has held it together after the partition."""
+    plain = run(from_dict(paper()), seed=1, out=tmp_path / "plain")
+    data = paper(faults=[{"at": 40.0, "until": 60.0, "kind": "partition", "groups": [[0, 1], [2]]}])
+    s = run(from_dict(data), seed=1, out=tmp_path / "cut")
+    assert s["completed"] and s["collisions"] == 0
+    assert s["formations"][1]["completed_at"] >= 60.0 + data["path"]["hold"]
+    assert s["formations"][1]["completed_at"] > plain["formations"][1]["completed_at"]
+    if VERIFY.is_file():
+        code, outp = verify(tmp_path / "cut")
+        assert code == 0, outp

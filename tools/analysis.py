@@ -56,7 +56,11 @@ def analyse(run: Path) -> dict[str, Any]:
     rows = []
     for k, rec in enumerate(summary.get("formations", [])):
         row: dict[str, Any] = {"formation": k, "name": rec.get("name"), "completed_at": rec.get("completed_at")}
-        tpl = np.asarray(header["formations"][k]["points"], dtype=float) if header.get("formations") else None
+        forms = header.get("formations") or []
+        pts_k = forms[k].get("points") if k < len(forms) else None       # None: path following (offsets)
+        tpl = np.asarray(pts_k, dtype=float) if pts_k is not None else None
+        if rec.get("steady_state") is not None:
+            row["steady_state"] = rec["steady_state"]
         at = rec.get("completed_at")
         assignment = rec.get("assignment") or []
         pairs = [(i, r) for i, r in enumerate(assignment) if r is not None]

@@ -11,6 +11,17 @@ completes with no contact, no role held twice, and the assigned robots within
 tolerance + 2 cm of their points by the best rigid fit (tools/analysis.py) — what
 shared/tools/verify_run.py checks, less its count of roles held.
 
+With ``--path``, coordinated path following (Section V): 2-7 robots (3-7 with
+``--faults``) spawned at random behind the start of a random path — a spline through
+random waypoints, a sine or a figure-eight — at 0.05-0.15 m/s, one to three formations
+of offsets (a line, a column, a wedge or random, 2.5-3.5 diameters apart), a radio
+range of 1.2 or 2 m, the same kinds of network and sensing.  A path case passes when
+every formation completes with no contact and its steady-state maxima are within
+verify_path's limits (2 cm distance, 2 cm coordination, 5 degrees).
+
+A case's cautions (scenarios.load.cautions: a formation the radio or v_max cannot hold)
+are counted in results.json beside its result.
+
 The same case number gives the same scenario and the same run, byte for byte: a failure
 is reproduced by its number alone (``--cases N``); its scenario is in
 OUT/caseN/scenario.json (for scenarios.load.from_dict) beside the run's trace.  The
@@ -28,10 +39,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from tools.stress import default_jobs, run_jobs
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
+PATH_SHAPES = ("line", "column", "wedge", "random")
 DIAMETER = 0.12
+PATH_LIMITS = {"distance_max": (0.02, "distance error {:.1f} cm", 100.0),        # verify_path's defaults
+               "coordination_max": (0.02, "coordination error {:.1f} cm", 100.0),
+               "orientation_max_deg": (5.0, "orientation error {:.1f} deg", 1.0)}
 
 
 def _points(rng: random.Random, m: int, kind: str, spacing: float) -> list[list[float]]:
@@ -90,6 +107,84 @@ def scenario(case: int, faults: bool = False) -> dict[str, Any]:
     return data
 
 
+def _offsets(rng: random.Random, n: int, kind: str, spacing: float) -> list[list[float]]:
+    """A path-frame formation of n robots: [along, lateral] per role."""
+    if kind == "line":
+        return [[0.0, spacing * (k - (n - 1) / 2)] for k in range(n)]
+    if kind == "column":
+        return [[spacing * ((n - 1) / 2 - k), 0.0] for k in range(n)]
+    if kind == "wedge":
+        return [[-0.8 * spacing * ((k + 1) // 2), spacing * ((k + 1) // 2) * (1 if k % 2 else -1)]
+                for k in range(n)]
+    half = 0.2 * math.sqrt(n)
+    pts: list[list[float]] = []
+    tries = 0
+    while len(pts) < n:
+        p = [rng.uniform(-half, half), rng.uniform(-half, half)]
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= spacing for q in pts):
+            pts.append(p)
+        tries += 1
+        if tries % 100 == 0:         # too crowded for this spacing: a larger square
+            half *= 1.1
+    return pts
+
+
+def path_scenario(case: int, faults: bool = False) -> dict[str, Any]:
+    """The path-following scenario of one case (a dict for scenarios.load.from_dict)."""
+    from scenarios.load import build_path
+    from scenarios.schema import PathSpec
+
+    rng = random.Random(case)
+    n = rng.randint(3, 7) if faults else rng.randint(2, 7)
+    nf = rng.randint(1, 3)
+    speed = rng.choice([0.05, 0.08, 0.1, 0.12, 0.15])
+    transition, hold = 10.0, 20.0
+    need = speed * (nf * (transition + hold + 40) + 60)         # m of path the formations need
+    kind = rng.choice(["waypoints", "waypoints", "sine", "figure8"])
+    path: dict[str, Any] = {"speed": speed}
+    start = [0.0, 0.0]
+    if kind == "waypoints":
+        x = y = h = 0.0
+        w = []
+        for _ in range(max(3, int(need / 2.0) + 2)):
+            w.append([round(x, 3), round(y, 3)])
+            h += rng.uniform(-0.6, 0.6)
+            step = rng.uniform(1.5, 2.5)
+            x, y = x + step * math.cos(h), y + step * math.sin(h)
+        path["waypoints"] = w
+    elif kind == "sine":
+        path.update(kind="sine", amplitude=rng.uniform(0.2, 0.7), wavelength=rng.uniform(3.0, 6.0), length=need + 2)
+    else:
+        path.update(kind="figure8", size=max(rng.uniform(1.5, 2.5), need / 6.0), laps=1.0)
+    kmax = build_path(msgspec.convert(path, PathSpec)).max_curvature()
+    spacing = rng.uniform(2.5, 3.5) * DIAMETER
+    forms = []
+    for j in range(nf):
+        shape = rng.choice(PATH_SHAPES)
+        offs = _offsets(rng, n, shape, spacing)
+        if max(abs(o[1]) for o in offs) * kmax >= 0.85:      # too wide for the sharpest bend: a column
+            shape, offs = "column", _offsets(rng, n, "column", spacing)
+        forms.append({"name": f"f{j}-{shape}{n}", "offsets": offs})
+    data: dict[str, Any] = {
+        "name": f"campaign-path-{case}", "seed": case, "duration": nf * (transition + hold + 60) + 120,
+        "robots": {"count": n, "diameter": DIAMETER, "v_max": 0.2,
+                   "spawn": [[start[0] - 0.8, start[0] + 0.2], [start[1] - 0.6, start[1] + 0.6]]},
+        "radio": {"range": rng.choice([1.2, 2.0])}, "network": _path_network(rng),
+        "sensing": {"rate": 25.0, "position_noise": rng.choice([0.0, 0.003]),
+                    "heading_noise": rng.choice([0.0, 0.01])},
+        "path": path, "formations": forms}
+    if faults:
+        data["faults"] = _faults(rng, n)
+    return data
+
+
+def _path_network(rng: random.Random) -> dict[str, float]:
+    if rng.random() < 0.6:
+        return {"delay": rng.choice([0.0, 0.03, 0.1]), "jitter": rng.choice([0.0, 0.01, 0.03]),
+                "loss": rng.choice([0.0, 0.1, 0.3])}
+    return {}
+
+
 def _faults(rng: random.Random, n: int) -> list[dict[str, Any]]:
     r = rng.random()
     if r < 0.35:
@@ -120,6 +215,10 @@ def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
         out.append("a role held twice")
     if figures["max_error"] is not None and figures["max_error"] > tolerance + 0.02:
         out.append(f"a robot {100 * figures['max_error']:.1f} cm off its point")
+    for k, (limit, what, scale) in PATH_LIMITS.items():
+        v = (figures.get("steady_state") or {}).get(k)
+        if v is not None and v > limit:
+            out.append(what.format(scale * v) + " in a steady state")
     return out
 
 
@@ -133,14 +232,14 @@ def parse_cases(text: str) -> list[int]:
 
 
 def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None = None,
-             log=print) -> dict[str, Any]:
+             log=print, path: bool = False) -> dict[str, Any]:
     """Run every case (``jobs`` worker processes), write out/results.json, return it."""
-    from scenarios.load import from_dict
+    from scenarios.load import cautions, from_dict
 
-    work = []
+    work, cautioned = [], []
     for c in cases:
-        data = scenario(c, faults)
-        from_dict(data, f"case {c}")             # (a generated scenario always loads)
+        data = (path_scenario if path else scenario)(c, faults)
+        cautioned.append(len(cautions(from_dict(data, f"case {c}"))))      # (a generated scenario always loads)
         case_dir = out / f"case{c}"
         case_dir.mkdir(parents=True, exist_ok=True)
         (case_dir / "scenario.json").write_text(json.dumps(data, indent=1) + "\n")
@@ -151,13 +250,16 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
     for i, (c, fig) in enumerate(zip(cases, run_jobs(work, jobs)), 1):
         why = problems(fig)
         results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
-                        "problems": why, **{k: fig.get(k) for k in ("completed", "sim_time", "collisions",
-                                                                   "max_error", "roles_unique", "wall")}})
+                        "problems": why, "cautions": cautioned[i - 1],
+                        **{k: fig.get(k) for k in ("completed", "sim_time", "collisions", "max_error",
+                                                   "steady_state", "roles_unique", "wall")}})
         if why:
-            log(f"formation campaign: case {c}: " + "; ".join(why), file=sys.stderr)
+            log(f"formation campaign: case {c}: " + "; ".join(why)
+                + (f" ({cautioned[i - 1]} caution(s) at load)" if cautioned[i - 1] else ""), file=sys.stderr)
         if i % 20 == 0 or i == len(work):
             log(f"formation campaign: {i}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-    report = {"cases": cases, "faults": faults, "jobs": jobs, "wall_time": round(time.perf_counter() - t0, 1),
+    report = {"cases": cases, "faults": faults, "path": path, "jobs": jobs,
+              "wall_time": round(time.perf_counter() - t0, 1),
               "passed": sum(r["passed"] for r in results), "failed": [r["case"] for r in results if not r["passed"]],
               "results": results}
     out.mkdir(parents=True, exist_ok=True)

@@ -218,7 +218,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             raise ValueError(f"--out {out} exists and is not a folder")
     except ValueError as exc:
         raise UsageError(f"formation campaign: {exc}") from None
-    report = campaign(cases, out, faults=args.faults, jobs=args.jobs)
+    report = campaign(cases, out, faults=args.faults, jobs=args.jobs, path=args.path)
     failed = report["failed"]
     print(f"{report['passed']}/{len(cases)} cases passed in {report['wall_time']} s on {report['jobs']} workers"
           + (f"; failed: {', '.join(map(str, failed))}" if failed else "")
@@ -354,6 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca = sub.add_parser("campaign", help="random scenarios nobody tuned for: run, check, list the failures")
     ca.add_argument("--cases", default="1-100", help="case numbers, e.g. 1-100 or 5,17 (each seeds one scenario)")
     ca.add_argument("--faults", action="store_true", help="4-30 robots, with crashes, restarts and partitions")
+    ca.add_argument("--path", action="store_true", help="coordinated path following (Section V) instead")
     ca.add_argument("--out", required=True, help="folder for every run and results.json")
     ca.add_argument("--jobs", type=int, default=None, help="worker processes (default: up to 2)")
     ca.set_defaults(func=cmd_campaign)

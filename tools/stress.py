@@ -89,6 +89,7 @@ def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
     done = [r for r in rows if r.get("completed_at") is not None]
     last = max((r["completed_at"] for r in done), default=None)
     live_epochs = {e for e in a["epochs_at_end"] if e is not None}
+    steady = [r for r in done if r.get("steady_state")]
     return {
         "label": label, "seed": seed, "completed": bool(s["completed"]), "finish": last if s["completed"] else None,
         "sim_time": s["sim_time"], "collisions": s["collisions"], "min_separation": s.get("min_separation"),
@@ -100,6 +101,9 @@ def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
         "axis_error_deg_conditioned": max((r["axis_error_deg"] for r in rows
                                            if "axis_error_deg" in r and r["axis_conditioning"] < 0.5), default=None),
         "messages": s["messages"], "faults": s.get("faults", 0), "wall": time.perf_counter() - t0,
+        # path following: the worst of each steady-state maximum over the formations completed
+        "steady_state": {k: max(r["steady_state"][k] for r in steady) for k in steady[0]["steady_state"]
+                         if k.endswith("_max") or k.endswith("_max_deg")} if steady else None,
     }
 
 
