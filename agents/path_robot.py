@@ -46,6 +46,7 @@ APPROACH = 2.0          # diameters from my reference point: still on my way to 
 YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
 YIELD_FOR = 3.0         # s the step aside lasts (at most)
 STEP_K_C = 2.0          # eq. 10's k_c for the step aside
+GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
 
 
 @dataclass(frozen=True)
@@ -272,16 +273,22 @@ class PathRobot(Actor):
         s_hat, s_hat_dot = self._centre()
         coord = rate = 0.0
         # alone in a team (cut off, or every neighbour gone) my coordination is not known
-        worst = math.inf if len(cfg.formations[0][1]) > 1 else 0.0
         live = self._peers_live(now)
-        if live:
-            worst = 0.0
+        worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
+        max_age = MAX_AGE
+        if not live:
+            # Cut off (left behind, or the others gone out of range): go on with where
+            # the team should be now — the centres last heard, moved on at their rate —
+            # so that a robot left behind catches up instead of drifting off for ever.
+            # (Not a test of done: alone, my coordination stays unknown.)
+            live, max_age = [p for p in self.peers.values() if now - p.heard <= GHOST_FOR], math.inf
         for p in live:
-            age = min(max(now - p.t, 0.0), MAX_AGE)
+            age = min(max(now - p.t, 0.0), max_age)
             d = s_hat - (p.s + p.s_dot * age)
             coord += d
             rate += s_hat_dot - p.s_dot
-            worst = max(worst, abs(d))
+            if max_age == MAX_AGE:
+                worst = max(worst, abs(d))
         out = law(f, cfg.gains, cfg.speed, self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))

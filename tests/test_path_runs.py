@@ -272,6 +272,9 @@ def test_a_crash_does_not_hold_the_team_up(tmp_path: Path) -> None:
     s = run(from_dict(data), seed=1, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
     assert [f["assignment"][2] for f in s["formations"]] == [2, None, None]
+    from tools.plot import plot_run
+    plot_run(tmp_path)                                   # (a robot without a role in the errors plot)
+    assert (tmp_path / "errors.png").stat().st_size > 10_000
     if VERIFY.is_file():
         code, outp = verify(tmp_path)
         assert code == 0, outp
@@ -289,3 +292,15 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     if VERIFY.is_file():
         code, outp = verify(tmp_path / "cut")
         assert code == 0, outp
+
+
+@pytest.mark.parametrize("case, what", [
+    (7, "a robot that died done on its place held it in the record: the formation moves on, its body does not"),
+    (14, "a robot cut off by a partition drifted off the team for ever (no neighbour to coordinate with)"),
+])
+def test_random_path_fault_cases_that_failed(tmp_path: Path, case: int, what: str) -> None:
+    from tools.campaign import path_scenario, problems
+    from tools.stress import _job
+
+    fig = _job((f"case{case}", path_scenario(case, faults=True), case, str(tmp_path)))
+    assert problems(fig) == [], what

@@ -157,13 +157,16 @@ def _plot_errors(tr: Any, poly: Polyline, offsets: list[np.ndarray], summary: di
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
     coord = np.full((len(tr.times), len(pairs)), np.nan)
     orient = np.full((len(tr.times), n), np.nan)
+    pair_at = {pq: p for p, pq in enumerate(pairs)}
     for fi, pose in enumerate(tr.poses):
         k = int(which[fi])
         roles = forms[k].get("assignment") or list(range(n))
-        if any(r is None for r in roles):
+        held = [i for i, r in enumerate(roles) if r is not None]     # (a robot that died holds none)
+        if not held:
             continue
-        d, c, o = frame_errors(poly, pose, offsets[k][np.asarray(roles)])
-        dist[fi], coord[fi], orient[fi] = d, c, o
+        d, c, o = frame_errors(poly, pose[held], offsets[k][np.asarray([roles[i] for i in held])])
+        dist[fi, held], orient[fi, held] = d, o
+        coord[fi, [pair_at[(held[a], held[b])] for a, b in zip(*np.triu_indices(len(held), 1))]] = c
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
     colours = plt.get_cmap("tab10")(np.arange(max(n, len(pairs))) % 10)
     floor = 1e-5
@@ -172,8 +175,10 @@ def _plot_errors(tr: Any, poly: Polyline, offsets: list[np.ndarray], summary: di
         axes[2].plot(tr.times, np.maximum(orient[:, i], floor), color=colours[i], lw=0.8, label=f"R{i}")
     for p, (i, j) in enumerate(pairs):
         axes[1].plot(tr.times, np.maximum(coord[:, p], floor) * 100, color=colours[p], lw=0.8, label=f"R{i}-R{j}")
-    for ax, label in zip(axes, ("distance error (cm)", "coordination error (cm)", "orientation error (deg)")):
-        ax.set_yscale("log")
+    for ax, label, data in zip(axes, ("distance error (cm)", "coordination error (cm)", "orientation error (deg)"),
+                               (dist, coord, orient)):
+        if np.isfinite(data).any():        # (nothing to draw: a log scale would have no range)
+            ax.set_yscale("log")
         ax.set_ylabel(label, fontsize=9)
         ax.legend(fontsize=7, loc="upper right", ncol=3)
         ax.tick_params(labelsize=8)

@@ -452,9 +452,12 @@ class World:
         """Robot -> role held as formation k completes: the live robots' roles, and the
         role of a robot that died done on its point — its body stands there, and the
         others count it as filling the point (agents/robot.py, _body_roles) — unless a
-        live robot holds that role now.  Any other dead robot holds none."""
+        live robot holds that role now.  Any other dead robot holds none; in path
+        following none at all (the formation moves on, its body does not)."""
         roles = self.roles[k]
         out = [roles.get(i) if self.alive[i] else None for i in range(self.n)]
+        if self.pathlog is not None:
+            return out
         held = {r for r in out if r is not None}
         for i in sorted(self._done_now[k]):
             role = roles.get(i)
