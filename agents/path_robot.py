@@ -124,6 +124,7 @@ class PathRobot(Actor):
         self._beat_at = -math.inf
         self._blocked_since: float | None = None     # the guard has held me still since
         self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
+        self._asides = 0                     # steps aside since I last moved freely
         self._reset_epoch()
 
     def _reset_epoch(self) -> None:
@@ -313,13 +314,14 @@ class PathRobot(Actor):
             ax, ay, until = self._aside
             if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
                 gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
-                va, wa = control.navigate(x, y, th, gx, gy, cfg.v_max, STEP_K_C)
+                va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
                 return (control.guard(va, x, y, th, others, cfg.diameter),
                         max(-cfg.omega_max, min(cfg.omega_max, wa)))
             self._aside = None
             self._blocked_since = now          # (a new wait before the next step aside)
         if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:
             self._blocked_since = None
+            self._asides = 0
             return v, w
         if self._blocked_since is None:
             self._blocked_since = now
@@ -329,8 +331,17 @@ class PathRobot(Actor):
         ox, oy = min(others, key=lambda o: math.hypot(o[0] - x, o[1] - y))
         d = max(math.hypot(ox - x, oy - y), 1e-9)
         ux, uy = (ox - x) / d, (oy - y) / d
-        self._aside = (x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux, now + YIELD_FOR)
-        self.report("step_aside", x=self._aside[0], y=self._aside[1])
+        # left first; the other side after a step aside that left me held still again
+        # (or when the left is taken): a body or a wall of robots there
+        sides = [(x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux),
+                 (x + 2.0 * cfg.diameter * uy, y - 2.0 * cfg.diameter * ux)]
+        if self._asides % 2:
+            sides.reverse()
+        free = [q for q in sides if all(math.hypot(q[0] - a, q[1] - b) >= 1.5 * cfg.diameter for a, b in others)]
+        ax, ay = (free or sides)[0]
+        self._asides += 1
+        self._aside = (ax, ay, now + YIELD_FOR)
+        self.report("step_aside", x=ax, y=ay)
         return v, w
 
     def _on_state(self, s: m.PathState, now: float) -> None:
