@@ -47,6 +47,9 @@ YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
 YIELD_FOR = 3.0         # s the step aside lasts (at most)
 STEP_K_C = 2.0          # eq. 10's k_c for the step aside
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
+BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
+BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
+BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
 
 
 @dataclass(frozen=True)
@@ -125,7 +128,43 @@ class PathRobot(Actor):
         self._blocked_since: float | None = None     # the guard has held me still since
         self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
         self._asides = 0                     # steps aside since I last moved freely
+        self._speeds = [self._speed_table(offs) for _, offs in cfg.formations]
         self._reset_epoch()
+
+    def _speed_table(self, offs: tuple[tuple[float, float], ...]) -> tuple[float, list[float]] | None:
+        """The team's speed along the path at each formation centre s^ (from s0, every
+        BEND_STEP m), as (s0, speeds): v_d, or less where a place on the outside of a
+        bend — reference speed (1 - kappa l) v — would need more than BEND_MARGIN v_max,
+        looking BEND_LOOK s ahead.  None: v_d everywhere (every place keeps within v_max)."""
+        cfg, path = self.cfg, self.path
+        lo = -1.0 - max(abs(a) for a, _ in offs)
+        k = int((path.length + 1.0 - lo) / BEND_STEP) + 1
+        cap = BEND_MARGIN * cfg.v_max
+        lim = []
+        for i in range(k):
+            c = lo + i * BEND_STEP
+            g = max(1.0 - path.frame(c + a).kappa * la for a, la in offs)
+            lim.append(cfg.speed if g * cfg.speed <= cap else cap / g)
+        if min(lim) >= cfg.speed:
+            return None
+        ahead = max(1, math.ceil(cfg.speed * BEND_LOOK / BEND_STEP))
+        return lo, [min(lim[i:i + ahead + 1]) for i in range(k)]
+
+    def _team_speed(self) -> float:
+        """v_d where the formation is now (the formations in force during a switch)."""
+        ks = {min(self.epoch, self.n_formations - 1)}
+        if 0 < self.epoch < self.n_formations and self._planned_moving():
+            ks.add(self.epoch - 1)
+        v = self.cfg.speed
+        s_hat = self._centre()[0]
+        for k in ks:
+            if (entry := self._speeds[k]) is not None:
+                lo, table = entry
+                v = min(v, table[min(max(int((s_hat - lo) / BEND_STEP), 0), len(table) - 1)])
+        return v
+
+    def _planned_moving(self) -> bool:
+        return self.t_ctrl is not None and self.t_ctrl - self.started < self.cfg.transition
 
     def _reset_epoch(self) -> None:
         self.estimator = PIEstimator(1.0, self.cfg.k_z)
@@ -290,7 +329,7 @@ class PathRobot(Actor):
             rate += s_hat_dot - p.s_dot
             if max_age == MAX_AGE:
                 worst = max(worst, abs(d))
-        out = law(f, cfg.gains, cfg.speed, self.sigma_dot, self.off, x, y, th, coord, rate)
+        out = law(f, cfg.gains, self._team_speed(), self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
         w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))

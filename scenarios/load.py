@@ -163,9 +163,10 @@ def cautions(sc: Scenario) -> list[str]:
 
 
 def _path_cautions(sc: Scenario) -> list[str]:
-    """A path-following formation that cannot be held: a robot on the outside of a bend
-    must go faster than v_d (by 1 - kappa l), and one above v_max falls behind there; a
-    formation the radio cannot hold; a path too short for the formations' hold times."""
+    """A path-following formation that slows the team: a robot on the outside of a bend
+    must go faster than v_d (by 1 - kappa l), and where that is above v_max the team
+    slows down (agents/path_robot.py, the speed table); a formation the radio cannot
+    hold; a path too short for the formations' hold times."""
     p, out = sc.path, []
     assert p is not None
     ref = build_path(p)
@@ -175,8 +176,8 @@ def _path_cautions(sc: Scenario) -> list[str]:
         g, lat = max((max(1.0 - lo * l, 1.0 - hi * l), l) for l in offs[:, 1])
         if p.speed * g > sc.robots.v_max:
             out.append(f"formation '{f.name}' (formations[{i}]) has a robot {abs(lat):.2f} m sideways: on the "
-                       f"outside of the path's sharpest bend it needs {p.speed * g:.3f} m/s, more than "
-                       f"robots.v_max ({sc.robots.v_max}), and falls behind there")
+                       f"outside of the path's sharpest bend it would need {p.speed * g:.3f} m/s, more than "
+                       f"robots.v_max ({sc.robots.v_max}): the team slows down there")
         if len(offs) > 1 and not connected(offs, sc.radio.range):
             out.append(f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
                        f"{sc.radio.range} m: its offsets fall apart in groups "

@@ -294,13 +294,36 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
         assert code == 0, outp
 
 
-@pytest.mark.parametrize("case, what", [
-    (7, "a robot that died done on its place held it in the record: the formation moves on, its body does not"),
-    (14, "a robot cut off by a partition drifted off the team for ever (no neighbour to coordinate with)"),
+@pytest.mark.parametrize("case, faults, what", [
+    (7, True, "a robot that died done on its place held it in the record: the formation moves on, its body does not"),
+    (14, True, "a robot cut off by a partition drifted off the team for ever (no neighbour to coordinate with)"),
+    (12, False, "a robot 0.69 m out on the outside of the bends needed 0.27 m/s: fell behind, never completed"),
 ])
-def test_random_path_fault_cases_that_failed(tmp_path: Path, case: int, what: str) -> None:
+def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from tools.campaign import path_scenario, problems
     from tools.stress import _job
 
-    fig = _job((f"case{case}", path_scenario(case, faults=True), case, str(tmp_path)))
+    fig = _job((f"case{case}", path_scenario(case, faults=faults), case, str(tmp_path)))
     assert problems(fig) == [], what
+
+
+def test_the_team_slows_in_a_bend_only_where_a_place_needs_it() -> None:
+    """The speed table: v_d where every place keeps within v_max (the paper's scenario:
+    no table at all, so its runs are as before), less on the bends of a sine where the
+    outer place of a wide line would need more."""
+    from agents.path_robot import BEND_MARGIN, PathRobot
+    from tools.run import path_config
+    from transport.memory import MemoryBus
+
+    sc = load(PAPER)
+    assert all(t is None for t in PathRobot(0, path_config(sc), MemoryBus())._speeds)
+    data = paper()
+    data["path"] = {"kind": "sine", "amplitude": 0.27, "wavelength": 3.0, "length": 30.0, "speed": 0.15}
+    data["formations"][0]["offsets"] = [[0.0, 0.0], [0.0, 0.65], [0.0, -0.65]]
+    cfg = path_config(from_dict(data))
+    lo, table = PathRobot(0, cfg, MemoryBus())._speeds[0]
+    assert min(table) < 0.15 and max(table) == 0.15
+    for i in range(0, len(table), 7):     # wherever the table says, every place keeps within the margin
+        s_hat = lo + i * 0.05
+        g = max(1.0 - cfg.path.frame(s_hat + a).kappa * la for a, la in cfg.formations[0][1])
+        assert g * table[i] <= BEND_MARGIN * cfg.v_max + 1e-9
