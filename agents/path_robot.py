@@ -14,12 +14,19 @@ observation drives the controller at the camera rate, and a ticker that broadcas
 
 When is a formation complete?  A robot's task is done once its own errors — distance to
 its reference point, heading error, and the coordination error to every neighbour —
-have stayed within ``tolerance`` / ``heading_tolerance`` for ``hold`` seconds after the
-offsets stopped moving.  Then, as in the core: eq. 11's estimate falls under the
-threshold *and* the team board says every robot is done, and the robot switches; a
-robot that hears a neighbour on a later formation follows.  ``hold`` makes the last 30 %
-of each formation's interval — DESIGN.md's steady state — a stretch in which the team
-has held the formation, not the tail of a transient.  After the last formation the team
+have stayed within ``tolerance`` / ``heading_tolerance`` for ``hold`` seconds (or 30 %
+of the formation's interval so far, if longer) after the offsets stopped moving; a robot
+that hears no neighbour is not settled.  Then, as in the core: eq. 11's estimate falls
+under the threshold *and* the team board — lines stale after ``stale_after``, a majority
+— says every robot is done, and the robot switches; a robot that hears a neighbour on a
+later formation follows.  The hold makes the last 30 % of each formation's interval —
+DESIGN.md's steady state — a stretch in which the team has held the formation, not the
+tail of a transient.
+
+Beyond the paper, for robots that start anywhere and for faults: robots far from their
+reference point avoid each other as the core does, and step aside when two block each
+other; a robot cut off coordinates with the team's dead-reckoned centre; the team slows
+in bends where a place on the outside would need more than v_max.  After the last formation the team
 goes on following the path in it.  (Or a fixed ``schedule``: formation k is complete at
 ``schedule[k]`` seconds after the start.)
 """
@@ -50,6 +57,7 @@ GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-r
 BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
 BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
 BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
+STEADY = 0.3            # the share of a formation's interval judged as its steady state (DESIGN.md)
 
 
 @dataclass(frozen=True)
@@ -425,7 +433,10 @@ class PathRobot(Actor):
             return
         if self.settled_since is None:
             self.settled_since = now
-        if now - self.settled_since >= cfg.hold:
+        # held for `hold`, and for the last STEADY of the formation's interval so far: the
+        # stretch DESIGN.md judges as the steady state is one the team held (a long
+        # interval — a robot that came back from far behind — outgrows the hold)
+        if now - self.settled_since >= max(cfg.hold, STEADY * (now - self.started)):
             self.done = True
             self.board.set_own(done=True)
             self.report("done", role=self.role, d=dist, heading=heading, coordination=coord)

@@ -298,6 +298,7 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (7, True, "a robot that died done on its place held it in the record: the formation moves on, its body does not"),
     (14, True, "a robot cut off by a partition drifted off the team for ever (no neighbour to coordinate with)"),
     (12, False, "a robot 0.69 m out on the outside of the bends needed 0.27 m/s: fell behind, never completed"),
+    (16, True, "restarted far behind: a 100 s interval, whose last 30 % outgrew the 20 s the team had held it"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from tools.campaign import path_scenario, problems
