@@ -118,15 +118,17 @@ def detour(x: float, y: float, gx: float, gy: float, others: list[tuple[float, f
 
 
 def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, float]],
-          diameter: float) -> float:
-    """Scale v down to zero as another robot gets close in the direction of travel."""
+          diameter: float, touch: float = GUARD_TOUCH, cone: bool = True) -> float:
+    """Scale v down to zero as another robot gets close in the direction of travel
+    (``touch``: diameters within which no motion may close a gap, wherever ahead;
+    without ``cone``, only that: no slowing for robots in the front cone)."""
     if v == 0.0:
         return v
     hx, hy = math.cos(th), math.sin(th)
     if v < 0:
         hx, hy = -hx, -hy
     scale = 1.0
-    stop, slow, touch = GUARD_STOP * diameter, GUARD_SLOW * diameter, GUARD_TOUCH * diameter
+    stop, slow, touch = GUARD_STOP * diameter, GUARD_SLOW * diameter, touch * diameter
     for ox, oy in others:
         dx, dy = ox - x, oy - y
         d = math.hypot(dx, dy)
@@ -135,7 +137,7 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
         ahead = (dx * hx + dy * hy) / d
         if d < touch and ahead > 0.0:           # moving forward would close the gap
             return 0.0
-        if ahead < 0.6:                         # not in the front cone (about +-53 deg)
+        if ahead < 0.6 or not cone:             # not in the front cone (about +-53 deg)
             continue
         scale = min(scale, max(0.0, (d - stop) / (slow - stop)))
     return v * scale

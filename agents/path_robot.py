@@ -57,6 +57,8 @@ GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-r
 BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
 BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
 BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
+GUARD_TOUCH = 1.2       # diameters within which no motion closes a gap (the core's 1.1 leaves 1 cm:
+                        # at 25 Hz a robot at v_max closes 8 mm a frame, and 3 mm noise on both)
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (DESIGN.md)
 
 
@@ -343,9 +345,12 @@ class PathRobot(Actor):
         w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
         if approach or not rep.idle or len(others) > len(heard):     # the core's last safety layer too
-            wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter)
+            wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter, GUARD_TOUCH)
             v, w = self._unblock(now, wanted, v, w, others)
         else:
+            # holding my place: the paper's law alone — but never into another robot (a
+            # robot backing onto its reference point with one right behind it)
+            v = control.guard(v, x, y, th, others, cfg.diameter, control.GUARD_TOUCH, cone=False)
             self._blocked_since = self._aside = None
         self._command(now, v, w)
 
@@ -362,7 +367,7 @@ class PathRobot(Actor):
             if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
                 gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
                 va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
-                return (control.guard(va, x, y, th, others, cfg.diameter),
+                return (control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH),
                         max(-cfg.omega_max, min(cfg.omega_max, wa)))
             self._aside = None
             self._blocked_since = now          # (a new wait before the next step aside)

@@ -157,6 +157,19 @@ def test_guard_ignores_robots_behind_beside_or_far() -> None:
     assert control.guard(0.0, 0.0, 0.0, 0.0, [(1.2 * D, 0.0)], D) == 0.0
 
 
+def test_guard_touch_band_and_without_the_cone() -> None:
+    """A wider touch band stops closing motion sooner; without the cone only closing
+    within the band is stopped (a robot holding its place in a tight formation is not
+    slowed by its neighbour in front, but never backs into the one behind)."""
+    at = (1.15 * D, 0.0)
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [at], D) == 0.0              # in the stop zone (cone)
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [at], D, cone=False) == 0.2  # outside the 1.1 band
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [at], D, touch=1.2, cone=False) == 0.0
+    assert control.guard(-0.1, 0.0, 0.0, 0.0, [(-1.05 * D, 0.0)], D, cone=False) == 0.0
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [(1.6 * D, 0.0)], D, cone=False) == 0.2
+    assert control.guard(0.2, 0.0, 0.0, 0.0, [(1.6 * D, 0.0)], D) < 0.2
+
+
 def test_guard_slows_down_gradually() -> None:
     lo, hi = control.GUARD_STOP, control.GUARD_SLOW
     steps = [lo + f * (hi - lo) for f in (0.1, 0.3, 0.5, 0.8)] + [hi * 1.1]

@@ -299,6 +299,7 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (14, True, "a robot cut off by a partition drifted off the team for ever (no neighbour to coordinate with)"),
     (12, False, "a robot 0.69 m out on the outside of the bends needed 0.27 m/s: fell behind, never completed"),
     (16, True, "restarted far behind: a 100 s interval, whose last 30 % outgrew the 20 s the team had held it"),
+    (193, False, "a robot backing onto its reference point, near it, backed into the robot behind: a contact"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from tools.campaign import path_scenario, problems
