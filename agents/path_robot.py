@@ -358,8 +358,9 @@ class PathRobot(Actor):
                  others: list[tuple[float, float]]) -> tuple[float, float]:
         """Two robots each in the other's way (one to pass the other, which must back into
         it) wait for each other for ever: after YIELD_AFTER held still by the guard, step
-        aside — two diameters to the left of the way to the robot in front, so that two
-        robots stepping aside at once part — then go on."""
+        aside — two diameters to the left of the way to the nearest robot, so that two
+        robots stepping aside at once part; to the right when the left is taken or the
+        last step aside left me held still again — then go on."""
         cfg = self.cfg
         x, y, th = self.pose  # type: ignore[misc]
         if self._aside is not None:
