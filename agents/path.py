@@ -224,12 +224,13 @@ class Path:
         qx, qy = float(xy[0]), float(xy[1])
         k = self._knots_xy
         d2 = (k[:, 0] - qx) ** 2 + (k[:, 1] - qy) ** 2
+        reach = math.sqrt(float(d2.min())) + margin
         f = self._start                     # the run-up (s < 0) comes first of all
         along = (qx - f.x) * f.tx + (qy - f.y) * f.ty
         lateral = -(qx - f.x) * f.ty + (qy - f.y) * f.tx
-        if along < 0.0 and abs(lateral) <= math.sqrt(float(d2.min())) + margin:
+        if along < 0.0 and abs(lateral) <= reach:
             return along, lateral
-        near = d2 <= (math.sqrt(float(d2.min())) + margin) ** 2
+        near = d2 <= reach * reach
         first = int(np.argmax(near))
         end = first + int(np.argmin(near[first:])) if not near[first:].all() else len(near)
         best = first + int(np.argmin(d2[first:end]))          # the closest knot of that stretch

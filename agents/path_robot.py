@@ -33,6 +33,7 @@ goes on following the path in it.  (Or a fixed ``schedule``: formation k is comp
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -93,6 +94,30 @@ class PathConfig:
         return 1.6 * self.diameter
 
 
+@functools.lru_cache(maxsize=8)     # (a process runs one team; tests and benches run many)
+def speed_tables(cfg: PathConfig) -> list[tuple[float, list[float]] | None]:
+    """Per formation, the team's speed along the path at each formation centre s^ (from
+    s0, every BEND_STEP m), as (s0, speeds): v_d, or less where a place on the outside of
+    a bend — reference speed (1 - kappa l) v — would need more than BEND_MARGIN v_max,
+    looking BEND_LOOK s ahead.  None: v_d everywhere (every place keeps within v_max).
+    The same for every robot of a team: computed once per configuration."""
+    path, cap = cfg.path, BEND_MARGIN * cfg.v_max
+    out: list[tuple[float, list[float]] | None] = []
+    for _, offs in cfg.formations:
+        lo = -1.0 - max(abs(a) for a, _ in offs)
+        k = int((path.length + 1.0 - lo) / BEND_STEP) + 1
+        lim = []
+        for i in range(k):
+            g = max(1.0 - path.frame(lo + i * BEND_STEP + a).kappa * la for a, la in offs)
+            lim.append(cfg.speed if g * cfg.speed <= cap else cap / g)
+        if min(lim) >= cfg.speed:
+            out.append(None)
+            continue
+        ahead = max(1, math.ceil(cfg.speed * BEND_LOOK / BEND_STEP))
+        out.append((lo, [min(lim[i:i + ahead + 1]) for i in range(k)]))
+    return out
+
+
 @dataclass
 class PathPeer:
     x: float
@@ -138,32 +163,13 @@ class PathRobot(Actor):
         self._blocked_since: float | None = None     # the guard has held me still since
         self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
         self._asides = 0                     # steps aside since I last moved freely
-        self._speeds = [self._speed_table(offs) for _, offs in cfg.formations]
+        self._speeds = speed_tables(cfg)
         self._reset_epoch()
 
-    def _speed_table(self, offs: tuple[tuple[float, float], ...]) -> tuple[float, list[float]] | None:
-        """The team's speed along the path at each formation centre s^ (from s0, every
-        BEND_STEP m), as (s0, speeds): v_d, or less where a place on the outside of a
-        bend — reference speed (1 - kappa l) v — would need more than BEND_MARGIN v_max,
-        looking BEND_LOOK s ahead.  None: v_d everywhere (every place keeps within v_max)."""
-        cfg, path = self.cfg, self.path
-        lo = -1.0 - max(abs(a) for a, _ in offs)
-        k = int((path.length + 1.0 - lo) / BEND_STEP) + 1
-        cap = BEND_MARGIN * cfg.v_max
-        lim = []
-        for i in range(k):
-            c = lo + i * BEND_STEP
-            g = max(1.0 - path.frame(c + a).kappa * la for a, la in offs)
-            lim.append(cfg.speed if g * cfg.speed <= cap else cap / g)
-        if min(lim) >= cfg.speed:
-            return None
-        ahead = max(1, math.ceil(cfg.speed * BEND_LOOK / BEND_STEP))
-        return lo, [min(lim[i:i + ahead + 1]) for i in range(k)]
-
-    def _team_speed(self) -> float:
+    def _team_speed(self, now: float) -> float:
         """v_d where the formation is now (the formations in force during a switch)."""
         ks = {min(self.epoch, self.n_formations - 1)}
-        if 0 < self.epoch < self.n_formations and self._planned_moving():
+        if 0 < self.epoch < self.n_formations and now - self.started < self.cfg.transition:
             ks.add(self.epoch - 1)
         v = self.cfg.speed
         s_hat = self._centre()[0]
@@ -172,9 +178,6 @@ class PathRobot(Actor):
                 lo, table = entry
                 v = min(v, table[min(max(int((s_hat - lo) / BEND_STEP), 0), len(table) - 1)])
         return v
-
-    def _planned_moving(self) -> bool:
-        return self.t_ctrl is not None and self.t_ctrl - self.started < self.cfg.transition
 
     def _reset_epoch(self) -> None:
         self.estimator = PIEstimator(1.0, self.cfg.k_z)
@@ -325,21 +328,21 @@ class PathRobot(Actor):
         # alone in a team (cut off, or every neighbour gone) my coordination is not known
         live = self._peers_live(now)
         worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
-        max_age = MAX_AGE
+        for p in live:
+            d = s_hat - (p.s + p.s_dot * min(max(now - p.t, 0.0), MAX_AGE))
+            coord += d
+            rate += s_hat_dot - p.s_dot
+            worst = max(worst, abs(d))
         if not live:
             # Cut off (left behind, or the others gone out of range): go on with where
             # the team should be now — the centres last heard, moved on at their rate —
             # so that a robot left behind catches up instead of drifting off for ever.
             # (Not a test of done: alone, my coordination stays unknown.)
-            live, max_age = [p for p in self.peers.values() if now - p.heard <= GHOST_FOR], math.inf
-        for p in live:
-            age = min(max(now - p.t, 0.0), max_age)
-            d = s_hat - (p.s + p.s_dot * age)
-            coord += d
-            rate += s_hat_dot - p.s_dot
-            if max_age == MAX_AGE:
-                worst = max(worst, abs(d))
-        out = law(f, cfg.gains, self._team_speed(), self.sigma_dot, self.off, x, y, th, coord, rate)
+            for p in self.peers.values():
+                if now - p.heard <= GHOST_FOR:
+                    coord += s_hat - (p.s + p.s_dot * max(now - p.t, 0.0))
+                    rate += s_hat_dot - p.s_dot
+        out = law(f, cfg.gains, self._team_speed(now), self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
         w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
@@ -350,8 +353,9 @@ class PathRobot(Actor):
         else:
             # holding my place: the paper's law alone — but never into another robot (a
             # robot backing onto its reference point with one right behind it)
-            v = control.guard(v, x, y, th, others, cfg.diameter, control.GUARD_TOUCH, cone=False)
+            v = control.guard(v, x, y, th, others, cfg.diameter, cone=False)
             self._blocked_since = self._aside = None
+            self._asides = 0
         self._command(now, v, w)
 
     def _unblock(self, now: float, wanted: float, v: float, w: float,

@@ -146,17 +146,22 @@ def cautions(sc: Scenario) -> list[str]:
     point is given to another (a random 12-robot scenario completed with a role held
     twice).  Not an error: with robots to spare such scenarios do complete."""
     out = []
-    for i, f in enumerate(sc.formations if sc.path is None else []):
-        if f.points is None or len(f.points) < 2:
+    what = "points" if sc.path is None else "offsets"
+    for i, f in enumerate(sc.formations):
+        pts = f.points if sc.path is None else f.offsets
+        if pts is None or len(pts) < 2:
             continue
-        a = np.asarray(f.points, dtype=float)
+        a = np.asarray(pts, dtype=float)
         if not connected(a, sc.radio.range):
-            spare = sc.robots.count - len(a)
-            out.append(f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
-                       f"{sc.radio.range} m: its points fall apart in groups {_widest_gap(a, sc.radio.range):.3f} m "
-                       f"or more apart, so robots on them cannot all hear each other"
-                       + (f"; {spare} robot(s) left over may bridge the gap" if spare > 0 else
-                          "; with no robot left over to bridge it, the team may never learn that it is complete"))
+            line = (f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
+                    f"{sc.radio.range} m: its {what} fall apart in groups {_widest_gap(a, sc.radio.range):.3f} m "
+                    f"or more apart")
+            if sc.path is None:
+                spare = sc.robots.count - len(a)
+                line += (", so robots on them cannot all hear each other"
+                         + (f"; {spare} robot(s) left over may bridge the gap" if spare > 0 else
+                            "; with no robot left over to bridge it, the team may never learn that it is complete"))
+            out.append(line)
     if sc.path is not None:
         out += _path_cautions(sc)
     return out
@@ -165,8 +170,8 @@ def cautions(sc: Scenario) -> list[str]:
 def _path_cautions(sc: Scenario) -> list[str]:
     """A path-following formation that slows the team: a robot on the outside of a bend
     must go faster than v_d (by 1 - kappa l), and where that is above v_max the team
-    slows down (agents/path_robot.py, the speed table); a formation the radio cannot
-    hold; a path too short for the formations' hold times."""
+    slows down (agents/path_robot.py, the speed table); a path too short for the
+    formations' hold times."""
     p, out = sc.path, []
     assert p is not None
     ref = build_path(p)
@@ -178,10 +183,6 @@ def _path_cautions(sc: Scenario) -> list[str]:
             out.append(f"formation '{f.name}' (formations[{i}]) has a robot {abs(lat):.2f} m sideways: on the "
                        f"outside of the path's sharpest bend it would need {p.speed * g:.3f} m/s, more than "
                        f"robots.v_max ({sc.robots.v_max}): the team slows down there")
-        if len(offs) > 1 and not connected(offs, sc.radio.range):
-            out.append(f"formation '{f.name}' (formations[{i}]) is not connected within radio.range "
-                       f"{sc.radio.range} m: its offsets fall apart in groups "
-                       f"{_widest_gap(offs, sc.radio.range):.3f} m or more apart")
     n = len(sc.formations)
     need = n * p.hold + (n - 1) * p.transition
     if p.schedule is None and ref.length / p.speed < need:

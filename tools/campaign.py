@@ -98,9 +98,7 @@ def scenario(case: int, faults: bool = False) -> dict[str, Any]:
     data: dict[str, Any] = {
         "name": f"campaign-{case}", "seed": case, "duration": 1200.0,
         "robots": {"count": n, "diameter": DIAMETER, "v_max": 0.2, "spawn": [[0.0, side * 1.4], [0.0, side]]},
-        "radio": {"range": radio}, "network": network,
-        "sensing": {"rate": 25.0, "position_noise": rng.choice([0.0, 0.003]),
-                    "heading_noise": rng.choice([0.0, 0.01])},
+        "radio": {"range": radio}, "network": network, "sensing": _sensing(rng),
         "placement": placement, "formations": forms}
     if faults:
         data["faults"] = _faults(rng, n)
@@ -142,7 +140,6 @@ def path_scenario(case: int, faults: bool = False) -> dict[str, Any]:
     need = speed * (nf * (transition + hold + 40) + 60)         # m of path the formations need
     kind = rng.choice(["waypoints", "waypoints", "sine", "figure8"])
     path: dict[str, Any] = {"speed": speed}
-    start = [0.0, 0.0]
     if kind == "waypoints":
         x = y = h = 0.0
         w = []
@@ -167,15 +164,17 @@ def path_scenario(case: int, faults: bool = False) -> dict[str, Any]:
         forms.append({"name": f"f{j}-{shape}{n}", "offsets": offs})
     data: dict[str, Any] = {
         "name": f"campaign-path-{case}", "seed": case, "duration": nf * (transition + hold + 60) + 120,
-        "robots": {"count": n, "diameter": DIAMETER, "v_max": 0.2,
-                   "spawn": [[start[0] - 0.8, start[0] + 0.2], [start[1] - 0.6, start[1] + 0.6]]},
-        "radio": {"range": rng.choice([1.2, 2.0])}, "network": _path_network(rng),
-        "sensing": {"rate": 25.0, "position_noise": rng.choice([0.0, 0.003]),
-                    "heading_noise": rng.choice([0.0, 0.01])},
+        # every path starts at (0, 0): the robots behind and beside its start
+        "robots": {"count": n, "diameter": DIAMETER, "v_max": 0.2, "spawn": [[-0.8, 0.2], [-0.6, 0.6]]},
+        "radio": {"range": rng.choice([1.2, 2.0])}, "network": _path_network(rng), "sensing": _sensing(rng),
         "path": path, "formations": forms}
     if faults:
         data["faults"] = _faults(rng, n)
     return data
+
+
+def _sensing(rng: random.Random) -> dict[str, float]:
+    return {"rate": 25.0, "position_noise": rng.choice([0.0, 0.003]), "heading_noise": rng.choice([0.0, 0.01])}
 
 
 def _path_network(rng: random.Random) -> dict[str, float]:
