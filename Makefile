@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[viz,test]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/formation plot runs/paper
 
 lint: $(STAMP)
-	$(BIN)/ruff check agents transport world scenarios tools tests
+	$(BIN)/ruff check .
 
 test: $(STAMP) lint
 	$(BIN)/pytest

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import asyncio
 
-from agents.board import Board
-from agents.memo import remember
-from transport import messages as m
-from transport.bus import Bus, HandlingInbox, key, robot_of
+from formation.agents.board import Board
+from formation.agents.memo import remember
+from formation.transport import messages as m
+from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agents.memo import remember
+from formation.agents.memo import remember
 
 _MEMO: dict[tuple, dict[int, int]] = {}
 _MEMO_MAX = 64

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import msgspec
 
-from transport.messages import Entry
+from formation.transport.messages import Entry
 
 GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole in a broadcast
 GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation

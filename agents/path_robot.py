@@ -37,15 +37,15 @@ import functools
 import math
 from dataclasses import dataclass, field
 
-from agents import control
-from agents.actor import Actor
-from agents.board import Board
-from agents.path import Path
-from agents.pathfollow import Gains, Offset, law
-from agents.pathswitch import Repulsion, blend, role_maps
-from agents.sequencing import PIEstimator
-from transport import messages as m
-from transport.bus import Bus
+from formation.agents import control
+from formation.agents.actor import Actor
+from formation.agents.board import Board
+from formation.agents.pathfollow import Gains, Offset, law
+from formation.agents.pathswitch import Repulsion, blend, role_maps
+from formation.agents.sequencing import PIEstimator
+from formation.scenarios.path import Path
+from formation.transport import messages as m
+from formation.transport.bus import Bus
 
 WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
 MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age

@@ -53,7 +53,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from agents.path import Frame
+from formation.scenarios.path import Frame
 
 THETA_A = math.pi / 4      # the paper's theta_a
 

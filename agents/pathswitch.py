@@ -31,8 +31,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.assignment import min_sq_assignment
-from agents.pathfollow import Offset
+from formation.agents.assignment import min_sq_assignment
+from formation.agents.pathfollow import Offset
 
 Offsets = Sequence[Sequence[float]]
 

@@ -22,8 +22,8 @@ import math
 
 import numpy as np
 
-from agents.assignment import min_sq_assignment
-from agents.memo import remember
+from formation.agents.assignment import min_sq_assignment
+from formation.agents.memo import remember
 
 Q0 = (1.0, 0.0)     # every robot starts the power method from the same vector
 

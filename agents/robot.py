@@ -23,14 +23,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from agents import assignment, control, placement
-from agents.actor import Actor
-from agents.board import Board
-from agents.config import RobotConfig
-from agents.consensus import RatioConsensus
-from agents.sequencing import PIEstimator
-from transport import messages as m
-from transport.bus import Bus
+from formation.agents import assignment, control, placement
+from formation.agents.actor import Actor
+from formation.agents.board import Board
+from formation.agents.config import RobotConfig
+from formation.agents.consensus import RatioConsensus
+from formation.agents.sequencing import PIEstimator
+from formation.transport import messages as m
+from formation.transport.bus import Bus
 
 WAIT, AGREE, MOVE, FINISHED = "wait", "agree", "move", "finished"
 SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold

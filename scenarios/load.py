@@ -10,7 +10,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from scenarios.schema import PathSpec, Scenario
+from formation.scenarios.schema import PathSpec, Scenario
 
 
 class ScenarioError(ValueError):
@@ -243,7 +243,7 @@ def _check_faults(sc: Scenario, source: str) -> None:
 
 def build_path(spec: PathSpec):
     """The reference path of a [path] section (agents/path.py); ValueError if degenerate."""
-    from agents.path import Path as RefPath
+    from formation.scenarios.path import Path as RefPath
 
     if spec.kind == "waypoints":
         return RefPath.through(spec.waypoints or [])

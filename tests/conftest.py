@@ -7,6 +7,6 @@ import pytest
 
 @pytest.fixture(autouse=True)
 def _no_team_key_from_the_shell(monkeypatch: pytest.MonkeyPatch) -> None:
-    # tools.run reads the team key from the environment when none is given (transport/auth.py)
+    # formation.tools.launch.run reads the team key from the environment when none is given (transport/auth.py)
     monkeypatch.delenv("FORMATION_TEAM_KEY", raising=False)
     monkeypatch.delenv("FORMATION_TEAM_KEY_FILE", raising=False)

@@ -9,9 +9,9 @@ import contextlib
 import itertools
 from collections.abc import AsyncIterator, Callable
 
-from tools.deploy import free_port
-from transport.bus import Bus, Inbox
-from transport.zenoh import ZenohBus, ZenohOptions, open_session
+from formation.tools.launch.deploy import free_port
+from formation.transport.bus import Bus, Inbox
+from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
 
 BOUND = 5.0          # s: failure bound of every wait (never reached by a passing test)
 

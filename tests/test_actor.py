@@ -7,12 +7,12 @@ import asyncio
 
 import pytest
 
-from agents.config import RobotConfig
-from agents.robot import Robot
-from transport import messages as m
-from transport import vtime
-from transport.bus import key
-from transport.memory import MemoryBus
+from formation.agents.config import RobotConfig
+from formation.agents.robot import Robot
+from formation.transport import messages as m
+from formation.transport import vtime
+from formation.transport.bus import key
+from formation.transport.memory import MemoryBus
 
 TEAM = "t"
 CFG = RobotConfig(team=TEAM, formations=(("pair", ((0.0, 0.0), (1.0, 0.0))),))

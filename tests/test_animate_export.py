@@ -12,10 +12,10 @@ import pytest
 from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
-from tools import animate as animate_mod
-from tools.animate import frame_times
-from tools.cli import main
-from tools.tracefile import Timeline, read_trace
+from formation.tools.cli.main import main
+from formation.tools.view import animate as animate_mod
+from formation.tools.view.animate import frame_times
+from formation.tools.view.tracefile import Timeline, read_trace
 
 SMALL = """
 name = "seeing"

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import assignment as asg
+from formation.agents import assignment as asg
 
 
 def cost(p: tuple[float, float], t: tuple[float, float]) -> float:

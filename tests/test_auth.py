@@ -19,12 +19,12 @@ from pathlib import Path
 import pytest
 from livebus import sync, wait_until, zenoh_pair
 
-from agents.robot import Robot
-from scenarios.load import from_dict
-from tools.deploy import free_port
-from tools.run import robot_config, run
-from transport import messages as m
-from transport.auth import (
+from formation.agents.robot import Robot
+from formation.scenarios.load import from_dict
+from formation.tools.launch.deploy import free_port
+from formation.tools.launch.run import robot_config, run
+from formation.transport import messages as m
+from formation.transport.auth import (
     ENV_KEY,
     ENV_KEY_FILE,
     TAG_LEN,
@@ -33,8 +33,8 @@ from transport.auth import (
     load_team_key,
     secure,
 )
-from transport.bus import Inbox, key
-from transport.memory import MemoryBus
+from formation.transport.bus import Inbox, key
+from formation.transport.memory import MemoryBus
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(32))
@@ -337,7 +337,7 @@ def _scenario_file(tmp_path: Path, duration: float = 60.0) -> Path:
 
 
 def test_cli_missing_key_file_is_exit_2_and_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from tools.cli import main
+    from formation.tools.cli.main import main
 
     scenario, missing = _scenario_file(tmp_path), str(tmp_path / "nope.key")
     for argv in (["run", str(scenario), "--out", str(tmp_path / "o"), "--key-file", missing],
@@ -350,7 +350,7 @@ def test_cli_missing_key_file_is_exit_2_and_one_line(tmp_path: Path, capsys: pyt
 
 
 def test_cli_run_with_a_key_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from tools.cli import main
+    from formation.tools.cli.main import main
 
     f = tmp_path / "team.key"
     f.write_text(KEY.hex())
@@ -373,8 +373,9 @@ def test_keyed_run_over_zenoh_processes_completes(tmp_path: Path) -> None:
     f = tmp_path / "team.key"
     f.write_text(KEY.hex())
     out = tmp_path / "run"
-    res = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(_scenario_file(tmp_path)), "--out", str(out),
-                          "--transport", "zenoh", "--speed", "4", "--wait", "60", "--key-file", str(f), "--quiet"],
+    res = subprocess.run([sys.executable, "-m", "formation.tools.cli", "run", str(_scenario_file(tmp_path)),
+                          "--out", str(out), "--transport", "zenoh", "--speed", "4", "--wait", "60",
+                          "--key-file", str(f), "--quiet"],
                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
     log = (out / "processes.log").read_text() if (out / "processes.log").is_file() else ""
     assert res.returncode == 0, res.stdout + res.stderr + log
@@ -391,7 +392,7 @@ def test_a_process_with_another_key_is_not_let_in(tmp_path: Path) -> None:
     good.write_text(KEY.hex())
     bad.write_text(OTHER.hex())
     hub = f"tcp/127.0.0.1:{free_port()}"
-    py = [sys.executable, "-m", "tools.cli"]
+    py = [sys.executable, "-m", "formation.tools.cli"]
     procs: list[subprocess.Popen] = []
     try:
         world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(tmp_path / "run"),

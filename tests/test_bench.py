@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from tools import bench
-from tools.cli import main
+from formation.tools.cli.main import main
+from formation.tools.study import bench
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_the_default_plan_leaves_the_slow_variants_out_at_250() -> None:
 def test_floor_runs_the_same_sim_time_with_idle_robots() -> None:
     """tools/bench_floor: the real run, then robots that only receive and broadcast for the
     same sim time — at twice the broadcast rate about twice the radio messages."""
-    from tools.bench_floor import floor
+    from formation.tools.study.bench_floor import floor
 
     real, moving, agreeing = floor("scenarios/paper_switching.toml", repeats=1)
     assert real["sim"] == moving["sim"] == agreeing["sim"] > 0
@@ -103,7 +103,7 @@ def test_floor_runs_the_same_sim_time_with_idle_robots() -> None:
 
 @pytest.mark.parametrize("spec", ["no/such/scenario.toml", "6:bogus", "1:team"])
 def test_floor_bad_scenario_is_one_line(spec: str, capsys) -> None:
-    from tools.bench_floor import main
+    from formation.tools.study.bench_floor import main
 
     assert main([spec]) == 2
     err = capsys.readouterr().err.strip().splitlines()

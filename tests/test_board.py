@@ -7,8 +7,8 @@ import itertools
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.board import Board
-from transport.messages import Entry
+from formation.agents.board import Board
+from formation.transport.messages import Entry
 
 
 def line(robot: int, version: int, epoch: int = 0, rnd: int = 0, stable: bool = False, more: bool = False,

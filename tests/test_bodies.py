@@ -5,10 +5,10 @@ holding that point drives at it for ever."""
 
 from __future__ import annotations
 
-from agents.config import RobotConfig
-from agents.robot import MOVE, UNHEARD, Peer, Robot
-from transport.memory import MemoryBus
-from transport.messages import Entry
+from formation.agents.config import RobotConfig
+from formation.agents.robot import MOVE, UNHEARD, Peer, Robot
+from formation.transport.memory import MemoryBus
+from formation.transport.messages import Entry
 
 POINTS = ((0.0, 0.0), (1.0, 0.0))
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import pytest
 from livebus import BOUND, sync, wait_until, zenoh_pair
 
-from transport.bus import Bus, Inbox
-from transport.memory import MemoryBus
+from formation.transport.bus import Bus, Inbox
+from formation.transport.memory import MemoryBus
 
 R2R = "formation/t/r2r/*"
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.load import from_dict
-from tools.campaign import path_scenario, problems, scenario
-from tools.cli import main as cli
+from formation.scenarios.load import from_dict
+from formation.tools.cli.main import main as cli
+from formation.tools.study.campaign import path_scenario, problems, scenario
 
 
 def test_every_case_is_a_valid_scenario_and_the_same_case_the_same_scenario() -> None:

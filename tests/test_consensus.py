@@ -8,7 +8,7 @@ import heapq
 import numpy as np
 import pytest
 
-from agents.consensus import RatioConsensus
+from formation.agents.consensus import RatioConsensus
 
 LOSS = 0.3
 

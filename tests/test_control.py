@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents import control, placement
-from world import dynamics
+from formation.agents import control, placement
+from formation.world import dynamics
 
 V_MAX = 0.2
 K_C = 1.0

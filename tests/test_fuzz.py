@@ -9,12 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.config import RobotConfig
-from agents.robot import MOVE, Robot
-from transport import messages as m
-from transport.bus import key
-from transport.memory import MemoryBus
-from transport.vtime import VirtualClockLoop
+from formation.agents.config import RobotConfig
+from formation.agents.robot import MOVE, Robot
+from formation.transport import messages as m
+from formation.transport.bus import key
+from formation.transport.memory import MemoryBus
+from formation.transport.vtime import VirtualClockLoop
 
 TEAM = "red"
 CFG = RobotConfig(team=TEAM, formations=(("tri", ((0.0, 0.0), (0.4, 0.0), (0.2, 0.35))),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agents.memo import remember
+from formation.agents.memo import remember
 
 
 def test_a_memo_stays_bounded_and_keeps_the_newest_answers() -> None:

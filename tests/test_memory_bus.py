@@ -7,9 +7,9 @@ import asyncio
 
 import pytest
 
-from transport import vtime
-from transport.bus import HandlingInbox, Inbox, is_r2r, key, matches, robot_of
-from transport.memory import MemoryBus, NetworkModel
+from formation.transport import vtime
+from formation.transport.bus import HandlingInbox, Inbox, is_r2r, key, matches, robot_of
+from formation.transport.memory import MemoryBus, NetworkModel
 
 TEAM = "team"
 R2R = key(TEAM, "r2r") + "/*"

@@ -7,7 +7,7 @@ import math
 import msgspec
 import pytest
 
-from transport import messages as m
+from formation.transport import messages as m
 
 
 def state(**over) -> m.State:

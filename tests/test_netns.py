@@ -160,7 +160,7 @@ class Children:
         log = open(self.logdir / f"{name}.log", "wb")
         self.logs.append(log)
         # `ip netns exec` execs the command, so the Popen pid is the python process itself
-        p = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "tools.cli", *args],
+        p = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "formation.tools.cli", *args],
                              cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL)
         self.procs[name] = p

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from agents import placement as P
-from tools.optimum import bottleneck, optimum, targets_of
+from formation.agents import placement as P
+from formation.tools.study.optimum import bottleneck, optimum, targets_of
 
 TRIANGLE = [[0.0, 0.0], [0.45, 0.0], [0.9, 0.0], [0.675, 0.39], [0.45, 0.78], [0.225, 0.39]]
 X5 = [[0.0, 0.0], [0.35, 0.35], [-0.35, 0.35], [-0.35, -0.35], [0.35, -0.35]]

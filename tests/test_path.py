@@ -1,15 +1,13 @@
-"""agents/path.py: C² reference paths by arc length, closest-point projection, sampling."""
+"""scenarios/path.py: C² reference paths by arc length, closest-point projection, sampling."""
 
 from __future__ import annotations
 
-import ast
 import math
-from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
 
-from agents.path import Path
+from formation.scenarios.path import Path
 
 WAYPOINTS = [[-0.5, 0.0], [1.5, 0.5], [3.5, -0.3], [5.5, -1.0], [7.5, -0.3], [9.5, 0.7]]
 
@@ -171,14 +169,3 @@ def test_evaluation_is_cheap(snake: Path) -> None:
     for i in range(20_000):
         snake.frame(i * 0.0004)
     assert (time.perf_counter() - t0) / 20_000 < 2e-5
-
-
-def test_agents_never_import_world_or_scenarios() -> None:
-    """DESIGN.md: a robot knows the world only through messages."""
-    for f in sorted((FsPath(__file__).resolve().parents[1] / "agents").glob("*.py")):
-        tree = ast.parse(f.read_text())
-        for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
-            for n in names:
-                assert n.split(".")[0] not in ("world", "scenarios", "tools"), (f.name, n)

@@ -13,14 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.load import ScenarioError, from_dict, load
-from tools.cli import main as cli
-from tools.run import run
+from formation.scenarios.load import ScenarioError, from_dict, load
+from formation.tools.cli.main import main as cli
+from formation.tools.launch.run import run
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_path_following.toml"
 VERIFY = ROOT.parent / "shared" / "tools" / "verify_path.py"
-PY = [sys.executable, "-m", "tools.cli"]
+PY = [sys.executable, "-m", "formation.tools.cli"]
 LIMITS = {"distance": 0.02, "coordination": 0.02, "orientation": 5.0}          # the issue: noisy
 CLEAN = {"distance": 0.005, "coordination": 0.005, "orientation": 1.0}        # noise-free
 KEYS = {"distance": "distance_max", "coordination": "coordination_max", "orientation": "orientation_max_deg"}
@@ -167,7 +167,7 @@ def test_a_sine_path_with_quick_switches(tmp_path: Path) -> None:
 
 def test_plot_draws_fig_5_and_the_errors(noisy: tuple[Path, dict], tmp_path: Path) -> None:
     run_dir, s = noisy
-    from tools.plot import plot_run
+    from formation.tools.view.plot import plot_run
 
     out = plot_run(run_dir, tmp_path / "fig.png")
     assert out == tmp_path / "fig.png"
@@ -272,7 +272,7 @@ def test_a_crash_does_not_hold_the_team_up(tmp_path: Path) -> None:
     s = run(from_dict(data), seed=1, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
     assert [f["assignment"][2] for f in s["formations"]] == [2, None, None]
-    from tools.plot import plot_run
+    from formation.tools.view.plot import plot_run
     plot_run(tmp_path)                                   # (a robot without a role in the errors plot)
     assert (tmp_path / "errors.png").stat().st_size > 10_000
     if VERIFY.is_file():
@@ -302,8 +302,8 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (193, False, "a robot backing onto its reference point, near it, backed into the robot behind: a contact"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
-    from tools.campaign import path_scenario, problems
-    from tools.stress import _job
+    from formation.tools.study.campaign import path_scenario, problems
+    from formation.tools.study.stress import _job
 
     fig = _job((f"case{case}", path_scenario(case, faults=faults), case, str(tmp_path)))
     assert problems(fig) == [], what
@@ -313,8 +313,8 @@ def test_the_team_slows_in_a_bend_only_where_a_place_needs_it() -> None:
     """The speed table: v_d where every place keeps within v_max (the paper's scenario:
     no table at all, so its runs are as before), less on the bends of a sine where the
     outer place of a wide line would need more."""
-    from agents.path_robot import BEND_MARGIN, speed_tables
-    from tools.run import path_config
+    from formation.agents.path_robot import BEND_MARGIN, speed_tables
+    from formation.tools.launch.run import path_config
 
     sc = load(PAPER)
     assert all(t is None for t in speed_tables(path_config(sc)))

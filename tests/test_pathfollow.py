@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from agents.path import Path
-from agents.pathfollow import Gains, Offset, delta, errors, law, lyapunov_coordination, lyapunov_robot, wrap
-from agents.pathswitch import Repulsion, blend, min_separation_of_plan, role_maps, smoothstep
+from formation.agents.pathfollow import Gains, Offset, delta, errors, law, lyapunov_coordination, lyapunov_robot, wrap
+from formation.agents.pathswitch import Repulsion, blend, min_separation_of_plan, role_maps, smoothstep
+from formation.scenarios.path import Path
 
 PATH = Path.through([[-0.5, 0.0], [1.5, 0.5], [3.5, -0.3], [5.5, -1.0], [7.5, -0.3], [9.5, 0.7]])
 LINE = [(0.0, 0.3), (0.0, 0.0), (0.0, -0.3)]

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from agents import placement as pl
+from formation.agents import placement as pl
 
 CIRCLE = [[0.45 * math.cos(k * math.pi / 3), 0.45 * math.sin(k * math.pi / 3)] for k in range(6)]
 X = [[0.0, 0.0], [0.35, 0.35], [-0.35, 0.35], [-0.35, -0.35], [0.35, -0.35]]

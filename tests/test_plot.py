@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.placement import place
-from scenarios.load import from_dict
-from tools.cli import main
-from tools.plot import panels, plot_run
-from tools.run import run
-from tools.tracefile import kabsch, read_trace, targets
+from formation.agents.placement import place
+from formation.scenarios.load import from_dict
+from formation.tools.cli.main import main
+from formation.tools.launch.run import run
+from formation.tools.view.plot import panels, plot_run
+from formation.tools.view.tracefile import kabsch, read_trace, targets
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TRIANGLE = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.3464]]

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.load import from_dict, load
-from tools.cli import main as cli
-from tools.run import run
+from formation.scenarios.load import from_dict, load
+from formation.tools.cli.main import main as cli
+from formation.tools.launch.run import run
 
 ROOT = Path(__file__).resolve().parents[1]
 VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
@@ -196,8 +196,8 @@ def test_garbage_and_forged_messages_are_rejected_and_the_run_completes(tmp_path
     """Hostile payloads on the radio keys: counted as rejected, the team still finishes."""
     import asyncio
 
-    from transport import messages as m
-    from transport.bus import key
+    from formation.transport import messages as m
+    from formation.transport.bus import key
 
     sc = load(ROOT / "scenarios" / "paper_switching.toml")
     rng = np.random.default_rng(0)
@@ -233,7 +233,8 @@ def test_trace_is_identical_across_processes(tmp_path: Path) -> None:
     for hashseed in ("1", "987"):
         out = tmp_path / f"run{hashseed}"
         env = {**__import__("os").environ, "PYTHONHASHSEED": hashseed}
-        res = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(tmp_path / "s.toml"), "--out", str(out),
+        res = subprocess.run([sys.executable, "-m", "formation.tools.cli", "run", str(tmp_path / "s.toml"),
+                              "--out", str(out),
                               "--quiet", "--seed", "5"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
         assert res.returncode in (0, 1), res.stderr
         outs.append((out / "trace.jsonl").read_bytes())
@@ -252,7 +253,7 @@ def test_the_team_choice_of_placement_and_the_baselines_on_the_paper_scenario(tm
     """The same starts, four ways: the paper's placement, the team's choice among 12 turns
     (agents/placement.py), and the two baselines.  All complete without contact; the
     team's choice costs about what the all-knowing planner's does, the paper's more."""
-    from tools.bench import measure
+    from formation.tools.study.bench import measure
 
     cost = {}
     for name, keys in {"paper": {}, "best": {"candidates": 12}, "optimal": {"rule": "optimal"},

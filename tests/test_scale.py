@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from scenarios.load import connected, from_dict, starts
-from tools import scale as bench
+from formation.scenarios.load import connected, from_dict, starts
+from formation.tools.study import scale as bench
 
 
 @pytest.mark.parametrize("n", [2, 6, 25, 100, 250])

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.load import ScenarioError, cautions, connected, from_dict, load, starts
-from scenarios.schema import Scenario
-from tools.cli import main
+from formation.scenarios.load import ScenarioError, cautions, connected, from_dict, load, starts
+from formation.scenarios.schema import Scenario
+from formation.tools.cli.main import main
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 PAPER = SCENARIOS / "paper_switching.toml"
@@ -258,7 +258,7 @@ def test_the_central_planner_baseline_is_refused_across_processes(tmp_path: Path
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """A central planner needs the whole world in one process: over zenoh it is a usage
     error, said in one line, before anything starts."""
-    from tools.cli import main
+    from formation.tools.cli.main import main
 
     path = tmp_path / "s.toml"
     path.write_text(BASE + '[placement]\nrule = "optimal"\n')

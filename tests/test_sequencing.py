@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from agents.sequencing import PIEstimator
+from formation.agents.sequencing import PIEstimator
 
 RING = [[1, 4], [0, 2], [1, 3], [2, 4], [3, 0]]
 PATH = [[1], [0, 2], [1, 3], [2]]

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.sequencing import PIEstimator
-from tools.sequencing_study import EulerPIEstimator, _summary, connected_graph, main, run_trial, study
+from formation.agents.sequencing import PIEstimator
+from formation.tools.study.sequencing_study import EulerPIEstimator, _summary, connected_graph, main, run_trial, study
 
 
 @pytest.fixture(scope="module")

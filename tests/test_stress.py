@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.load import load
-from tools.analysis import analyse
-from tools.cli import main as cli
-from tools.run import run
+from formation.scenarios.load import load
+from formation.tools.cli.main import main as cli
+from formation.tools.launch.run import run
+from formation.tools.study.analysis import analyse
 
 STRESS = Path(__file__).resolve().parents[1] / "scenarios" / "stress"
 
@@ -105,7 +105,7 @@ def test_a_done_robot_that_leaves_its_point_to_regroup_is_no_longer_done(tmp_pat
     the team completes the triangle at the heal with robots 0.7 m off their points."""
     import tomllib
 
-    from scenarios.load import from_dict
+    from formation.scenarios.load import from_dict
 
     data = tomllib.loads((STRESS / "partition.toml").read_text())
     data["placement"] = {"method": "gather", "view": "team", "candidates": 12}

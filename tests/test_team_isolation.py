@@ -20,15 +20,15 @@ import pytest
 import zenoh
 from livebus import sync, wait_until
 
-from agents.robot import Robot
-from scenarios.load import from_dict
-from tools.deploy import free_port
-from tools.run import robot_config
-from transport import messages as m
-from transport.auth import AuthBus
-from transport.bus import Bus, Inbox, key
-from transport.memory import MemoryBus
-from transport.zenoh import ZenohBus, ZenohOptions, open_session
+from formation.agents.robot import Robot
+from formation.scenarios.load import from_dict
+from formation.tools.launch.deploy import free_port
+from formation.tools.launch.run import robot_config
+from formation.transport import messages as m
+from formation.transport.auth import AuthBus
+from formation.transport.bus import Bus, Inbox, key
+from formation.transport.memory import MemoryBus
+from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "tools" / "zenoh-examples"

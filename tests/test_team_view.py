@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from agents.config import RobotConfig
-from agents.placement import place
-from agents.robot import AGREE, MOVE, TEAM_GRACE, Robot
-from scenarios.load import ScenarioError, from_dict
-from tools.analysis import frame_at, load
-from tools.run import run
-from tools.scale import scale_scenario
-from transport import messages as m
-from transport.bus import key
-from transport.memory import MemoryBus
-from transport.vtime import VirtualClockLoop
+from formation.agents.config import RobotConfig
+from formation.agents.placement import place
+from formation.agents.robot import AGREE, MOVE, TEAM_GRACE, Robot
+from formation.scenarios.load import ScenarioError, from_dict
+from formation.tools.launch.run import run
+from formation.tools.study.analysis import frame_at, load
+from formation.tools.study.scale import scale_scenario
+from formation.transport import messages as m
+from formation.transport.bus import key
+from formation.transport.memory import MemoryBus
+from formation.transport.vtime import VirtualClockLoop
 
 TEAM = "team"
 PLACEMENT = (0.5, 0.0, 1.0, 0.0)          # role 0 at (0, 0), role 1 at (1, 0)

@@ -9,13 +9,13 @@ import asyncio
 
 import pytest
 
-from agents.assignment import SWAP_MARGIN, swap_gain
-from agents.config import RobotConfig
-from agents.robot import MOVE, Robot
-from transport import messages as m
-from transport.bus import Inbox, key
-from transport.memory import MemoryBus
-from transport.vtime import VirtualClockLoop
+from formation.agents.assignment import SWAP_MARGIN, swap_gain
+from formation.agents.config import RobotConfig
+from formation.agents.robot import MOVE, Robot
+from formation.transport import messages as m
+from formation.transport.bus import Inbox, key
+from formation.transport.memory import MemoryBus
+from formation.transport.vtime import VirtualClockLoop
 
 TEAM = "team"
 CFG = RobotConfig(team=TEAM, formations=(("pair", ((0.0, 0.0), (1.0, 0.0))),))

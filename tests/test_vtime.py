@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from transport import vtime
+from formation.transport import vtime
 
 
 def test_sleeps_advance_virtual_time_exactly() -> None:

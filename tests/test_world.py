@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 
-from scenarios.load import from_dict
-from transport import messages as m
-from transport.memory import MemoryBus
-from world import dynamics, radio
-from world.world import World
+from formation.scenarios.load import from_dict
+from formation.transport import messages as m
+from formation.transport.memory import MemoryBus
+from formation.world import dynamics, radio
+from formation.world.world import World
 
 
 def _world(starts: list[list[float]], **robots: float) -> World:

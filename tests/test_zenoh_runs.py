@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from tools.deploy import free_port
+from formation.tools.launch.deploy import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
-PY = [sys.executable, "-m", "tools.cli"]
+PY = [sys.executable, "-m", "formation.tools.cli"]
 
 SMALL = """
 name = "small"
@@ -191,7 +191,7 @@ def test_world_refuses_robots_at_another_speed(tmp_path: Path, scenario: Path, c
 
 def test_bad_process_flags_are_one_line(tmp_path: Path, scenario: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
-    from tools.cli import main
+    from formation.tools.cli.main import main
 
     for argv in (["agent", str(scenario), "--id", "9", "--connect", "tcp/127.0.0.1:1"],
                  ["world", str(scenario), "--out", str(tmp_path / "o"), "--config", str(tmp_path / "none.json5")],

@@ -31,7 +31,7 @@ import re
 from pathlib import Path
 from typing import Any, cast
 
-from transport.bus import Bus, Counters, Inbox, Subscription, is_r2r
+from formation.transport.bus import Bus, Counters, Inbox, Subscription, is_r2r
 
 TAG_LEN = 16                 # bytes of HMAC-SHA256 kept (128 bits)
 MIN_KEY_LEN = 16             # bytes; shorter team keys are refused

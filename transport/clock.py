@@ -39,6 +39,6 @@ class ScaledClockLoop(asyncio.SelectorEventLoop):
 
 def run(coro, speed: float = 1.0):
     """Run a coroutine to completion on a fresh wall-clock loop running ``speed`` x."""
-    from transport.vtime import run_on
+    from formation.transport.vtime import run_on
 
     return run_on(ScaledClockLoop(speed), coro)

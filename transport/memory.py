@@ -31,7 +31,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from transport.bus import Counters, Inbox, is_r2r, matches, robot_of
+from formation.transport.bus import Counters, Inbox, is_r2r, matches, robot_of
 
 
 @dataclass(frozen=True)

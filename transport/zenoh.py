@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from transport.bus import Counters, Inbox, is_r2r, robot_of
+from formation.transport.bus import Counters, Inbox, is_r2r, robot_of
 
 
 @dataclass

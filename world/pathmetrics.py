@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.load import build_path
-from scenarios.schema import Scenario
-from world.trace import rounded_frame
+from formation.scenarios.load import build_path
+from formation.scenarios.schema import Scenario
+from formation.world.trace import rounded_frame
 
 TAIL = 0.3            # share of a formation's interval judged as its steady state
 SAMPLE = 0.01         # m between the header's path points (DESIGN.md: at most 1 cm)

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.schema import Scenario
-from transport import messages as m
-from transport.bus import Bus, HandlingInbox, key, robot_of
-from world import dynamics, radio
-from world.pathmetrics import PathLog
-from world.trace import TraceWriter
+from formation.scenarios.schema import Scenario
+from formation.transport import messages as m
+from formation.transport.bus import Bus, HandlingInbox, key, robot_of
+from formation.world import dynamics, radio
+from formation.world.pathmetrics import PathLog
+from formation.world.trace import TraceWriter
 
 
 class RadioRange:

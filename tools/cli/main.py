@@ -51,14 +51,14 @@ def _distributed_only(sc, command: str) -> None:
 
 
 def _caution(sc, command: str) -> None:
-    from scenarios.load import cautions
+    from formation.scenarios.load import cautions
 
     for line in cautions(sc):
         print(f"formation {command}: warning: {line}", file=sys.stderr)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from scenarios.load import load
+    from formation.scenarios.load import load
 
     sc = load(args.scenario)
     _caution(sc, "run")
@@ -71,7 +71,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"formation run: --out {out} exists and is not a folder")
     key = _team_key(args)
     if args.transport == "zenoh":
-        from tools.deploy import spawn_run
+        from formation.tools.launch.deploy import spawn_run
 
         _check_speed(args.speed)
         code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file)
@@ -83,7 +83,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             _print_table(summary)
         _record(out, args.record, "run")
         return code if code in (0, 1, 2) else 1
-    from tools.run import run
+    from formation.tools.launch.run import run
 
     summary = run(sc, seed=args.seed, out=out, progress=True, key=key)
     if not args.quiet:
@@ -95,8 +95,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _record(out: Path, formats: list[str], cmd: str) -> None:
     """--record: the recordings asked for, made from the run's trace once it is written."""
     if "mcap" in formats:
-        from tools.export import export_mcap
-        from tools.tracefile import TraceError
+        from formation.tools.view.export import export_mcap
+        from formation.tools.view.tracefile import TraceError
 
         try:
             export_mcap(out, out / "run.mcap")
@@ -116,7 +116,7 @@ def _check_speed(speed: float) -> None:
 
 def _team_key(args: argparse.Namespace) -> bytes | None:
     """--key-file, else $FORMATION_TEAM_KEY / $FORMATION_TEAM_KEY_FILE (transport/auth.py)."""
-    from transport.auth import TeamKeyError, load_team_key
+    from formation.transport.auth import TeamKeyError, load_team_key
 
     try:
         return load_team_key(args.key_file)
@@ -131,7 +131,7 @@ def add_key_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _zenoh_options(args: argparse.Namespace):
-    from transport.zenoh import ZenohOptions
+    from formation.transport.zenoh import ZenohOptions
 
     if args.config is not None and not Path(args.config).is_file():
         raise UsageError(f"formation: --config {args.config}: no such file")
@@ -140,8 +140,8 @@ def _zenoh_options(args: argparse.Namespace):
 
 
 def _deploy(fn, *fargs) -> int:
-    from tools.deploy import DeployError
-    from transport.zenoh import ZenohError
+    from formation.tools.launch.deploy import DeployError
+    from formation.transport.zenoh import ZenohError
 
     try:
         return fn(*fargs)
@@ -154,8 +154,8 @@ def _deploy(fn, *fargs) -> int:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from scenarios.load import load
-    from tools.deploy import world_main
+    from formation.scenarios.load import load
+    from formation.tools.launch.deploy import world_main
 
     sc = load(args.scenario)
     _caution(sc, "world")
@@ -170,8 +170,8 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    from scenarios.load import load
-    from tools.deploy import agent_main
+    from formation.scenarios.load import load
+    from formation.tools.launch.deploy import agent_main
 
     sc = load(args.scenario)
     _distributed_only(sc, "agent")
@@ -191,7 +191,7 @@ def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_stress(args: argparse.Namespace) -> int:
-    from tools.stress import parse_seeds, stress, table
+    from formation.tools.study.stress import parse_seeds, stress, table
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -207,7 +207,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from tools.campaign import campaign, parse_cases
+    from formation.tools.study.campaign import campaign, parse_cases
 
     try:
         cases = parse_cases(args.cases)
@@ -227,7 +227,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from tools import bench
+    from formation.tools.study import bench
 
     try:
         sizes = bench.parse_sizes(args.sizes) if args.sizes else list(bench.QUICK_SIZES if args.quick
@@ -255,7 +255,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from tools.plot import plot_run
+    from formation.tools.view.plot import plot_run
 
     run_dir = Path(args.run)
     if not (run_dir / "trace.jsonl").is_file() or not (run_dir / "summary.json").is_file():
@@ -275,8 +275,8 @@ def _run_dir(cmd: str, path: str) -> Path:
 
 
 def cmd_animate(args: argparse.Namespace) -> int:
-    from tools.animate import SUFFIXES, animate, video_support
-    from tools.tracefile import TraceError
+    from formation.tools.view.animate import SUFFIXES, animate, video_support
+    from formation.tools.view.tracefile import TraceError
 
     run_dir = _run_dir("animate", args.run)
     out = Path(args.out) if args.out else run_dir / "run.gif"
@@ -298,8 +298,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from tools.export import export_mcap
-    from tools.tracefile import TraceError
+    from formation.tools.view.export import export_mcap
+    from formation.tools.view.tracefile import TraceError
 
     run_dir = _run_dir("export", args.run)
     out = Path(args.mcap) if args.mcap else run_dir / "run.mcap"
@@ -389,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from scenarios.load import ScenarioError
+    from formation.scenarios.load import ScenarioError
 
     try:
         args = build_parser().parse_args(argv)

@@ -26,17 +26,17 @@ from typing import Any
 
 import numpy as np
 
-from agents.robot import Robot
-from scenarios.load import starts
-from scenarios.schema import Scenario
-from tools.run import build_summary, robot_factory
-from transport import clock
-from transport import messages as m
-from transport.auth import mac_hint, secure
-from transport.bus import Inbox, key, robot_of
-from transport.zenoh import ZenohBus, ZenohOptions
-from world.trace import write_summary
-from world.world import World
+from formation.agents.robot import Robot
+from formation.scenarios.load import starts
+from formation.scenarios.schema import Scenario
+from formation.tools.launch.run import build_summary, robot_factory
+from formation.transport import clock
+from formation.transport import messages as m
+from formation.transport.auth import mac_hint, secure
+from formation.transport.bus import Inbox, key, robot_of
+from formation.transport.zenoh import ZenohBus, ZenohOptions
+from formation.world.trace import write_summary
+from formation.world.world import World
 
 
 class DeployError(Exception):
@@ -265,19 +265,17 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
     """World + one process per robot on this host, over zenoh on loopback; returns the
     world's exit code.  Every child is killed on the way out, whatever happens.
     ``key_file`` is handed to every child (a key from the environment is inherited)."""
-    from scenarios.load import load
+    from formation.scenarios.load import load
 
     sc = load(scenario)
     port = free_port()
     hub = f"tcp/127.0.0.1:{port}"
-    py = [sys.executable, "-m", "tools.cli"]
+    py = [sys.executable, "-m", "formation.tools.cli"]
     common = ["--speed", str(speed), "--wait", str(wait)]
     if key_file is not None:
         common += ["--key-file", str(Path(key_file).resolve())]
     seed_args = ["--seed", str(seed)] if seed is not None else []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     children: list[subprocess.Popen] = []
     out.mkdir(parents=True, exist_ok=True)
     logs = open(out / "processes.log", "w")

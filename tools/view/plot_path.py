@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from world.pathmetrics import TAIL, Polyline, frame_errors  # noqa: E402
+from formation.world.pathmetrics import TAIL, Polyline, frame_errors  # noqa: E402
 
 VIEW = 1.1           # m: half-width of a zoomed snapshot
 
@@ -63,8 +63,8 @@ def _intervals(summary: dict[str, Any], t_end: float) -> list[tuple[float, float
 
 def plot_path_run(run_dir: Path, out: Path | None = None, tr: Any = None) -> tuple[Path, Path]:
     """Draw snapshots.png and errors.png (see the module docstring); return their paths.
-    ``tr``: the run's trace if already read (tools.tracefile.read_trace)."""
-    from tools.tracefile import read_trace
+    ``tr``: the run's trace if already read (formation.tools.view.tracefile.read_trace)."""
+    from formation.tools.view.tracefile import read_trace
 
     run_dir = Path(run_dir)
     out = run_dir / "snapshots.png" if out is None else Path(out)

@@ -18,8 +18,8 @@ from typing import Any, NamedTuple
 import msgspec
 import numpy as np
 
-from agents.placement import place
-from world import radio
+from formation.agents.placement import place
+from formation.world import radio
 
 
 class TraceError(ValueError):

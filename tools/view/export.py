@@ -28,9 +28,9 @@ import msgspec
 import numpy as np
 from mcap.writer import Writer
 
-from tools import foxglove_schemas as fs
-from tools.plot import robot_colours
-from tools.tracefile import Scene, Timeline, read_trace
+from formation.tools.view import foxglove_schemas as fs
+from formation.tools.view.plot import robot_colours
+from formation.tools.view.tracefile import Scene, Timeline, read_trace
 
 FRAME = "world"
 HEIGHT = 0.04            # m: a robot's disc, drawn as a flat cylinder

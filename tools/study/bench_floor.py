@@ -1,4 +1,4 @@
-"""The floor under a scenario's in-memory speed: ``python -m tools.bench_floor [SCENARIO | N:VARIANT]``.
+"""The floor under a scenario's in-memory speed: ``python -m formation.tools.study.bench_floor [SCENARIO | N:VARIANT]``.
 
 The same world (unicycles, camera, radio topology, contact checks), the same bus and
 network model, the same actors and typed messages — with robots that think nothing: a
@@ -23,10 +23,10 @@ from unittest import mock
 
 import msgspec
 
-from agents.robot import Robot
-from scenarios.load import ScenarioError, load
-from tools.bench import PAPER, VARIANTS, run_timed, variant_scenario
-from transport import messages as m
+from formation.agents.robot import Robot
+from formation.scenarios.load import ScenarioError, load
+from formation.tools.study.bench import PAPER, VARIANTS, run_timed, variant_scenario
+from formation.transport import messages as m
 
 
 def idle_robot(rate: float) -> type[Robot]:
@@ -59,7 +59,7 @@ def scenario(spec: str) -> Any:
     n, _, variant = spec.partition(":")
     if not n.isdigit():
         return load(spec)
-    from scenarios.load import from_dict
+    from formation.scenarios.load import from_dict
     if variant not in VARIANTS or int(n) < 2:
         raise ScenarioError(f"{spec}: want N:VARIANT with N >= 2 and VARIANT one of {', '.join(VARIANTS)}")
     return from_dict(variant_scenario(int(n), variant, 1, None), f"<bench {variant} {n}>")
@@ -77,7 +77,7 @@ def floor(spec: str, repeats: int = 3, sim: float | None = None) -> list[dict[st
         rows.append({"what": "real run", "sim": sim, "wall": wall, "delivered": s["messages"]["delivered"]})
     fixed = msgspec.structs.replace(sc, duration=sim)      # the same sim time, run out
     for what, rate in (("floor, moving rate", sc.protocol.rate), ("floor, agreeing rate", sc.protocol.agree_rate)):
-        with mock.patch("tools.run.Robot", idle_robot(rate)):
+        with mock.patch("formation.tools.launch.run.Robot", idle_robot(rate)):
             wall, f = timed(fixed, repeats)
         rows.append({"what": f"{what} ({rate:g} Hz)", "sim": f["sim_time"], "wall": wall,
                      "delivered": f["messages"]["delivered"]})
@@ -85,7 +85,7 @@ def floor(spec: str, repeats: int = 3, sim: float | None = None) -> list[dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench_floor", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m formation.tools.study.bench_floor", description=__doc__.splitlines()[0])
     p.add_argument("scenario", nargs="?", default=str(PAPER), help="a scenario file, or N:VARIANT (a bench scenario)")
     p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args(argv)

@@ -41,7 +41,7 @@ from typing import Any
 
 import msgspec
 
-from tools.stress import default_jobs, run_jobs
+from formation.tools.study.stress import default_jobs, run_jobs
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
 PATH_SHAPES = ("line", "column", "wedge", "random")
@@ -129,8 +129,8 @@ def _offsets(rng: random.Random, n: int, kind: str, spacing: float) -> list[list
 
 def path_scenario(case: int, faults: bool = False) -> dict[str, Any]:
     """The path-following scenario of one case (a dict for scenarios.load.from_dict)."""
-    from scenarios.load import build_path
-    from scenarios.schema import PathSpec
+    from formation.scenarios.load import build_path
+    from formation.scenarios.schema import PathSpec
 
     rng = random.Random(case)
     n = rng.randint(3, 7) if faults else rng.randint(2, 7)
@@ -202,7 +202,7 @@ def _faults(rng: random.Random, n: int) -> list[dict[str, Any]]:
 
 
 def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
-    """Why a run (tools.stress._job's figures) fails the campaign's checks; [] = passes."""
+    """Why a run (formation.tools.study.stress._job's figures) fails the campaign's checks; [] = passes."""
     if "error" in figures:
         return [f"error: {figures['error']}"]
     out = []
@@ -222,7 +222,7 @@ def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
 
 
 def parse_cases(text: str) -> list[int]:
-    from tools.stress import parse_seeds
+    from formation.tools.study.stress import parse_seeds
 
     try:
         return parse_seeds(text)
@@ -233,7 +233,7 @@ def parse_cases(text: str) -> list[int]:
 def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None = None,
              log=print, path: bool = False) -> dict[str, Any]:
     """Run every case (``jobs`` worker processes), write out/results.json, return it."""
-    from scenarios.load import cautions, from_dict
+    from formation.scenarios.load import cautions, from_dict
 
     work, cautioned = [], []
     for c in cases:

@@ -42,7 +42,7 @@ from ``np.random.SeedSequence(seed)`` and drawn in that order, so the runs are
 deterministic and runs that differ only in ``loss`` or the integrator see the same graphs
 and done times.
 
-    python -m tools.sequencing_study --both --loss 0 0.3 --json out.json
+    python -m formation.tools.study.sequencing_study --both --loss 0 0.3 --json out.json
 """
 
 from __future__ import annotations
@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.board import Board
-from agents.sequencing import PIEstimator
+from formation.agents.board import Board
+from formation.agents.sequencing import PIEstimator
 
 
 class EulerPIEstimator(PIEstimator):
@@ -261,7 +261,7 @@ def _table(runs: list[dict[str, Any]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.sequencing_study", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="formation sequencing-study", description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=500)
     ap.add_argument("--n", type=int, default=6, help="robots")
     ap.add_argument("--range", dest="radio_range", type=float, default=1.2, help="radio range, m")

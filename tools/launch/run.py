@@ -12,19 +12,19 @@ from typing import Any
 
 import numpy as np
 
-from agents import placement
-from agents.config import RobotConfig
-from agents.path_robot import PathConfig, PathRobot
-from agents.pathfollow import Gains
-from agents.robot import Oracle, Robot
-from scenarios.load import build_path, starts
-from scenarios.schema import Scenario
-from tools.optimum import optimum
-from transport import vtime
-from transport.auth import load_team_key, secure
-from transport.memory import MemoryBus, NetworkModel
-from world.trace import write_summary
-from world.world import World
+from formation.agents import placement
+from formation.agents.config import RobotConfig
+from formation.agents.path_robot import PathConfig, PathRobot
+from formation.agents.pathfollow import Gains
+from formation.agents.robot import Oracle, Robot
+from formation.scenarios.load import build_path, starts
+from formation.scenarios.schema import Scenario
+from formation.tools.study.optimum import optimum
+from formation.transport import vtime
+from formation.transport.auth import load_team_key, secure
+from formation.transport.memory import MemoryBus, NetworkModel
+from formation.world.trace import write_summary
+from formation.world.world import World
 
 
 def robot_config(sc: Scenario) -> RobotConfig:

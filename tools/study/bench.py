@@ -52,7 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from tools.scale import scale_scenario
+from formation.scenarios.shipped import shipped
+from formation.tools.study.scale import scale_scenario
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"method": "power"},
@@ -71,7 +72,7 @@ QUICK_SIZES = (6, 12)
 LARGE = 100                                 # by default, above this size only ...
 AT_LARGE = ("team", "choice", "optimal")    # ... these variants run: at N = 250 the others take
                                             # 10-25 min each on 2 cores; --sizes 250 runs them all
-PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper_switching.toml"
+PAPER = shipped()["paper_switching"]
 
 
 def variant_scenario(n: int, variant: str, seed: int, duration: float | None = None) -> dict[str, Any]:
@@ -89,8 +90,8 @@ def variant_scenario(n: int, variant: str, seed: int, duration: float | None = N
 # ---------------------------------------------------------------------- measuring
 def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
     """Per-formation figures of one run, from its files (tools/analysis.py reads them)."""
-    from tools.analysis import axis_of, frame_at, load
-    from tools.optimum import bottleneck, optimum
+    from formation.tools.study.analysis import axis_of, frame_at, load
+    from formation.tools.study.optimum import bottleneck, optimum
 
     summary, header, t, p, events = load(run_dir)
     n = int(header["robots"])
@@ -151,8 +152,8 @@ def _peak_mb() -> float:
 
 def run_one(n: int, variant: str, seed: int, out: Path, duration: float | None = None) -> dict[str, Any]:
     """Run one (size, variant) in this process, write its folder and measure it."""
-    from scenarios.load import from_dict
-    from tools.run import run
+    from formation.scenarios.load import from_dict
+    from formation.tools.launch.run import run
 
     data = variant_scenario(n, variant, seed, duration)
     sc = from_dict(data, f"<bench {variant} {n}>")
@@ -171,8 +172,8 @@ def run_one(n: int, variant: str, seed: int, out: Path, duration: float | None =
 
 
 def run_isolated(n: int, variant: str, seed: int, out: Path, duration: float | None = None) -> dict[str, Any]:
-    cmd = [sys.executable, "-m", "tools.bench", "--one", str(n), "--variant", variant, "--seed", str(seed),
-           "--out", str(out)]
+    cmd = [sys.executable, "-m", "formation.tools.study.bench", "--one", str(n), "--variant", variant,
+           "--seed", str(seed), "--out", str(out)]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     res = subprocess.run(cmd, capture_output=True, text=True)
@@ -184,7 +185,7 @@ def run_isolated(n: int, variant: str, seed: int, out: Path, duration: float | N
 
 def run_timed(sc: Any, repeats: int) -> tuple[list[float], dict[str, Any]]:
     """Run a scenario in-memory ``repeats`` times (no files): the wall times, the last summary."""
-    from tools.run import run
+    from formation.tools.launch.run import run
 
     walls, s = [], {}
     for _ in range(repeats):
@@ -196,7 +197,7 @@ def run_timed(sc: Any, repeats: int) -> tuple[list[float], dict[str, Any]]:
 
 def paper_speed(repeats: int) -> dict[str, Any]:
     """The paper scenario in-memory: times real time, median of ``repeats`` runs."""
-    from scenarios.load import load
+    from formation.scenarios.load import load
 
     walls, s = run_timed(load(PAPER), repeats)
     ratios = [s["sim_time"] / w for w in walls]
@@ -326,7 +327,7 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
     rows = summarise(runs)
     paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
     if paper is not None:      # what the architecture allows there at all (tools/bench_floor.py)
-        from tools.bench_floor import floor
+        from formation.tools.study.bench_floor import floor
         paper["floor"] = [{"what": r["what"], "ratio": r["sim"] / r["wall"], "radio_messages": r["delivered"]}
                           for r in floor(str(PAPER), paper_repeats, sim=paper["sim"])]
     def exponents(v: str) -> tuple[float | None, float | None]:
@@ -389,8 +390,8 @@ def report_text(report: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tools.bench --one N --variant V --out DIR``: one run, as a child of ``bench``."""
-    p = argparse.ArgumentParser(prog="python -m tools.bench")
+    """``python -m formation.tools.study.bench --one N --variant V --out DIR``: one run, as a child of ``bench``."""
+    p = argparse.ArgumentParser(prog="python -m formation.tools.study.bench")
     p.add_argument("--one", type=int, required=True)
     p.add_argument("--variant", required=True, choices=list(VARIANTS))
     p.add_argument("--seed", type=int, default=1)

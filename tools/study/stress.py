@@ -25,7 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from scenarios.load import ScenarioError, from_dict, load
+from formation.scenarios.load import ScenarioError, from_dict, load
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -72,8 +72,8 @@ def fault_free(data: dict[str, Any]) -> dict[str, Any]:
 
 def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
     """One run in a worker process: run, analyse, return the figures (never raises)."""
-    from tools.analysis import analyse
-    from tools.run import run
+    from formation.tools.launch.run import run
+    from formation.tools.study.analysis import analyse
 
     label, data, seed, out = args
     t0 = time.perf_counter()

@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from tools.tracefile import read_trace, targets  # noqa: E402
+from formation.tools.view.tracefile import read_trace, targets  # noqa: E402
 
 MAX_LABELS = 60     # more robots than this: no R{id} labels (they would only be ink)
 
@@ -65,7 +65,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace(run_dir / "trace.jsonl")
     if "path" in tr.header:     # path following (Section V): Fig. 5-style figures, tools/plot_path.py
-        from tools.plot_path import plot_path_run
+        from formation.tools.view.plot_path import plot_path_run
 
         return plot_path_run(run_dir, out, tr)[0]
     n, diam = tr.poses.shape[1], float(tr.header.get("diameter", 0.12))

@@ -28,9 +28,9 @@ from matplotlib.collections import EllipseCollection, LineCollection  # noqa: E4
 from matplotlib.lines import Line2D  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from tools.plot import MAX_LABELS, robot_colours, view_bounds  # noqa: E402
-from tools.run import Progress  # noqa: E402
-from tools.tracefile import Timeline, read_trace  # noqa: E402
+from formation.tools.launch.run import Progress  # noqa: E402
+from formation.tools.view.plot import MAX_LABELS, robot_colours, view_bounds  # noqa: E402
+from formation.tools.view.tracefile import Timeline, read_trace  # noqa: E402
 
 SUFFIXES = (".gif", ".mp4")
 TRAIL = 4.0           # s of trail behind each robot

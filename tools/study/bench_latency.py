@@ -20,7 +20,7 @@ session (never fork after opening one); it listens on a free loopback port, this
 connects to it.  The echo process stops when its stdin closes; it is killed in ``finally``
 if it has not.
 
-    python -m tools.bench_latency [--count 2000] [--warmup 200] [--wall 60] [--json FILE]
+    python -m formation.tools.study.bench_latency [--count 2000] [--warmup 200] [--wall 60] [--json FILE]
 """
 
 from __future__ import annotations
@@ -42,12 +42,11 @@ from pathlib import Path
 
 import zenoh
 
-from tools.deploy import free_port
-from transport import messages as m
-from transport.bus import Inbox
-from transport.zenoh import ZenohBus, ZenohOptions, open_session
+from formation.tools.launch.deploy import free_port
+from formation.transport import messages as m
+from formation.transport.bus import Inbox
+from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
 
-ROOT = Path(__file__).resolve().parent.parent
 OURS_PING, OURS_PONG = "formation/bench/r2r/1", "formation/bench/r2r/2"
 RAW_PING, RAW_PONG = "formation/benchraw/r2r/1", "formation/benchraw/r2r/2"
 READY = "echo-ready"
@@ -317,13 +316,11 @@ def main(argv: list[str] | None = None) -> int:
 
     payloads = make_payloads(args.warmup + args.count)
     port = free_port()
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     t_start = time.perf_counter()
     # started before this process opens any zenoh session
-    proc = subprocess.Popen([sys.executable, "-m", "tools.bench_latency", "--echo", str(port),
+    proc = subprocess.Popen([sys.executable, "-m", "formation.tools.study.bench_latency", "--echo", str(port),
                              "--wall", str(args.wall)],
-                            cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     child_out = ""
     try:
         _wait_ready(proc, 20.0)

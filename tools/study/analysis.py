@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.tracefile import kabsch, read_trace
+from formation.tools.view.tracefile import kabsch, read_trace
 
 
 def load(run: Path) -> tuple[dict, dict, np.ndarray, np.ndarray, list[dict]]:
