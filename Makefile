@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/formation run scenarios/paper_switching.toml --out runs/paper
+	$(BIN)/formation run paper_switching --out runs/paper
 	$(BIN)/formation plot runs/paper
+	$(BIN)/formation verify runs/paper
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -174,7 +174,7 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
     placed points and the best rigid fit of those points onto the robots holding them
     (Kabsch: turn by atan2(cross, dot) of the centred pairs, then centroid onto centroid),
     until the assignment stops changing — each step lowers the cost, as in the centralised
-    optimum (tools/optimum.py) — and take the cheapest: (k, centre, axis, cost in m^2).
+    optimum (tools/study/optimum.py) — and take the cheapest: (k, centre, axis, cost in m^2).
     With surplus robots the fit moves the template off the centroid of all of them onto
     the robots that hold a point.  A pure function of its arguments, memoised: robots of
     one process with the same view compute it once."""

@@ -33,7 +33,8 @@ def load(path: str | Path) -> Scenario:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        hint = "" if path.exists() else " (nor a shipped scenario: formation scenarios lists them)"
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}{hint}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -242,7 +243,7 @@ def _check_faults(sc: Scenario, source: str) -> None:
 
 
 def build_path(spec: PathSpec):
-    """The reference path of a [path] section (agents/path.py); ValueError if degenerate."""
+    """The reference path of a [path] section (scenarios/path.py); ValueError if degenerate."""
     from formation.scenarios.path import Path as RefPath
 
     if spec.kind == "waypoints":

@@ -22,7 +22,6 @@ from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 KNOT = 0.02           # m of arc length between the resampled spline's knots
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
@@ -80,6 +79,8 @@ class Path:
         pts, d = curve(uk)
         t0 = d[0] / np.linalg.norm(d[0])
         t1 = d[-1] / np.linalg.norm(d[-1])
+        from scipy.interpolate import CubicSpline  # only where a path is built
+
         spline = CubicSpline(s_knots, pts, bc_type=((1, t0), (1, t1)))
         self.length = total
         self.h = total / k
@@ -101,6 +102,8 @@ class Path:
         if (chord < 1e-6).any():
             raise ValueError("path: two consecutive waypoints coincide")
         u = np.concatenate([[0.0], np.cumsum(chord)])
+        from scipy.interpolate import CubicSpline  # only where a path is built
+
         base = CubicSpline(u, w, bc_type="natural")
         d1 = base.derivative()
 

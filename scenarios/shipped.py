@@ -18,16 +18,19 @@ def shipped() -> dict[str, Path]:
     return {p.relative_to(HERE).with_suffix("").as_posix(): p for p in sorted(HERE.rglob("*.toml"))}
 
 
-def describe(path: Path) -> str:
-    """The scenario's one-line description (its ``name`` key and size), for listings."""
+def describe(path: Path, width: int = 88) -> str:
+    """The scenario's one-line description: its size and the first sentence of its opening comment."""
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
+        data = tomllib.loads(text)
     except (OSError, tomllib.TOMLDecodeError):
         return "(unreadable)"
+    comment = " ".join(line.lstrip("# ").strip() for line in text.splitlines()
+                       if line.startswith("#")) if text.startswith("#") else ""
+    first = comment.split(". ")[0].rstrip(".")
     n = data.get("robots", {}).get("count", "?")
-    kind = "path following" if "path" in data else f"{len(data.get('formations', []))} formations"
-    faults = len(data.get("faults", []))
-    return f"{n} robots, {kind}" + (f", {faults} faults" if faults else "")
+    line = f"{n} robots" + (f"; {first}" if first else "")
+    return line if len(line) <= width else line[: width - 3].rstrip() + "..."
 
 
 def resolve(arg: str | Path) -> Path:

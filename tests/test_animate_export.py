@@ -1,4 +1,4 @@
-"""Seeing a run: tools/animate.py (GIF/MP4), tools/export.py (MCAP for Foxglove), run --record."""
+"""Seeing a run: tools/view/animate.py (GIF/MP4), tools/view/export.py (MCAP for Foxglove), run --record."""
 
 from __future__ import annotations
 

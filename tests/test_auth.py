@@ -184,7 +184,7 @@ async def test_attributes_are_the_inner_bus() -> None:
     mem = MemoryBus()
     bus = AuthBus(mem, KEY)
     assert secure(mem, None) is mem and isinstance(secure(mem, KEY), AuthBus)
-    bus.in_range = lambda i, j: False                     # as tools/run.py sets it
+    bus.in_range = lambda i, j: False                     # as tools/launch/run.py sets it
     assert mem.in_range is bus.in_range and mem.in_range(0, 1) is False
     assert getattr(bus, "filters_range", False) is False  # the in-memory bus filters at send time
     assert bus.network is mem.network and bus.counters is mem.counters
@@ -369,7 +369,7 @@ def _env() -> dict[str, str]:
 
 
 def test_keyed_run_over_zenoh_processes_completes(tmp_path: Path) -> None:
-    """World and agents as processes, every one given the key file (tools/deploy.py)."""
+    """World and agents as processes, every one given the key file (tools/launch/deploy.py)."""
     f = tmp_path / "team.key"
     f.write_text(KEY.hex())
     out = tmp_path / "run"

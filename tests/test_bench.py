@@ -103,8 +103,6 @@ def test_floor_runs_the_same_sim_time_with_idle_robots() -> None:
 
 @pytest.mark.parametrize("spec", ["no/such/scenario.toml", "6:bogus", "1:team"])
 def test_floor_bad_scenario_is_one_line(spec: str, capsys) -> None:
-    from formation.tools.study.bench_floor import main
-
-    assert main([spec]) == 2
+    assert main(["bench-floor", spec]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and spec in err[0]

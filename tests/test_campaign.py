@@ -1,4 +1,4 @@
-"""`formation campaign` (tools/campaign.py): seeded random scenarios, run and checked."""
+"""`formation campaign` (tools/study/campaign.py): seeded random scenarios, run and checked."""
 
 from __future__ import annotations
 

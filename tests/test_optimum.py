@@ -1,4 +1,4 @@
-"""The centralised optimum (tools/optimum.py) and the better placement the team can agree
+"""The centralised optimum (tools/study/optimum.py) and the better placement the team can agree
 on (agents/placement.py: candidates), against the paper's centroid + first PCA axis."""
 
 from __future__ import annotations

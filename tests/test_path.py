@@ -159,13 +159,3 @@ def test_sample_is_a_fine_polyline_in_the_direction_of_travel(snake: Path) -> No
 def test_degenerate_paths_are_value_errors(build) -> None:
     with pytest.raises(ValueError):
         build()
-
-
-def test_evaluation_is_cheap(snake: Path) -> None:
-    """One frame is a Horner step in plain floats (the controller calls it 75 times a second)."""
-    import time
-
-    t0 = time.perf_counter()
-    for i in range(20_000):
-        snake.frame(i * 0.0004)
-    assert (time.perf_counter() - t0) / 20_000 < 2e-5

@@ -1,4 +1,4 @@
-"""tools/plot.py: Fig. 3-style snapshots of a run folder."""
+"""tools/view/plot.py: Fig. 3-style snapshots of a run folder."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The generated scale scenarios (tools/scale.py): they load, place and keep their spacing."""
+"""The generated scale scenarios (tools/study/scale.py): they load, place and keep their spacing."""
 
 from __future__ import annotations
 

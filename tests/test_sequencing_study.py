@@ -1,4 +1,4 @@
-"""The eq. 11 switching study (tools/sequencing_study.py): runs, deterministic, honest counts."""
+"""The eq. 11 switching study (tools/study/sequencing_study.py): runs, deterministic, honest counts."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from formation.agents.sequencing import PIEstimator
-from formation.tools.study.sequencing_study import EulerPIEstimator, _summary, connected_graph, main, run_trial, study
+from formation.tools.cli import main
+from formation.tools.study.sequencing_study import EulerPIEstimator, _summary, connected_graph, run_trial, study
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +110,7 @@ def test_euler_differs_from_substepped_when_stiff() -> None:
 
 def test_main_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "s.json"
-    assert main(["--trials", "3", "--both", "--loss", "0", "0.3", "--json", str(out)]) == 0
+    assert main(["sequencing-study", "--trials", "3", "--both", "--loss", "0", "0.3", "--json", str(out)]) == 0
     runs = json.loads(out.read_text())["runs"]
     assert [(r["params"]["integrator"], r["params"]["loss"]) for r in runs] == [
         ("substep", 0.0), ("substep", 0.3), ("euler", 0.0), ("euler", 0.3)]

@@ -1,6 +1,6 @@
 """Teams apart: two teams on one Zenoh network never see each other's messages, a robot
 refuses a message of another team, and the deployment examples (mutual TLS, access
-control; tools/zenoh-examples/) load, open, and do what they say on loopback.
+control; tools/launch/zenoh-examples/) load, open, and do what they say on loopback.
 
 Every wait is a failure bound only; every session a test opens is closed in a
 ``finally`` (an AsyncExitStack).  The TLS tests make a throwaway CA with ``openssl``
@@ -31,7 +31,7 @@ from formation.transport.memory import MemoryBus
 from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "tools" / "zenoh-examples"
+EXAMPLES = ROOT / "tools" / "launch" / "zenoh-examples"
 SETTLE = 0.3                       # s: after the last expected message, time for a stray one
 TEAMS = ("red", "blue")
 KEYS = {"red": b"red team key, at least 16 bytes", "blue": b"blue team key, at least 16 bytes"}

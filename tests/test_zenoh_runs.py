@@ -100,7 +100,7 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
     assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
     assert s["stats_from"] == [0, 1, 2, 3]          # every robot process reported its counters
     assert s["messages"]["delivered"] > 0 and s["messages"]["rejected"] == 0
-    # --record mcap: the world's trace, every frame of it, as MCAP (tools/export.py)
+    # --record mcap: the world's trace, every frame of it, as MCAP (tools/view/export.py)
     frames = sum(1 for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line)
     with open(out / "run.mcap", "rb") as f:
         stats = make_reader(f).get_summary()

@@ -14,10 +14,10 @@ are what limit old messages.
 
 Scope: robot-to-robot keys always; by default the local links too (pose, nbrs, cmd,
 report, hello, control: a forged Command would move a robot).  Both ends of every link
-must then wrap their bus with the same key — tools/run.py wraps the one in-memory bus
-that world and robots share, tools/deploy.py wraps the world's and every agent's Zenoh
+must then wrap their bus with the same key — tools/launch/run.py wraps the one in-memory bus
+that world and robots share, tools/launch/deploy.py wraps the world's and every agent's Zenoh
 bus.  Liveliness tokens carry no payload and are not covered: use mTLS and access
-control (tools/zenoh-examples/) to keep outsiders off the network itself.
+control (tools/launch/zenoh-examples/) to keep outsiders off the network itself.
 
 Keys are left unchanged: the in-memory network model reads the sender id from the key.
 """

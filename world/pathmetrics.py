@@ -1,6 +1,6 @@
 """Steady-state errors of a path-following run, from the world's true poses (Section V).
 
-Exactly what ``shared/tools/verify_path.py`` recomputes from the run's files, so that
+Exactly what ``formation verify`` recomputes from the run's files, so that
 summary.json and the checker agree: the reference path is the polyline of the trace
 header (the C² path sampled every <= 1 cm), each robot is projected onto it (closest
 point over all segments), and over the last ``TAIL`` of each formation's interval

@@ -151,7 +151,7 @@ class World:
         self._done_now: list[set[int]] = [set() for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
-        self.in_range = RadioRange(self)      # tools/run.py hands it to the in-memory bus
+        self.in_range = RadioRange(self)      # tools/launch/run.py hands it to the in-memory bus
         self._nbrs: list[list[int]] = [[] for _ in range(self.n)]
         self._nbr_sent_at = -math.inf
         self._done_at: float | None = None

@@ -19,7 +19,6 @@ from formation.agents.pathfollow import Gains
 from formation.agents.robot import Oracle, Robot
 from formation.scenarios.load import build_path, starts
 from formation.scenarios.schema import Scenario
-from formation.tools.study.optimum import optimum
 from formation.transport import vtime
 from formation.transport.auth import load_team_key, secure
 from formation.transport.memory import MemoryBus, NetworkModel
@@ -44,8 +43,10 @@ def robot_config(sc: Scenario) -> RobotConfig:
 
 def planner(sc: Scenario, world: World) -> Oracle:
     """The "optimal" baseline's central planner: for each formation, the first time a
-    robot asks, the centralised optimum (tools/optimum.py) for where every robot truly
+    robot asks, the centralised optimum (tools/study/optimum.py) for where every robot truly
     stands then — placement and roles for all."""
+    from formation.tools.study.optimum import optimum  # scipy's solver: only the optimal baseline
+
     plans: dict[int, tuple[tuple[float, float, float, float], dict[int, int]]] = {}
 
     def plan(epoch: int) -> tuple[tuple[float, float, float, float], dict[int, int]]:

@@ -17,7 +17,7 @@ from formation.tools.view.tracefile import kabsch, read_trace
 
 
 def load(run: Path) -> tuple[dict, dict, np.ndarray, np.ndarray, list[dict]]:
-    """summary.json and the trace (tools/tracefile.py): summary, header, frame times,
+    """summary.json and the trace (tools/view/tracefile.py): summary, header, frame times,
     poses (F, N, 3), events."""
     summary = json.loads((run / "summary.json").read_text())
     tr = read_trace(run / "trace.jsonl")

@@ -3,7 +3,7 @@
     formation bench --out runs/bench [--quick] [--sizes 6,25,100,250] [--variants ...]
                     [--seed 1] [--jobs 2] [--paper-repeats 3]
 
-For each team size N a generated scenario (tools/scale.py: N robots, formations grid ->
+For each team size N a generated scenario (tools/study/scale.py: N robots, formations grid ->
 random (M < N) -> rings) is run by every variant, on the same starts (by default N = 6,
 25, 100, and 250 for the variants that take minutes there, not tens of minutes: team,
 choice, optimal; ``--sizes`` runs every variant at every size given):
@@ -18,7 +18,7 @@ choice, optimal; ``--sizes`` runs every variant at every size given):
               exponential approach over the last metre), and eq. 11 with k_z = 2 instead
               of 0.5 (the board's confirmation already rules out an early switch; z's
               lag after the last robot is done is only delay)
-    optimal   baseline: a central planner's optimum placement and roles (tools/optimum.py)
+    optimal   baseline: a central planner's optimum placement and roles (tools/study/optimum.py)
     nearest   baseline: the paper's placement, each robot heads for its nearest point,
               conflicts settled by id
 
@@ -27,7 +27,7 @@ writing its run folder under OUT/runs/.  Measured per run: wall and sim time and
 ratio, peak resident memory, radio messages delivered per robot per sim second; per
 formation: time to agree on the placement and its accuracy (centroid and axis against
 the true ones of where the robots stood), State broadcasts spent agreeing, completion
-time against the lower bound (bottleneck assignment / v_max, tools/optimum.py), and the
+time against the lower bound (bottleneck assignment / v_max, tools/study/optimum.py), and the
 displacement cost against the centralised optimum (eq. 1).  Plus the paper scenario's
 times real time (median of ``--paper-repeats``) and the exponent of wall time per sim
 second against N.  Written: OUT/results.json, OUT/bench.png; the table goes to stdout.
@@ -89,7 +89,7 @@ def variant_scenario(n: int, variant: str, seed: int, duration: float | None = N
 
 # ---------------------------------------------------------------------- measuring
 def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
-    """Per-formation figures of one run, from its files (tools/analysis.py reads them)."""
+    """Per-formation figures of one run, from its files (tools/study/analysis.py reads them)."""
     from formation.tools.study.analysis import axis_of, frame_at, load
     from formation.tools.study.optimum import bottleneck, optimum
 
@@ -326,7 +326,7 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
     runs.sort(key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
     rows = summarise(runs)
     paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
-    if paper is not None:      # what the architecture allows there at all (tools/bench_floor.py)
+    if paper is not None:      # what the architecture allows there at all (tools/study/bench_floor.py)
         from formation.tools.study.bench_floor import floor
         paper["floor"] = [{"what": r["what"], "ratio": r["sim"] / r["wall"], "radio_messages": r["delivered"]}
                           for r in floor(str(PAPER), paper_repeats, sim=paper["sim"])]
@@ -382,7 +382,7 @@ def report_text(report: dict[str, Any]) -> str:
         lines.append(f"paper scenario in-memory: {p['ratio_median']:.0f}x real time (median of {p['repeats']}: "
                      f"{p['sim']:.1f} s sim in {p['wall_median']:.2f} s wall)")
         if p.get("floor"):
-            lines.append("  its floor, robots that think nothing (tools/bench_floor.py): " + ", ".join(
+            lines.append("  its floor, robots that think nothing (tools/study/bench_floor.py): " + ", ".join(
                 f"{f['ratio']:.0f}x {f['what'].removeprefix('floor, ')}" for f in p["floor"]))
     m = report["machine"]
     lines.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; {report['jobs']} runs side by side")

@@ -1,4 +1,4 @@
-"""The floor under a scenario's in-memory speed: ``python -m formation.tools.study.bench_floor [SCENARIO | N:VARIANT]``.
+"""The floor under a scenario's in-memory speed: ``formation bench-floor [SCENARIO | N:VARIANT]``.
 
 The same world (unicycles, camera, radio topology, contact checks), the same bus and
 network model, the same actors and typed messages — with robots that think nothing: a
@@ -15,7 +15,6 @@ agreeing), median wall time of ``--repeats`` runs each, over the real run's sim 
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 from typing import Any
@@ -25,7 +24,8 @@ import msgspec
 
 from formation.agents.robot import Robot
 from formation.scenarios.load import ScenarioError, load
-from formation.tools.study.bench import PAPER, VARIANTS, run_timed, variant_scenario
+from formation.scenarios.shipped import resolve
+from formation.tools.study.bench import VARIANTS, run_timed, variant_scenario
 from formation.transport import messages as m
 
 
@@ -55,10 +55,10 @@ def timed(sc: Any, repeats: int) -> tuple[float, dict[str, Any]]:
 
 
 def scenario(spec: str) -> Any:
-    """A scenario file, or ``N:VARIANT`` for a generated bench scenario (tools/bench.py)."""
+    """A scenario file or shipped name, or ``N:VARIANT`` for a generated bench scenario (study/bench.py)."""
     n, _, variant = spec.partition(":")
     if not n.isdigit():
-        return load(spec)
+        return load(resolve(spec))
     from formation.scenarios.load import from_dict
     if variant not in VARIANTS or int(n) < 2:
         raise ScenarioError(f"{spec}: want N:VARIANT with N >= 2 and VARIANT one of {', '.join(VARIANTS)}")
@@ -84,23 +84,16 @@ def floor(spec: str, repeats: int = 3, sim: float | None = None) -> list[dict[st
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m formation.tools.study.bench_floor", description=__doc__.splitlines()[0])
-    p.add_argument("scenario", nargs="?", default=str(PAPER), help="a scenario file, or N:VARIANT (a bench scenario)")
-    p.add_argument("--repeats", type=int, default=3)
-    a = p.parse_args(argv)
-    if a.repeats < 1:
-        p.error("--repeats must be at least 1")
+def run(args) -> int:
+    """``formation bench-floor``: the table of the real run against its floors."""
+    if args.repeats < 1:
+        raise ValueError("--repeats must be at least 1")
     try:
-        rows = floor(a.scenario, a.repeats)
+        rows = floor(str(args.scenario), args.repeats)
     except (ScenarioError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"formation bench-floor: {exc}", file=sys.stderr)
         return 2
     print(f"{'':28s} {'sim s':>7s} {'wall s':>7s} {'x real':>7s} {'radio msgs':>10s}")
     for r in rows:
         print(f"{r['what']:28s} {r['sim']:7.1f} {r['wall']:7.3f} {r['sim'] / r['wall']:7.1f} {r['delivered']:10d}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -20,7 +20,7 @@ session (never fork after opening one); it listens on a free loopback port, this
 connects to it.  The echo process stops when its stdin closes; it is killed in ``finally``
 if it has not.
 
-    python -m formation.tools.study.bench_latency [--count 2000] [--warmup 200] [--wall 60] [--json FILE]
+    formation latency [--count 2000] [--warmup 200] [--wall 60] [--json FILE]
 """
 
 from __future__ import annotations
@@ -298,27 +298,18 @@ def _table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="bench_latency", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--count", type=int, default=2000, help="recorded pings per path (default 2000)")
-    ap.add_argument("--warmup", type=int, default=200, help="unrecorded pings per path first (default 200)")
-    ap.add_argument("--block", type=int, default=100, help="pings per block; blocks alternate ours/raw")
-    ap.add_argument("--timeout", type=float, default=1.0, help="s to wait for one reply before counting it lost")
-    ap.add_argument("--wall", type=float, default=60.0, help="s: stop measuring after this long (default 60)")
-    ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
-    ap.add_argument("--echo", type=int, metavar="PORT", help=argparse.SUPPRESS)  # child role
-    args = ap.parse_args(argv)
-
+def run(args) -> int:
+    """``formation latency``: both paths measured, the table printed (and written with --json)."""
     if args.echo is not None:
         return asyncio.run(_echo(args.echo, args.wall + 60.0))
     if args.count < 1 or args.warmup < 0 or args.block < 1:
-        ap.error("--count and --block must be >= 1, --warmup >= 0")
+        raise ValueError("--count and --block must be >= 1, --warmup >= 0")
 
     payloads = make_payloads(args.warmup + args.count)
     port = free_port()
     t_start = time.perf_counter()
     # started before this process opens any zenoh session
-    proc = subprocess.Popen([sys.executable, "-m", "formation.tools.study.bench_latency", "--echo", str(port),
+    proc = subprocess.Popen([sys.executable, "-m", "formation.tools.cli", "latency", "--echo", str(port),
                              "--wall", str(args.wall)],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     child_out = ""
@@ -346,7 +337,3 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

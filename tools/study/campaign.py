@@ -8,7 +8,7 @@ or none, and any of the placement variants (the paper's, moments, candidates, th
 view).  ``--faults`` adds to some a crash (M < N then: a robot to spare), a crash and a
 restart, or a partition of the team in two.  A case passes when every formation
 completes with no contact, no role held twice, and the assigned robots within
-tolerance + 2 cm of their points by the best rigid fit (tools/analysis.py) — what
+tolerance + 2 cm of their points by the best rigid fit (tools/study/analysis.py) — what
 shared/tools/verify_run.py checks, less its count of roles held.
 
 With ``--path``, coordinated path following (Section V): 2-7 robots (3-7 with

@@ -6,7 +6,7 @@ x: N robot positions, d: M template points; with N > M only M robots take a poin
 a fixed rotation, translation and assignment are alternated to a fixed point (each step
 lowers the cost); the rotation is searched on a coarse grid and the best few refined.
 This is what an all-knowing planner would do (the "optimal" baseline of the benchmark,
-tools/bench.py) and what every other method's displacement cost is measured against.
+tools/study/bench.py) and what every other method's displacement cost is measured against.
 
 The lower bound on the time to complete a formation: the bottleneck assignment of the
 robots to the targets they finally took — the smallest possible largest distance any

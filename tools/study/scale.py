@@ -1,4 +1,4 @@
-"""Generated scale scenarios for the benchmark (tools/bench.py): N robots spawned at a
+"""Generated scale scenarios for the benchmark (tools/study/bench.py): N robots spawned at a
 density that keeps the radio graph connected, and formations generated at that size —
 grid and concentric rings with M = N, seeded random point sets with M < N.
 """

@@ -42,17 +42,14 @@ from ``np.random.SeedSequence(seed)`` and drawn in that order, so the runs are
 deterministic and runs that differ only in ``loss`` or the integrator see the same graphs
 and done times.
 
-    python -m formation.tools.study.sequencing_study --both --loss 0 0.3 --json out.json
+    formation sequencing-study --both --loss 0 0.3 --json out.json
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import time
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -260,25 +257,8 @@ def _table(runs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="formation sequencing-study", description=__doc__.split("\n")[0])
-    ap.add_argument("--trials", type=int, default=500)
-    ap.add_argument("--n", type=int, default=6, help="robots")
-    ap.add_argument("--range", dest="radio_range", type=float, default=1.2, help="radio range, m")
-    ap.add_argument("--side", type=float, default=2.0, help="side of the square, m")
-    ap.add_argument("--rate", type=float, default=25.0, help="Hz")
-    ap.add_argument("--kz", type=float, default=0.5, help="eq. 11 forgetting gain k_z")
-    ap.add_argument("--threshold", type=float, default=0.1)
-    ap.add_argument("--done-window", type=float, nargs=2, default=(5.0, 30.0), metavar=("LO", "HI"))
-    ap.add_argument("--loss", type=float, nargs="+", default=[0.0], help="one run per value")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--margin", type=float, default=20.0, help="s simulated after the last done time")
-    g = ap.add_mutually_exclusive_group()
-    g.add_argument("--euler", action="store_true", help="plain forward Euler, one step per tick")
-    g.add_argument("--both", action="store_true", help="run the sub-stepped estimator and --euler")
-    ap.add_argument("--json", metavar="FILE", help="write the results (with per-trial records) here")
-    args = ap.parse_args(argv)
-
+def run(args) -> int:
+    """``formation sequencing-study``: the table, and the per-trial records with --json."""
     integrators = [False, True] if args.both else [args.euler]
     runs: list[dict[str, Any]] = []
     for euler in integrators:
@@ -301,7 +281,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open(args.json, "w") as f:
             json.dump({"runs": runs}, f, indent=1)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

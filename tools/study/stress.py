@@ -6,7 +6,7 @@ Each scenario runs for every seed, and once more per seed as its fault-free twin
 loss, delay, duplicates or faults; the same robots, shapes and sensing), so that "time
 to finish" can be given relative to the run the network did not disturb.  Runs go to a
 pool of worker processes (one per core by default).  Everything is judged from the
-runs' files (tools/analysis.py).  Writes ``results.json`` and ``stress.png``
+runs' files (tools/study/analysis.py).  Writes ``results.json`` and ``stress.png``
 (completion rate and finish time against loss rate), prints one row per scenario.
 """
 

@@ -2,7 +2,7 @@
 
 Above: the robots as discs with a heading tick and their ids, their trails, the radio
 links (the header's radio_range between true positions, less links cut by a partition
-fault or to a robot that is down), the formation's target points (tools/tracefile.py)
+fault or to a robot that is down), the formation's target points (tools/view/tracefile.py)
 framed in the colour of the robot holding each role, surplus robots (no role) hollow,
 and for a path-following run its reference path.
 Below: every robot's z_i of eq. 11 ("estimate" events) against the switching threshold.

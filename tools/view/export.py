@@ -1,12 +1,12 @@
 """A run as an MCAP recording: ``formation export RUN_DIR --mcap run.mcap``.
 
-JSON messages with Foxglove's own schemas (tools/foxglove_schemas.py), so that the file
+JSON messages with Foxglove's own schemas (tools/view/foxglove_schemas.py), so that the file
 opens in Foxglove as a 3D scene with nothing to set up:
 
     /tf       foxglove.FrameTransforms  world -> robot<i>, one message per trace frame
     /robots   foxglove.SceneUpdate      per frame: a disc per robot (colour: its own;
                                         grey: surplus or down), a heading arrow, its id
-    /links    foxglove.SceneUpdate      per frame: radio links (tools/tracefile.py)
+    /links    foxglove.SceneUpdate      per frame: radio links (tools/view/tracefile.py)
     /targets  foxglove.SceneUpdate      when they change: the formation's target points,
                                         in the colour of the robot holding each role
     /path     foxglove.SceneUpdate      once (path-following runs only): the reference path
@@ -179,7 +179,7 @@ def export_mcap(run_dir: Path, out: Path) -> Exported:
     tmp = out.with_name(out.name + ".tmp")
     with open(tmp, "wb") as fh:
         w = Writer(fh)
-        w.start(profile="", library="formation (tools/export.py)")
+        w.start(profile="", library="formation (tools/view/export.py)")
         schema_ids: dict[str, int] = {}
         channels: dict[str, int] = {}
         path = scenes.path()

@@ -1,4 +1,4 @@
-"""JSON schemas of the Foxglove messages tools/export.py writes, written out here.
+"""JSON schemas of the Foxglove messages tools/view/export.py writes, written out here.
 
 They follow Foxglove's published definitions (foxglove-sdk, schemas/jsonschema/*.json):
 the same titles, field names, types, enums and required fields, so that Foxglove shows a

@@ -64,7 +64,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     out = run_dir / "snapshots.png" if out is None else Path(out)
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace(run_dir / "trace.jsonl")
-    if "path" in tr.header:     # path following (Section V): Fig. 5-style figures, tools/plot_path.py
+    if "path" in tr.header:     # path following (Section V): Fig. 5-style figures, tools/view/plot_path.py
         from formation.tools.view.plot_path import plot_path_run
 
         return plot_path_run(run_dir, out, tr)[0]

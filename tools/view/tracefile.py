@@ -4,8 +4,8 @@
 answers what the trace says held at a time t: the formation in force (until the first
 robot switched away from it), each robot's role in it, the target points (the formation's
 points moved by the robots' agreed placement, agents/placement.py), which robots were up,
-the partition in force and the radio links.  tools/plot.py, tools/animate.py and
-tools/export.py all draw from here.
+the partition in force and the radio links.  tools/view/plot.py, tools/view/animate.py and
+tools/view/export.py all draw from here.
 """
 
 from __future__ import annotations

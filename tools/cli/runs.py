@@ -1,0 +1,221 @@
+"""``formation run | world | agent | scenarios``: running a scenario, in process or as processes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from formation.tools.cli.main import UsageError, out_dir, scenario_arg
+
+
+def print_table(summary: dict) -> None:
+    print(f"{summary['scenario']} (seed {summary['seed']}, {summary['transport']}): "
+          f"{'completed' if summary['completed'] else 'NOT completed'} in {summary['sim_time']:.1f} s sim, "
+          f"{summary['wall_time']:.2f} s wall ({summary.get('speedup') or 0:.0f}x real time)")
+    print(f"  {'formation':<12} {'completed at':>12}  assignment (robot -> role)")
+    for f in summary["formations"]:
+        at = "-" if f["completed_at"] is None else f"{f['completed_at']:.2f} s"
+        roles = " ".join("-" if r is None else str(r) for r in (f["assignment"] or []))
+        print(f"  {f['name']:<12} {at:>12}  {roles}")
+    msg = summary["messages"]
+    sep = summary.get("min_separation")
+    print(f"  min separation {'-' if sep is None else f'{sep * 100:.1f} cm'}, collisions {summary['collisions']}, "
+          f"messages sent {msg['sent']} delivered {msg['delivered']} dropped {msg['dropped']} "
+          f"rejected {msg['rejected']}")
+
+
+def _distributed_only(sc, command: str) -> None:
+    if sc.placement.rule == "optimal":
+        raise UsageError(f"formation {command}: placement.rule = \"optimal\" is a central planner's baseline "
+                         "and runs in-process only (--transport memory)")
+
+
+def _caution(sc, command: str) -> None:
+    from formation.scenarios.load import cautions
+
+    for line in cautions(sc):
+        print(f"formation {command}: warning: {line}", file=sys.stderr)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from formation.scenarios.load import load
+
+    sc = load(args.scenario)
+    _caution(sc, "run")
+    if args.transport == "zenoh":
+        _distributed_only(sc, "run")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError("formation run: --seed must be >= 0")
+    out = out_dir("run", args.out)
+    key = _team_key(args)
+    if args.transport == "zenoh":
+        from formation.tools.launch.deploy import spawn_run
+
+        _check_speed(args.speed)
+        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file)
+        summary_path = out / "summary.json"
+        if not summary_path.is_file():
+            raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
+        summary = json.loads(summary_path.read_text())
+        if not args.quiet:
+            print_table(summary)
+        _record(out, args.record, "run")
+        return code if code in (0, 1, 2) else 1
+    from formation.tools.launch.run import run
+
+    summary = run(sc, seed=args.seed, out=out, progress=True, key=key)
+    if not args.quiet:
+        print_table(summary)
+    _record(out, args.record, "run")
+    return 0 if summary["completed"] else 1
+
+
+def _record(out: Path, formats: list[str], cmd: str) -> None:
+    """--record: the recordings asked for, made from the run's trace once it is written."""
+    if "mcap" in formats:
+        from formation.tools.cli.views import needs_viz
+
+        with needs_viz(f"formation {cmd} --record mcap"):
+            from formation.tools.view.export import export_mcap
+        from formation.tools.view.tracefile import TraceError
+
+        try:
+            export_mcap(out, out / "run.mcap")
+        except TraceError as exc:
+            raise UsageError(f"formation {cmd}: --record mcap: {exc}") from None
+
+
+def _add_record_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record", action="append", choices=["mcap"], default=[],
+                   help="also write DIR/run.mcap (Foxglove's schemas; see formation export)")
+
+
+def _check_speed(speed: float) -> None:
+    if not speed > 0 or speed > 1000:
+        raise UsageError(f"formation: --speed must be in (0, 1000], got {speed:g}")
+
+
+def _team_key(args: argparse.Namespace) -> bytes | None:
+    """--key-file, else $FORMATION_TEAM_KEY / $FORMATION_TEAM_KEY_FILE (transport/auth.py)."""
+    from formation.transport.auth import TeamKeyError, load_team_key
+
+    try:
+        return load_team_key(args.key_file)
+    except TeamKeyError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _add_key_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--key-file", metavar="PATH", default=None,
+                   help="team key (hex or text, >= 16 bytes): sign and check every message; "
+                        "default $FORMATION_TEAM_KEY or $FORMATION_TEAM_KEY_FILE")
+
+
+def _zenoh_options(args: argparse.Namespace):
+    from formation.transport.zenoh import ZenohOptions
+
+    if args.config is not None and not Path(args.config).is_file():
+        raise UsageError(f"formation: --config {args.config}: no such file")
+    return ZenohOptions(mode=args.mode, connect=args.connect or [], listen=args.listen or [], config=args.config,
+                        multicast=args.multicast, lease_ms=args.lease)
+
+
+def _deploy(fn, *fargs) -> int:
+    from formation.tools.launch.deploy import DeployError
+    from formation.transport.zenoh import ZenohError
+
+    try:
+        return fn(*fargs)
+    except DeployError as exc:
+        print(str(exc), file=sys.stderr)
+        return exc.code
+    except ZenohError as exc:
+        print(f"formation: {exc}", file=sys.stderr)
+        return 2
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from formation.scenarios.load import load
+    from formation.tools.launch.deploy import world_main
+
+    sc = load(args.scenario)
+    _caution(sc, "world")
+    _distributed_only(sc, "world")
+    _check_speed(args.speed)
+    seed = sc.seed if args.seed is None else args.seed
+    out = out_dir("world", args.out)
+    code = _deploy(world_main, sc, seed, _zenoh_options(args), out, args.speed, args.wait, _team_key(args))
+    if (out / "trace.jsonl").is_file():
+        _record(out, args.record, "world")
+    return code
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from formation.scenarios.load import load
+    from formation.tools.launch.deploy import agent_main
+
+    sc = load(args.scenario)
+    _distributed_only(sc, "agent")
+    _check_speed(args.speed)
+    return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait, _team_key(args))
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from formation.scenarios.shipped import describe, shipped
+
+    found = shipped()
+    width = max(map(len, found))
+    for name, path in found.items():
+        print(f"{name:<{width}}  {describe(path)}" + (f"  {path}" if args.paths else ""))
+    return 0
+
+
+def _add_zenoh_flags(p: argparse.ArgumentParser) -> None:
+    """The transport flags of zenoh's own tools, shared by every process command."""
+    p.add_argument("--mode", choices=["peer", "client", "router"], default="peer", help="zenoh session mode")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/10.0.0.5:7447")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    p.add_argument("--config", metavar="FILE.json5", default=None, help="a full zenoh configuration (router, TLS, ACL)")
+    p.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")
+    p.add_argument("--lease", type=int, default=None, metavar="MS", help="zenoh transport lease in ms")
+
+
+SCENARIO_HELP = "scenario file (TOML), or a shipped scenario's name (formation scenarios)"
+
+
+def register(sub) -> None:
+    r = sub.add_parser("run", help="run a scenario and write summary.json and trace.jsonl")
+    r.add_argument("scenario", type=scenario_arg, help=SCENARIO_HELP)
+    r.add_argument("--out", required=True, help="folder for summary.json and trace.jsonl")
+    r.add_argument("--seed", type=int, default=None, help="overrides the scenario's seed")
+    r.add_argument("--transport", choices=["memory", "zenoh"], default="memory")
+    r.add_argument("--quiet", action="store_true", help="no table on stdout")
+    r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
+    r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
+    _add_key_flag(r)
+    _add_record_flag(r)
+    r.set_defaults(func=cmd_run)
+    w = sub.add_parser("world", help="the physics process of a multi-process run (zenoh)")
+    w.add_argument("scenario", type=scenario_arg, help=SCENARIO_HELP)
+    w.add_argument("--out", required=True)
+    w.add_argument("--seed", type=int, default=None)
+    w.add_argument("--speed", type=float, default=1.0)
+    w.add_argument("--wait", type=float, default=60.0, help="seconds to wait for every robot to come up")
+    _add_zenoh_flags(w)
+    _add_key_flag(w)
+    _add_record_flag(w)
+    w.set_defaults(func=cmd_world)
+    a = sub.add_parser("agent", help="one robot of a multi-process run (zenoh)")
+    a.add_argument("scenario", type=scenario_arg, help=SCENARIO_HELP)
+    a.add_argument("--id", type=int, required=True, help="robot id, 0..count-1")
+    a.add_argument("--speed", type=float, default=1.0)
+    a.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the world")
+    _add_zenoh_flags(a)
+    _add_key_flag(a)
+    a.set_defaults(func=cmd_agent)
+    s = sub.add_parser("scenarios", help="list the shipped scenarios (run one by its name)")
+    s.add_argument("--paths", action="store_true", help="also print where each file is")
+    s.set_defaults(func=cmd_scenarios)
