@@ -254,7 +254,7 @@ def build_path(spec: PathSpec):
 
 
 def _check_path(sc: Scenario, source: str) -> None:
-    """[path] and the path-frame formations (DESIGN.md, "Path following")."""
+    """[path] and the path-frame formations (docs/design.md, "Path following")."""
     p, r = sc.path, sc.robots
     assert p is not None
     if p.kind == "waypoints":

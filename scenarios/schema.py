@@ -1,8 +1,8 @@
-"""The scenario schema (DESIGN.md, "Scenario file"): strict msgspec Structs, SI units.
+"""The scenario schema (docs/design.md, "Scenario file"): strict msgspec Structs, SI units.
 
 Unknown keys and wrong types are rejected by msgspec; ``scenarios.load`` turns those
 errors and the semantic checks below into one line naming the file, the key and what was
-expected.  Sections beyond DESIGN.md's (``[placement]``, ``[control]``, ``[protocol]``)
+expected.  Sections beyond docs/design.md's (``[placement]``, ``[control]``, ``[protocol]``)
 are optional and keep defaults that reproduce the paper.
 """
 
@@ -84,7 +84,7 @@ class Formation(_Strict, kw_only=True):
 
 
 class PathSpec(_Strict, kw_only=True):
-    """[path]: coordinated path following (Section V, DESIGN.md "Path following")."""
+    """[path]: coordinated path following (Section V, docs/design.md "Path following")."""
 
     kind: Literal["waypoints", "sine", "figure8"] = "waypoints"
     waypoints: list[list[float]] | None = None     # waypoints: a C² cubic spline through them, m

@@ -23,7 +23,7 @@ from formation.scenarios.schema import Scenario
 from formation.world.trace import rounded_frame
 
 TAIL = 0.3            # share of a formation's interval judged as its steady state
-SAMPLE = 0.01         # m between the header's path points (DESIGN.md: at most 1 cm)
+SAMPLE = 0.01         # m between the header's path points (docs/design.md: at most 1 cm)
 
 
 class Polyline:
@@ -107,7 +107,7 @@ class PathLog:
         self.poses: list[list[list[float]]] = []
 
     def header(self) -> dict[str, Any]:
-        """The trace header's path-following keys (DESIGN.md, "Path following")."""
+        """The trace header's path-following keys (docs/design.md, "Path following")."""
         p = self.sc.path
         assert p is not None
         return {"path": {"points": self.points, "speed": p.speed, "transition": p.transition},

@@ -1,4 +1,4 @@
-"""trace.jsonl and summary.json (DESIGN.md, "Running").
+"""trace.jsonl and summary.json (docs/design.md, "Running").
 
 JSON is written with msgspec: floats by their shortest repr, so the same run gives the
 same bytes.  Poses are rounded to 10 micrometres / microradians to keep traces small."""

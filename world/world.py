@@ -8,7 +8,7 @@ is recorded, the topology or the contacts are checked (at least every 50 ms).  I
 publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbours,
 counts contacts (closest approach over each interval, not only at its ends), and records
 trace.jsonl.  It learns what the robots decide only from their reports, and judges
-completion from them (DESIGN.md: ``completed_at`` is when the first robot switched away
+completion from them (docs/design.md: ``completed_at`` is when the first robot switched away
 from a formation).
 """
 
@@ -471,6 +471,6 @@ class World:
                                "completed_at": None if f.completed_at is None else round(f.completed_at, 6),
                                "assignment": f.assignment if f.completed_at is not None else None}
                               for f in self.formations]}
-        if self.pathlog is not None:       # started_at, steady_state (DESIGN.md, "Path following")
+        if self.pathlog is not None:       # started_at, steady_state (docs/design.md, "Path following")
             self.pathlog.annotate(out["formations"], getattr(self, "sim_time", 0.0))
         return out

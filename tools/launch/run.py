@@ -180,7 +180,7 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
 
 def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: float,
                   messages: dict[str, int], reasons: dict[str, int]) -> dict[str, Any]:
-    """summary.json (DESIGN.md, "Running"), the same for every transport."""
+    """summary.json (docs/design.md, "Running"), the same for every transport."""
     return {
         "scenario": sc.name, "seed": seed, "transport": transport, "completed": world.completed,
         "sim_time": round(world.sim_time, 6), "wall_time": round(wall, 3),

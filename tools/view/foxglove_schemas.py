@@ -120,7 +120,7 @@ def log() -> Schema:
 
 
 def trace_event() -> Schema:
-    """Ours, not Foxglove's: one trace.jsonl event as it stands (DESIGN.md), for Plot and
+    """Ours, not Foxglove's: one trace.jsonl event as it stands (docs/design.md), for Plot and
     Raw Messages panels (e.g. ``/events{kind=="estimate"}{robot==0}.z``)."""
     return {"title": "formation.Event", "type": "object",
             "properties": {"t": {"type": "number"}, "robot": {"type": ["integer", "null"]}, "kind": {"type": "string"},

@@ -1,4 +1,4 @@
-"""A run's trace.jsonl as the tools that show a run read it (DESIGN.md, "Running").
+"""A run's trace.jsonl as the tools that show a run read it (docs/design.md, "Running").
 
 ``read_trace`` makes one pass: the header, the frames as arrays, every event.  ``Timeline``
 answers what the trace says held at a time t: the formation in force (until the first
@@ -124,7 +124,7 @@ class Timeline:
         self.n = tr.poses.shape[1]
         self.names = [f.get("name", f"#{k}") for k, f in enumerate(h.get("formations") or [])] or ["-"]
         self.radio_range = float(h.get("radio_range", math.inf))
-        # completed_at of each formation: its first switch away (DESIGN.md); in trace order
+        # completed_at of each formation: its first switch away (docs/design.md); in trace order
         self.switched: list[float | None] = [None] * len(self.names)
         self.roles: list[list[tuple[float, int, int | None]]] = [[] for _ in self.names]
         self.downs: list[tuple[float, int, bool]] = []                     # (t, robot, up)
