@@ -13,14 +13,17 @@ from typing import Any
 
 import numpy as np
 
-from formation.tools.view.tracefile import kabsch, read_trace
+from formation.tools.view.tracefile import Timeline, Trace, kabsch, read_trace
+
+
+def read_run(run: Path) -> tuple[dict, Trace]:
+    """summary.json and the trace (tools/view/tracefile.py)."""
+    return json.loads((run / "summary.json").read_text()), read_trace(run / "trace.jsonl")
 
 
 def load(run: Path) -> tuple[dict, dict, np.ndarray, np.ndarray, list[dict]]:
-    """summary.json and the trace (tools/tracefile.py): summary, header, frame times,
-    poses (F, N, 3), events."""
-    summary = json.loads((run / "summary.json").read_text())
-    tr = read_trace(run / "trace.jsonl")
+    """summary.json and the trace: summary, header, frame times, poses (F, N, 3), events."""
+    summary, tr = read_run(run)
     return summary, tr.header, tr.times, tr.poses, tr.events
 
 
@@ -41,17 +44,10 @@ def axis_of(xy: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def analyse(run: Path) -> dict[str, Any]:
-    summary, header, t, p, events = load(run)
+    summary, tr = read_run(run)
+    header, t, p, events = tr.header, tr.times, tr.poses, tr.events
     n = int(header.get("robots", p.shape[1] if p.size else 0))
-    dead: list[tuple[float, int, bool]] = [(e["t"], e["robot"], e.get("fault") == "robot_up") for e in events
-                                           if e["kind"] == "fault" and e.get("fault") in ("robot_down", "robot_up")]
-
-    def alive_at(when: float) -> list[int]:
-        state = [True] * n
-        for at, r, up in dead:
-            if at <= when and r is not None:
-                state[r] = up
-        return [i for i in range(n) if state[i]]
+    timeline = Timeline(tr)
 
     rows = []
     for k, rec in enumerate(summary.get("formations", [])):
@@ -72,7 +68,7 @@ def analyse(run: Path) -> dict[str, Any]:
         places = [e for e in events if e["kind"] == "placement" and e.get("epoch") == k]
         if places:
             first = min(places, key=lambda e: e["t"])
-            live = alive_at(first["t"])
+            live = [i for i, up in enumerate(timeline.alive_at(first["t"])) if up]
             # the robots agree on where they stood when the agreement began (the previous
             # formation's completion): compare with that, not with where they are later
             began = float(t[0]) if k == 0 else (summary["formations"][k - 1].get("completed_at") or first["t"])

@@ -9,7 +9,7 @@ view).  ``--faults`` adds to some a crash (M < N then: a robot to spare), a cras
 restart, or a partition of the team in two.  A case passes when every formation
 completes with no contact, no role held twice, and the assigned robots within
 tolerance + 2 cm of their points by the best rigid fit (tools/analysis.py) — what
-shared/tools/verify_run.py checks, less its count of roles held.
+``formation verify`` checks (tools/view/verify.py), less its count of roles held.
 
 With ``--path``, coordinated path following (Section V): 2-7 robots (3-7 with
 ``--faults``) spawned at random behind the start of a random path — a spline through
@@ -17,7 +17,7 @@ random waypoints, a sine or a figure-eight — at 0.05-0.15 m/s, one to three fo
 of offsets (a line, a column, a wedge or random, 2.5-3.5 diameters apart), a radio
 range of 1.2 or 2 m, the same kinds of network and sensing.  A path case passes when
 every formation completes with no contact and its steady-state maxima are within
-verify_path's limits (2 cm distance, 2 cm coordination, 5 degrees).
+``formation verify``'s limits (2 cm distance, 2 cm coordination, 5 degrees).
 
 A case's cautions (scenarios.load.cautions: a formation the radio or v_max cannot hold)
 are counted in results.json beside its result.
@@ -42,13 +42,11 @@ from typing import Any
 import msgspec
 
 from formation.tools.study.stress import default_jobs, run_jobs
+from formation.tools.view.verify import FIT_MARGIN, over_limits
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
 PATH_SHAPES = ("line", "column", "wedge", "random")
 DIAMETER = 0.12
-PATH_LIMITS = {"distance_max": (0.02, "distance error {:.1f} cm", 100.0),        # verify_path's defaults
-               "coordination_max": (0.02, "coordination error {:.1f} cm", 100.0),
-               "orientation_max_deg": (5.0, "orientation error {:.1f} deg", 1.0)}
 
 
 def _points(rng: random.Random, m: int, kind: str, spacing: float) -> list[list[float]]:
@@ -212,12 +210,9 @@ def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
         out.append(f"{figures['collisions']} contact(s)")
     if not figures["roles_unique"]:
         out.append("a role held twice")
-    if figures["max_error"] is not None and figures["max_error"] > tolerance + 0.02:
+    if figures["max_error"] is not None and figures["max_error"] > tolerance + FIT_MARGIN:
         out.append(f"a robot {100 * figures['max_error']:.1f} cm off its point")
-    for k, (limit, what, scale) in PATH_LIMITS.items():
-        v = (figures.get("steady_state") or {}).get(k)
-        if v is not None and v > limit:
-            out.append(what.format(scale * v) + " in a steady state")
+    out.extend(f"{what} in a steady state" for what in over_limits(figures.get("steady_state") or {}))
     return out
 
 
