@@ -26,8 +26,10 @@ from pathlib import Path
 
 import pytest
 
+from formation.tools.cli.verify import text
+from formation.tools.view.verify import verify
+
 ROOT = Path(__file__).resolve().parents[1]
-VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
 NET = "10.213.7"                  # private test range, only inside the namespaces below
 PORT = 7447
 PREFIX = "fmtest"                 # namespace names: fmtest-<pid>-<tag>-<role>
@@ -244,7 +246,5 @@ def test_run_across_network_namespaces(tmp_path: Path, hosts: Hosts, children: C
 
     assert (out / "summary.json").is_file() and (out / "trace.jsonl").is_file()
     print(f"netns run: {wall:.1f} s wall")
-    if not VERIFY.is_file():
-        pytest.skip(f"the run completed; independent checker not found at {VERIFY}")
-    res = subprocess.run([sys.executable, str(VERIFY), str(out)], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stdout + res.stderr
+    report = verify(out)
+    assert report.ok, "\n".join(text(report))

@@ -1,9 +1,8 @@
 """Whole path-following runs (Section V): robots, world and bus together, judged from the
-run's files by shared/tools/verify_path.py."""
+run's files by `formation verify` (tools/view/verify.py)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -15,11 +14,13 @@ import pytest
 
 from formation.scenarios.load import ScenarioError, from_dict, load
 from formation.tools.cli.main import main as cli
+from formation.tools.cli.verify import text
 from formation.tools.launch.run import run
+from formation.tools.view.verify import PathLimits
+from formation.tools.view.verify import verify as check
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_path_following.toml"
-VERIFY = ROOT.parent / "shared" / "tools" / "verify_path.py"
 PY = [sys.executable, "-m", "formation.tools.cli"]
 LIMITS = {"distance": 0.02, "coordination": 0.02, "orientation": 5.0}          # the issue: noisy
 CLEAN = {"distance": 0.005, "coordination": 0.005, "orientation": 1.0}        # noise-free
@@ -37,19 +38,10 @@ def paper(**over) -> dict:
     return data
 
 
-def verifier():
-    if not VERIFY.is_file():
-        pytest.skip(f"independent checker not found at {VERIFY}")
-    spec = importlib.util.spec_from_file_location("verify_path", VERIFY)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)  # type: ignore[union-attr]
-    return mod
-
-
 def verify(run_dir: Path, **limits: float) -> tuple[int, str]:
-    argv = [str(run_dir)] + [a for k, v in limits.items() for a in (f"--{k}", repr(v))]
-    res = subprocess.run([sys.executable, str(VERIFY), *argv], capture_output=True, text=True, timeout=120)
-    return res.returncode, res.stdout
+    """`formation verify` on the run, with these path limits: its exit code and report."""
+    report = check(run_dir, limits=PathLimits(**limits))
+    return (0 if report.ok else 1), "\n".join(text(report))
 
 
 @pytest.fixture(scope="module")
@@ -77,33 +69,27 @@ def test_paper_path_scenario_completes_within_the_issue_s_limits(noisy: tuple[Pa
     assert s["speedup"] > 20        # ~60x on the reference machine; leave room for a loaded CI
 
 
-def test_verify_path_passes_and_agrees_with_the_summary(noisy: tuple[Path, dict],
-                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    """summary.json's worst errors are what verify_path computes from the trace alone:
-    verify passes just above each and fails just below it."""
+def test_verify_passes_and_agrees_with_the_summary(noisy: tuple[Path, dict]) -> None:
+    """summary.json's worst errors are what `formation verify` computes from the trace
+    alone: it passes just above each and fails just below it."""
     run_dir, s = noisy
-    vp = verifier()
     code, outp = verify(run_dir)
     assert code == 0, outp
-    assert outp.strip().splitlines()[-1].startswith("ok: 3/3 formations")
+    assert outp.splitlines()[-1].startswith("ok: 3/3 formations")
     loose = {"distance": 1.0, "coordination": 1.0, "orientation": 180.0}
     for limit, k in KEYS.items():
         worst = max(f["steady_state"][k] for f in s["formations"])
         eps = 1e-9 * max(1.0, worst)
-        assert vp.main([str(run_dir), *_flags({**loose, limit: worst + eps})]) == 0, limit
-        assert vp.main([str(run_dir), *_flags({**loose, limit: worst - eps})]) == 1, limit
+        assert verify(run_dir, **{**loose, limit: worst + eps})[0] == 0, limit
+        assert verify(run_dir, **{**loose, limit: worst - eps})[0] == 1, limit
     # and formation by formation, as printed (2 decimals)
-    vp.main([str(run_dir)])
-    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("formation ")][-3:]
+    lines = [ln for ln in outp.splitlines() if ln.startswith("formation ")]
+    assert len(lines) == 3
     for ln, f in zip(lines, s["formations"]):
         ss = f["steady_state"]
         assert f"distance {ss['distance_max'] * 100:.2f} cm" in ln
         assert f"coordination {ss['coordination_max'] * 100:.2f} cm" in ln
         assert f"orientation {ss['orientation_max_deg']:.2f} deg" in ln
-
-
-def _flags(limits: dict[str, float]) -> list[str]:
-    return [a for k, v in limits.items() for a in (f"--{k}", repr(v))]
 
 
 def test_the_trace_header_carries_the_path_and_the_offsets(noisy: tuple[Path, dict]) -> None:
@@ -121,9 +107,8 @@ def test_noise_free_run_is_an_order_of_magnitude_better(tmp_path: Path) -> None:
     sc = from_dict(paper(sensing__position_noise=0.0, sensing__heading_noise=0.0))
     s = run(sc, seed=2, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path, **CLEAN)
-        assert code == 0, outp
+    code, outp = verify(tmp_path, **CLEAN)
+    assert code == 0, outp
     for f in s["formations"]:
         for limit, k in KEYS.items():
             assert f["steady_state"][k] < CLEAN[limit]
@@ -148,9 +133,8 @@ def test_a_schedule_switches_at_its_times(tmp_path: Path) -> None:
     assert [f["completed_at"] for f in s["formations"]] == pytest.approx([25.0, 50.0, 75.0], abs=0.11)
     events = [json.loads(ln) for ln in (tmp_path / "trace.jsonl").read_text().splitlines() if '"switch"' in ln]
     assert {e["by"] for e in events} <= {"schedule", "follow"}
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path)
-        assert code == 0, outp
+    code, outp = verify(tmp_path)
+    assert code == 0, outp
 
 
 def test_a_sine_path_with_quick_switches(tmp_path: Path) -> None:
@@ -160,9 +144,8 @@ def test_a_sine_path_with_quick_switches(tmp_path: Path) -> None:
                     "speed": 0.12, "transition": 6.0, "hold": 10.0}
     s = run(from_dict(data), seed=5, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path)
-        assert code == 0, outp
+    code, outp = verify(tmp_path)
+    assert code == 0, outp
 
 
 def test_plot_draws_fig_5_and_the_errors(noisy: tuple[Path, dict], tmp_path: Path) -> None:
@@ -225,23 +208,21 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path) -> None:
     s = json.loads((out / "summary.json").read_text())
     assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
     assert s["stats_from"] == [0, 1, 2]
-    if VERIFY.is_file():
-        code, outp = verify(out)
-        assert code == 0, outp
+    code, outp = verify(out)
+    assert code == 0, outp
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(1, 11))
 def test_seeds_1_to_10_meet_the_issue_s_targets(tmp_path: Path, seed: int) -> None:
-    """Done means: every seed passes verify_path's defaults (2 cm, 2 cm, 5 deg), no contact."""
+    """Done means: every seed passes formation verify's path limits (2 cm, 2 cm, 5 deg), no contact."""
     s = run(load(PAPER), seed=seed, out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
     for f in s["formations"]:
         for limit, k in KEYS.items():
             assert f["steady_state"][k] < LIMITS[limit], (seed, f["name"], k)
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path)
-        assert code == 0, outp
+    code, outp = verify(tmp_path)
+    assert code == 0, outp
 
 
 # Random path-following scenarios that failed before the run-up, the approach avoidance
@@ -258,9 +239,9 @@ DATA = ROOT / "tests" / "data"
 def test_random_starts_complete_without_contact(tmp_path: Path, name: str, verified: bool) -> None:
     s = run(from_dict(json.loads((DATA / f"{name}.json").read_text()), name), out=tmp_path)
     assert s["completed"] and s["collisions"] == 0
-    # verify_path projects every robot onto the closest point of the whole path: on a path
+    # formation verify projects every robot onto the closest point of the whole path: on a path
     # that passes the same place twice that is ambiguous, so the two-lap case is not judged
-    if verified and VERIFY.is_file():
+    if verified:
         code, outp = verify(tmp_path)
         assert code == 0, outp
 
@@ -275,9 +256,8 @@ def test_a_crash_does_not_hold_the_team_up(tmp_path: Path) -> None:
     from formation.tools.view.plot import plot_run
     plot_run(tmp_path)                                   # (a robot without a role in the errors plot)
     assert (tmp_path / "errors.png").stat().st_size > 10_000
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path)
-        assert code == 0, outp
+    code, outp = verify(tmp_path)
+    assert code == 0, outp
 
 
 def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: Path) -> None:
@@ -289,9 +269,8 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     assert s["completed"] and s["collisions"] == 0
     assert s["formations"][1]["completed_at"] >= 60.0 + data["path"]["hold"]
     assert s["formations"][1]["completed_at"] > plain["formations"][1]["completed_at"]
-    if VERIFY.is_file():
-        code, outp = verify(tmp_path / "cut")
-        assert code == 0, outp
+    code, outp = verify(tmp_path / "cut")
+    assert code == 0, outp
 
 
 @pytest.mark.parametrize("case, faults, what", [

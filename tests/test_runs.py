@@ -13,19 +13,18 @@ import pytest
 
 from formation.scenarios.load import from_dict, load
 from formation.tools.cli.main import main as cli
+from formation.tools.cli.verify import text
 from formation.tools.launch.run import run
+from formation.tools.view.verify import verify as check
 
 ROOT = Path(__file__).resolve().parents[1]
-VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
 
 
 def verify(run_dir: Path) -> str:
-    """The independent check (shared/tools/verify_run.py); skip where it is not beside us."""
-    if not VERIFY.is_file():
-        pytest.skip(f"independent checker not found at {VERIFY}")
-    res = subprocess.run([sys.executable, str(VERIFY), str(run_dir)], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stdout + res.stderr
-    return res.stdout.strip().splitlines()[-1]
+    """`formation verify`'s verdict line on the run (tools/view/verify.py); it must pass."""
+    report = check(run_dir)
+    assert report.ok, "\n".join(text(report))
+    return text(report)[-1]
 
 
 def read_trace(run_dir: Path) -> list[dict]:

@@ -114,5 +114,5 @@ def test_a_done_robot_that_leaves_its_point_to_regroup_is_no_longer_done(tmp_pat
     a = analyse(out)
     assert a["summary"]["completed"] and a["summary"]["collisions"] == 0
     for f in a["formations"]:
-        assert f["max_error"] < 0.05 + 0.02, f               # tolerance, and what verify_run allows more
+        assert f["max_error"] < 0.05 + 0.02, f               # tolerance, and what formation verify allows more
     assert [e for e in _events(out) if e["kind"] == "undone" and e.get("reason") == "regroup"]

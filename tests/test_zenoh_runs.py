@@ -13,10 +13,11 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from formation.tools.cli.verify import text
 from formation.tools.launch.deploy import free_port
+from formation.tools.view.verify import verify
 
 ROOT = Path(__file__).resolve().parents[1]
-VERIFY = ROOT.parent / "shared" / "tools" / "verify_run.py"
 PY = [sys.executable, "-m", "formation.tools.cli"]
 
 SMALL = """
@@ -86,8 +87,10 @@ def cluster(tmp_path: Path):
         c.stop()
 
 
-def _verify(run: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(VERIFY), str(run)], capture_output=True, text=True, timeout=120)
+def _verify(run: Path) -> None:
+    """`formation verify` on the run (tools/view/verify.py): it must pass."""
+    report = verify(run)
+    assert report.ok, "\n".join(text(report))
 
 
 def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -> None:
@@ -106,9 +109,7 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
         stats = make_reader(f).get_summary()
     tf = next(c for c in stats.channels.values() if c.topic == "/tf")
     assert stats.statistics.channel_message_counts[tf.id] == frames
-    if VERIFY.is_file():
-        v = _verify(out)
-        assert v.returncode == 0, v.stdout
+    _verify(out)
 
 
 def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
@@ -135,6 +136,7 @@ def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenar
         assert f["assignment"][3] is None
         roles = [r for r in f["assignment"] if r is not None]
         assert len(roles) == len(set(roles))
+    _verify(out)                                      # (three robots up: three roles wanted)
 
 
 def test_sigterm_ends_the_world_and_it_still_writes_the_summary(tmp_path: Path, scenario: Path,

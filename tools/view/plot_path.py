@@ -7,7 +7,7 @@ reference points (squares, placed at the team's mean formation centre).
 ``errors.png``: the three errors of DESIGN.md ("Path following") over time — distance
 per robot, coordination per pair, orientation per robot — against the offsets of the
 formation in force, with each formation's steady-state window shaded.
-Both are computed from the trace alone, with the projection verify_path uses.
+Both are computed from the trace alone, with the projection formation verify uses.
 """
 
 from __future__ import annotations
