@@ -4,10 +4,10 @@
 panel zoomed on the team at the start, at the middle of each switch and when each
 formation completed, with the trails since the previous panel and the formation's
 reference points (squares, placed at the team's mean formation centre).
-``errors.png``: the three errors of DESIGN.md ("Path following") over time — distance
+``errors.png``: the three errors of docs/design.md ("Path following") over time — distance
 per robot, coordination per pair, orientation per robot — against the offsets of the
 formation in force, with each formation's steady-state window shaded.
-Both are computed from the trace alone, with the projection verify_path uses.
+Both are computed from the trace alone, with the projection formation verify uses.
 """
 
 from __future__ import annotations
