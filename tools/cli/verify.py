@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from formation.tools.view.verify import Report, RunError, verify
+if TYPE_CHECKING:
+    from formation.tools.view.verify import Report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,8 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    # (imported here: main.py imports this module to register the command)
+    # (imported here: main.py imports this module to register the command, and the check
+    # needs scipy, which ``formation agent --help`` does not)
     from formation.tools.cli.main import UsageError
+    from formation.tools.view.verify import RunError, verify
 
     if args.tol is not None and not (math.isfinite(args.tol) and args.tol > 0):
         raise UsageError(f"formation verify: --tol must be a positive number of metres, got {args.tol:g}")
