@@ -1,6 +1,6 @@
 """What every robot actor shares (agents/robot.py, agents/path_robot.py): the inbox and
 its reader, the checks every message passes before the robot's mind sees it, the ticker,
-and the reports to the world.
+the reports to the world, and the actor's side of the team layer (agents/team.py).
 
 The inbox reader (pose observations drive the controller at the camera rate) and the
 ticker (broadcasts, consensus steps, task sequencing) at ``_tick_rate()``.
@@ -14,16 +14,33 @@ key may carry, and a radio message names the key's robot as its sender (not me),
 team and an epoch that exists.  Over zenoh every robot hears what the network delivers:
 radio messages from robots the world's topology says are out of range are dropped
 (transport/zenoh.py).  A subclass handles what passes: ``_on_radio``, ``_on_pose``.
+
+The team layer, the same for both robots: the board's clock and a heartbeat once a second
+(``_beat``); a neighbour's broadcast heard — stale ones counted and dropped, a robot known
+gone that is heard again taken back, its board lines merged (``_hear``); a robot gone
+(``peer_down``); the header of my broadcast (``_header``); wheel commands, the turn rate
+within omega_max, an unchanged one repeated only every ``command_refresh`` s
+(``_command``); eq. 11's step with its reports (``_estimate``); and the switch when it is
+due (``_maybe_switch``, ``_switch``: the subclass leaves its formation in ``_finish`` or
+``_next_formation``).
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 from formation.agents.board import Board
 from formation.agents.memo import remember
+from formation.agents.team import Completion, Peer, Peers
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
+
+if TYPE_CHECKING:
+    from formation.agents.config import RobotConfig
+    from formation.agents.path_robot import PathConfig
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
@@ -54,15 +71,20 @@ def _decode_radio(payload: bytes) -> m.Message:
 
 class Actor:
     """The shell of a robot: subclasses set ``phase`` and ``epoch`` and implement
-    ``_on_radio``, ``_on_pose``, ``_tick`` and ``_tick_rate``."""
+    ``_on_radio``, ``_on_pose``, ``_tick``, ``_tick_rate``, ``_finish`` and
+    ``_next_formation``."""
 
-    def __init__(self, rid: int, team: str, bus: Bus, board: Board, n_formations: int, incarnation: int) -> None:
+    KEEPS_THE_GONE = True       # peer_down keeps a gone robot's last broadcast (where its body lies)
+    ESTIMATE_EVERY: float | None = None    # s between "estimate" reports of z_i (None: none)
+    completion: Completion      # eq. 11 on my current formation (the subclass's)
+
+    def __init__(self, rid: int, cfg: RobotConfig | PathConfig, bus: Bus, incarnation: int) -> None:
         self.id = rid
         self.incarnation = incarnation
-        self.team = team
+        self.team = team = cfg.team
         self.bus = bus
-        self.n_formations = n_formations
-        self.board = board
+        self.n_formations = len(cfg.formations)
+        self.board = Board(rid, incarnation, stale_after=cfg.stale_after)
         self.inbox = HandlingInbox(self._dispatch)     # (a "stop" closes the inbox)
         self._subs = [
             bus.subscribe(key(team, "r2r", None) + "/*", self.inbox, owner=rid),
@@ -82,6 +104,15 @@ class Actor:
         self.counts: dict[str, int] = {}
         self.filter_range = bool(getattr(bus, "filters_range", False))
         self._ticker: asyncio.TimerHandle | None = None
+        self.peers: Peers[Peer] = Peers()
+        self._beat_at = -math.inf
+        self.v_cmd = 0.0
+        self._omega_max = cfg.omega_max
+        self._refresh = cfg.command_refresh
+        self._last_cmd: tuple[float, float] | None = None
+        self._last_cmd_t = -math.inf
+        self._threshold, self._confirm = cfg.threshold, cfg.confirm
+        self._estimate_report_at = -math.inf
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
@@ -113,6 +144,19 @@ class Actor:
         if rid in self.board.gone:
             self.board.readmit(rid)
             self.report("peer_up", peer=rid)
+
+    def peer_down(self, rid: int) -> None:
+        """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours).
+        Its last broadcast stays in ``peers`` if KEEPS_THE_GONE: its body lies there."""
+        if rid == self.id or rid in self.board.gone:
+            return
+        self.board.forget(rid)
+        if not self.KEEPS_THE_GONE:
+            self.peers.pop(rid, None)
+        if self.nbrs is not None:
+            self.nbrs = [j for j in self.nbrs if j != rid]
+            self._nbr_set = frozenset(self.nbrs)
+        self.report("peer_down", peer=rid)
 
     def _tick_step(self) -> None:
         """One tick, and the timer for the next ``1 / _tick_rate()`` s on.  A robot's bug
@@ -194,6 +238,80 @@ class Actor:
         raise NotImplementedError
 
     def _on_pose(self, p: m.Pose, now: float) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the team layer
+    def _beat(self, now: float) -> bool:
+        """The board's clock moves on; once a second my line beats (I am still here: a
+        silent robot stops counting).  True when it beat."""
+        self.board.tick(now)
+        if now - self._beat_at < 1.0:
+            return False
+        self._beat_at = now
+        self.board.heartbeat()
+        return True
+
+    def _hear(self, s: m.State | m.PathState, peer: Peer) -> bool:
+        """A neighbour's broadcast: False (counted "stale") unless it is news; else its
+        sender is (back) in ``peers`` and its board lines merged."""
+        if not self.peers.is_news(s.sender, s.seq):
+            self._count("stale")
+            return False
+        if s.sender in self.board.gone and not self.filter_range:
+            # in-process there is no liveliness: hearing a robot again is its coming back
+            self.peer_up(s.sender)
+        self.peers.put(s.sender, peer)
+        self.board.merge(s.board)
+        return True
+
+    def _header(self, now: float) -> tuple[int, str, int, int, float, float, float, float, float]:
+        """The fields every broadcast opens with (transport/messages.py), the next ``seq``."""
+        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
+        self.seq += 1
+        return self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd
+
+    def _command(self, now: float, v: float, w: float) -> None:
+        self.v_cmd = v
+        w = max(-self._omega_max, min(self._omega_max, w))
+        # the world holds the last command: repeat an unchanged one only to stay under
+        # its timeout (a robot standing still does not need 25 commands a second)
+        if (v, w) == self._last_cmd and now - self._last_cmd_t < self._refresh:
+            return
+        self._last_cmd, self._last_cmd_t = (v, w), now
+        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
+
+    def _estimate(self, now: float, done: bool, peers: Iterable[Peer]) -> None:
+        """One step of eq. 11 (``peers``: the neighbours on my formation, in a fixed order)."""
+        c = self.completion
+        z = c.step(now, done, peers)
+        if z is None:
+            return
+        every = self.ESTIMATE_EVERY
+        if every is not None and now >= self._estimate_report_at:     # a few digits: enough to plot z_i
+            self._estimate_report_at = now + every - 1e-3      # slack: ticks land on float sums
+            self.report("estimate", z=round(z, 4))
+        if c.crossing(z, self._threshold):
+            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
+
+    def _maybe_switch(self, now: float) -> None:
+        if self.completion.due(self._threshold, self._confirm, self.board, self.epoch):
+            self._switch(self.epoch + 1, now, by="estimate")
+
+    def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
+        """Leave my formation for formation ``to`` (``by`` the estimate, or following robot
+        ``via``; ``at``: the instant the team switched, if known): the last one complete,
+        ``_finish``, else ``_next_formation``."""
+        z = self.completion.estimator.z
+        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": z})
+        if to >= self.n_formations:
+            self._finish(now)
+        else:
+            self._next_formation(to, now, at)
+
+    def _finish(self, now: float) -> None:
+        raise NotImplementedError
+
+    def _next_formation(self, to: int, now: float, at: float | None) -> None:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ outputs

@@ -39,16 +39,14 @@ from dataclasses import dataclass, field
 
 from formation.agents import control
 from formation.agents.actor import Actor
-from formation.agents.board import Board
 from formation.agents.pathfollow import Gains, Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
-from formation.agents.sequencing import PIEstimator
+from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
 from formation.scenarios.path import Path
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
 WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
-MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
 YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
@@ -85,6 +83,7 @@ class PathConfig:
     confirm: bool = True                # a switch also needs the board's word that all are done
     rate: float = 10.0                  # Hz of broadcasts
     peer_timeout: float = 1.0           # s: a neighbour not heard for this long is not counted
+    command_refresh: float = 0.0        # s: every observation's command goes out (the law's changes at each)
     stale_after: float = 4.0            # s: a robot whose board line has not advanced for this long
                                         # (it beats once a second) is no longer waited for
 
@@ -118,30 +117,15 @@ def speed_tables(cfg: PathConfig) -> list[tuple[float, list[float]] | None]:
     return out
 
 
-@dataclass
-class PathPeer:
-    x: float
-    y: float
-    th: float
-    v: float
-    s: float          # formation centre the neighbour implies, m
-    s_dot: float      # m/s
-    t: float          # sender's clock at sending
-    heard: float      # my clock at receipt
-    epoch: int
-    z: float
-    eta: float
-    seq: int
-
-
 class PathRobot(Actor):
+    KEEPS_THE_GONE = False      # a gone robot is not coordinated with, even dead-reckoned
+    peers: Peers[PathPeer]
+
     def __init__(self, rid: int, cfg: PathConfig, bus: Bus, incarnation: int = 0) -> None:
-        super().__init__(rid, cfg.team, bus, Board(rid, incarnation, stale_after=cfg.stale_after),
-                         len(cfg.formations), incarnation)
+        super().__init__(rid, cfg, bus, incarnation)
         self.cfg = cfg
         self.path = cfg.path
         self.roles = role_maps([offs for _, offs in cfg.formations])
-        self.peers: dict[int, PathPeer] = {}
         self.phase = WAIT
         # the virtual vehicle (eq. 17) and the reference in the path frame
         self.sigma = 0.0
@@ -154,12 +138,10 @@ class PathRobot(Actor):
         self.to_off: tuple[float, float] = (0.0, 0.0)
         self.off = Offset()
         self.repulsion = Repulsion(cfg.reach)
-        self.v_cmd = 0.0
         self.at_end = False
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
         self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
         self._turn: float | None = None      # the detour taken at the last observation (control.detour)
-        self._beat_at = -math.inf
         self._blocked_since: float | None = None     # the guard has held me still since
         self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
         self._asides = 0                     # steps aside since I last moved freely
@@ -180,26 +162,13 @@ class PathRobot(Actor):
         return v
 
     def _reset_epoch(self) -> None:
-        self.estimator = PIEstimator(1.0, self.cfg.k_z)
-        self.last_est_t: float | None = None
+        self.completion = Completion(self.cfg.k_z)
         self.done = False
-        self.crossed = False
         self.settled_since: float | None = None
 
     @property
     def role(self) -> int:
         return self.roles[min(self.epoch, self.n_formations - 1)][self.id]
-
-    def peer_down(self, rid: int) -> None:
-        """Liveliness says robot ``rid`` is gone: stop waiting for it."""
-        if rid == self.id or rid in self.board.gone:
-            return
-        self.board.forget(rid)
-        self.peers.pop(rid, None)
-        if self.nbrs is not None:
-            self.nbrs = [j for j in self.nbrs if j != rid]
-            self._nbr_set = frozenset(self.nbrs)
-        self.report("peer_down", peer=rid)
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         if isinstance(msg, m.PathState):
@@ -212,16 +181,11 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ outputs
     def _broadcast(self, now: float) -> None:
-        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
-        self.seq += 1
+        header = self._header(now)
         s_hat, s_hat_dot = self._centre()
+        est = self.completion.estimator
         self.bus.publish(self._r2r_key, m.encode(m.PathState(
-            self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, s_hat, s_hat_dot,
-            self.started, self.estimator.z, self.estimator.eta, self.board.lines())))
-
-    def _command(self, now: float, v: float, w: float) -> None:
-        self.v_cmd = v
-        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
+            *header, s_hat, s_hat_dot, self.started, est.z, est.eta, self.board.lines())))
 
     # ------------------------------------------------------------------ the reference
     def _centre(self) -> tuple[float, float]:
@@ -234,15 +198,10 @@ class PathRobot(Actor):
         return blend(self.from_off, self.to_off, now - self.started, self.cfg.transition)
 
     def _peers_live(self, now: float) -> list[PathPeer]:
-        nb = self._nbr_set
-        return [p for j, p in self.peers.items() if j in nb and now - p.heard <= self.cfg.peer_timeout]
+        return self.peers.live(self._nbr_set, now, self.cfg.peer_timeout)
 
     def _others(self, now: float) -> list[tuple[float, float]]:
-        out = []
-        for p in self._peers_live(now):
-            age = min(max(now - p.t, 0.0), MAX_AGE)
-            out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
-        return out
+        return [where(p, now) for p in self._peers_live(now)]
 
     def _in_the_way(self, heard: list[tuple[float, float]]) -> list[tuple[float, float]]:
         """The robots to avoid: those heard (extrapolated), and those my proximity sensor
@@ -329,7 +288,7 @@ class PathRobot(Actor):
         live = self._peers_live(now)
         worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
         for p in live:
-            d = s_hat - (p.s + p.s_dot * min(max(now - p.t, 0.0), MAX_AGE))
+            d = s_hat - (p.s + p.s_dot * age(p, now))
             coord += d
             rate += s_hat_dot - p.s_dot
             worst = max(worst, abs(d))
@@ -345,7 +304,7 @@ class PathRobot(Actor):
         out = law(f, cfg.gains, self._team_speed(now), self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
-        w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
+        w = out.omega               # (within omega_max: _command)
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
         if approach or not rep.idle or len(others) > len(heard):     # the core's last safety layer too
             wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter, GUARD_TOUCH)
@@ -372,8 +331,7 @@ class PathRobot(Actor):
             if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
                 gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
                 va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
-                return (control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH),
-                        max(-cfg.omega_max, min(cfg.omega_max, wa)))
+                return control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH), wa
             self._aside = None
             self._blocked_since = now          # (a new wait before the next step aside)
         if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:
@@ -402,13 +360,8 @@ class PathRobot(Actor):
         return v, w
 
     def _on_state(self, s: m.PathState, now: float) -> None:
-        p = self.peers.get(s.sender)
-        if p is not None and s.seq <= p.seq:
-            self.counts["stale"] = self.counts.get("stale", 0) + 1
+        if not self._hear(s, heard_path(s, now)):
             return
-        self.peers[s.sender] = PathPeer(s.x, s.y, s.theta, s.v, s.s, s.s_dot, min(s.t, now), now, s.epoch,
-                                        s.z, s.eta, s.seq)
-        self.board.merge(s.board)
         if self.phase == WAIT:
             return
         if s.epoch > self.epoch:
@@ -419,15 +372,12 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
-        self.board.tick(now)
-        if now - self._beat_at >= 1.0:      # I am still here (a silent robot stops counting)
-            self._beat_at = now
-            self.board.heartbeat()
+        self._beat(now)
         if self.phase == WAIT:
             return
         if self.phase == FOLLOW:
             self._check_done(now)
-        self._estimate(now)
+        self._estimate(now, self.done, [p for p in self._peers_live(now) if p.epoch == self.epoch])
         if self.phase == FOLLOW:
             self._maybe_switch(now)
         self._broadcast(now)
@@ -451,19 +401,6 @@ class PathRobot(Actor):
             self.board.set_own(done=True)
             self.report("done", role=self.role, d=dist, heading=heading, coordination=coord)
 
-    def _estimate(self, now: float) -> None:
-        """Eq. 11 over the neighbours on my formation (as in agents/robot.py)."""
-        if self.last_est_t is None:
-            self.last_est_t = now
-            return
-        dt = now - self.last_est_t
-        self.last_est_t = now
-        peers = [p for p in self._peers_live(now) if p.epoch == self.epoch]
-        z = self.estimator.step(dt, 0.0 if self.done else 1.0, [p.z for p in peers], [p.eta for p in peers])
-        if not self.crossed and z < self.cfg.threshold:
-            self.crossed = True
-            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
-
     def _maybe_switch(self, now: float) -> None:
         cfg = self.cfg
         if cfg.schedule is not None:
@@ -471,23 +408,16 @@ class PathRobot(Actor):
             if now >= due:
                 self._switch(self.epoch + 1, now, by="schedule", at=due)
             return
-        if self.estimator.z >= cfg.threshold:
-            return
-        # every robot I still count is done — and I count a majority: a robot that died
-        # stops counting after stale_after, and of two sides of a partition only one goes on
-        if cfg.confirm and not (self.board.all_done(self.epoch) and self.board.quorum()):
-            return
-        self._switch(self.epoch + 1, now, by="estimate", at=now)
+        super()._maybe_switch(now)      # eq. 11 and the board (agents/team.py, Completion.due)
 
-    def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
-        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": self.estimator.z})
+    def _finish(self, now: float) -> None:
+        # the last formation is complete: the team goes on following the path in it
+        self.epoch = self.n_formations
+        self.phase = FINISHED
+        self.board.set_own(epoch=self.epoch, done=True)
+
+    def _next_formation(self, to: int, now: float, at: float | None) -> None:
         plan = self._planned(now)
-        if to >= self.n_formations:
-            # the last formation is complete: the team goes on following the path in it
-            self.epoch = self.n_formations
-            self.phase = FINISHED
-            self.board.set_own(epoch=self.epoch, done=True)
-            return
         self.epoch = to
         self._reset_epoch()
         self.started = now if at is None else max(min(at, now), now - self.cfg.transition)

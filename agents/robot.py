@@ -21,14 +21,12 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from formation.agents import assignment, control, placement
 from formation.agents.actor import Actor
-from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.consensus import RatioConsensus
-from formation.agents.sequencing import PIEstimator
+from formation.agents.team import Completion, Peer, heard, where
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -49,28 +47,6 @@ BODY = -1000               # claims[BODY - k]: point k is held by a dead robot's
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 SILENT_AFTER = 2.0          # s: a radio neighbour not heard for this long gets no consensus mass
 STANDING = 0.05            # a robot commanding under this fraction of v_max stands (nearly) still
-ESTIMATE_EVERY = 0.5        # s between "estimate" reports of z_i (eq. 11) for the trace
-
-
-@dataclass(slots=True)
-class Peer:
-    x: float
-    y: float
-    th: float
-    v: float
-    t: float          # sender's clock at sending
-    heard: float      # my clock at receipt
-    epoch: int
-    z: float
-    eta: float
-    seq: int
-
-
-def _where(p: Peer, now: float) -> tuple[float, float]:
-    """Where a neighbour is now, from its latest broadcast: carried on along its heading
-    at its speed, for at most half a second."""
-    age = min(max(now - p.t, 0.0), 0.5)
-    return p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)
 
 
 # a central planner, for the "optimal" baseline only: epoch -> (placement, robot -> role)
@@ -78,30 +54,24 @@ Oracle = Callable[[int], tuple[tuple[float, float, float, float], dict[int, int]
 
 
 class Robot(Actor):
+    ESTIMATE_EVERY = 0.5        # s between "estimate" reports of z_i (eq. 11) for the trace
+
     def __init__(self, rid: int, cfg: RobotConfig, bus: Bus, incarnation: int = 0,
                  oracle: Oracle | None = None) -> None:
         if cfg.rule == "optimal" and oracle is None:
             raise ValueError("the optimal baseline needs a central planner (in-process runs only)")
-        super().__init__(rid, cfg.team, bus, Board(rid, incarnation, stale_after=cfg.stale_after),
-                         len(cfg.formations), incarnation)
+        super().__init__(rid, cfg, bus, incarnation)
         self.oracle = oracle
         self.cfg = cfg
         self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=5)
-        self.peers: dict[int, Peer] = {}
-        self._peer_rank: dict[int, int] = {}       # robot -> place in the order first heard
-        self._beat_at = -math.inf
         self.phase = WAIT
-        self.v_cmd = 0.0
         self.no_quorum_since: float | None = None
         self.regroup: tuple[float, float] | None = None     # where to drive to rejoin the team
         self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
         self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
         self._unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
-        self._last_cmd: tuple[float, float] | None = None
         self._turn: float | None = None      # the detour taken at the last frame (control.detour)
-        self._last_cmd_t = -math.inf
         self.agree_since = 0.0
-        self._estimate_report_at = -math.inf
         self._reset_epoch()
 
     # ------------------------------------------------------------------ epoch state
@@ -135,24 +105,11 @@ class Robot(Actor):
         self.done = False
         self.arrived = False
         self.goal: tuple[float, float] | None = None
-        self.estimator = PIEstimator(1.0, self.cfg.k_z)
-        self.crossed = False
-        self.last_est_t: float | None = None
+        self.completion = Completion(self.cfg.k_z)
 
     @property
     def template(self) -> list[list[float]]:
         return [list(p) for p in self.cfg.formations[self.epoch][1]]
-
-    def peer_down(self, rid: int) -> None:
-        """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours)."""
-        if rid == self.id or rid in self.board.gone:
-            return
-        self.board.forget(rid)
-        # keep its last position: its body stays there (see _others, _body_roles)
-        if self.nbrs is not None:
-            self.nbrs = [j for j in self.nbrs if j != rid]
-            self._nbr_set = frozenset(self.nbrs)
-        self.report("peer_down", peer=rid)
 
     def _check_silent_neighbours(self, now: float) -> None:
         """A robot the world's topology lists as my radio neighbour, silent for the whole
@@ -230,22 +187,12 @@ class Robot(Actor):
 
     # ------------------------------------------------------------------ outputs
     def _broadcast(self, now: float) -> None:
-        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
-        self.seq += 1
+        header = self._header(now)
         sums = [m.Sums(j, v, w) for j, (v, w) in self.out_sums.items()] if self.phase == AGREE else []
-        msg = m.State(self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, self.round,
-                      sums, list(self.placement) if self.placement else [], self.origin,
-                      self.estimator.z, self.estimator.eta, self.board.gossip())
+        est = self.completion.estimator
+        msg = m.State(*header, self.round, sums, list(self.placement) if self.placement else [], self.origin,
+                      est.z, est.eta, self.board.gossip())
         self.bus.publish(self._r2r_key, m.encode(msg))
-
-    def _command(self, now: float, v: float, w: float) -> None:
-        self.v_cmd = v
-        # the world holds the last command: repeat an unchanged one only to stay under
-        # its timeout (a robot standing still does not need 25 commands a second)
-        if (v, w) == self._last_cmd and now - self._last_cmd_t < self.cfg.command_refresh:
-            return
-        self._last_cmd, self._last_cmd_t = (v, w), now
-        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
 
     # ------------------------------------------------------------------ inputs
     def _on_pose(self, p: m.Pose, now: float) -> None:
@@ -272,7 +219,7 @@ class Robot(Actor):
                                             self._turn)
         v, w = control.navigate(x, y, th, gx, gy, cfg.v_max, cfg.k_c, cfg.length_scale)
         v = control.guard(v, x, y, th, others, cfg.diameter)
-        self._command(now, v, max(-cfg.omega_max, min(cfg.omega_max, w)))
+        self._command(now, v, w)
 
     def _others(self, now: float) -> list[tuple[float, float]]:
         """Where the other robots are, as far as I know: neighbours from their latest
@@ -284,7 +231,7 @@ class Robot(Actor):
         near = 0.9 * self.cfg.proximity
         for j, p in self.peers.items():
             if now - p.heard <= self.cfg.peer_timeout:
-                q = _where(p, now)
+                q = where(p, now)
             else:
                 if self.board.is_live(j):
                     continue
@@ -310,17 +257,8 @@ class Robot(Actor):
         return self.goal
 
     def _on_state(self, s: m.State, now: float) -> None:
-        p = self.peers.get(s.sender)
-        if p is not None and s.seq <= p.seq:
-            self._count("stale")
+        if not self._hear(s, heard(s, now)):
             return
-        if s.sender in self.board.gone and not self.filter_range:
-            # in-process there is no liveliness: hearing a robot again is its coming back
-            self.peer_up(s.sender)
-        if p is None:
-            self._peer_rank[s.sender] = len(self._peer_rank)
-        self.peers[s.sender] = Peer(s.x, s.y, s.theta, s.v, min(s.t, now), now, s.epoch, s.z, s.eta, s.seq)
-        self.board.merge(s.board)
         if s.epoch > self.epoch and self.phase != WAIT:
             self._switch(s.epoch, now, by="follow", via=s.sender)
         if s.epoch != self.epoch:
@@ -340,10 +278,7 @@ class Robot(Actor):
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
-        self.board.tick(now)
-        if now - self._beat_at >= 1.0:
-            self._beat_at = now
-            self.board.heartbeat()
+        if self._beat(now):
             self._check_silent_neighbours(now)
             self._check_quorum(now)
             self._check_taken_by_done()
@@ -358,7 +293,8 @@ class Robot(Actor):
         peers = self._same_epoch_peers(now) if self.phase != FINISHED else {}
         if phase == MOVE:
             self._move_tick(now, peers)
-        self._estimate(now, peers)
+        if self.phase != FINISHED:
+            self._estimate(now, self.done, peers.values())
         if self.phase == MOVE:
             self._maybe_switch(now)
         self._broadcast(now)
@@ -596,7 +532,7 @@ class Robot(Actor):
         peers, epoch, timeout = self.peers, self.epoch, self.cfg.peer_timeout
         got = [j for j in self._live_nbrs(now)
                if (p := peers.get(j)) is not None and p.epoch == epoch and now - p.heard <= timeout]
-        got.sort(key=self._peer_rank.__getitem__)
+        got.sort(key=self.peers.rank.__getitem__)
         return {j: peers[j] for j in got}
 
     def _set_role(self, role: int | None, reason: str, **extra: int | float | str | bool | None) -> None:
@@ -739,7 +675,7 @@ class Robot(Actor):
         if not seen:
             self._unexplained = []
             return
-        heard = [_where(p, now) for p in self.peers.values() if now - p.heard <= cfg.peer_timeout]
+        heard = [where(p, now) for p in self.peers.values() if now - p.heard <= cfg.peer_timeout]
         match = 0.5 * cfg.diameter     # two robots are a diameter apart at least: nearer is the same one
         still: list[tuple[float, float, float]] = []
         for qx, qy in seen:
@@ -913,41 +849,16 @@ class Robot(Actor):
         self.board.set_own(done=True)
         self.report("done", role=self.role, d=self._dist_to_role() if self.role is not None else None)
 
-    # -- task sequencing (Section IV-C) --
-    def _estimate(self, now: float, peers: dict[int, Peer]) -> None:
-        """``peers``: ``_same_epoch_peers(now)``, as the move tick had them."""
-        if self.phase == FINISHED or self.last_est_t is None:
-            self.last_est_t = now
-            return
-        dt = now - self.last_est_t
-        self.last_est_t = now
-        zs = [p.z for p in peers.values()]
-        etas = [p.eta for p in peers.values()]
-        z = self.estimator.step(dt, 0.0 if self.done else 1.0, zs, etas)
-        if now >= self._estimate_report_at:      # a few digits at 2 Hz: enough to plot z_i, keeps traces small
-            self._estimate_report_at = now + ESTIMATE_EVERY - 1e-3     # slack: ticks land on float sums
-            self.report("estimate", z=round(z, 4))
-        if not self.crossed and z < self.cfg.threshold:
-            self.crossed = True
-            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
-
-    def _maybe_switch(self, now: float) -> None:
-        if self.estimator.z >= self.cfg.threshold:
-            return
-        if self.cfg.confirm and not (self.board.all_done(self.epoch) and self.board.quorum()):
-            return
-        self._switch(self.epoch + 1, now, by="estimate")
-
-    def _switch(self, to: int, now: float, by: str, via: int | None = None) -> None:
+    # -- task sequencing (Section IV-C: eq. 11 and the switch, agents/actor.py) --
+    def _finish(self, now: float) -> None:
+        # the last formation is complete: hold the place, keep telling neighbours
         hold = self._current_goal()
-        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": self.estimator.z})
-        if to >= self.n_formations:
-            # the last formation is complete: hold the place, keep telling neighbours
-            self.epoch = self.n_formations
-            self.phase = FINISHED
-            self.goal, self.role, self.targets = hold, None, []
-            self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=True)
-            return
+        self.epoch = self.n_formations
+        self.phase = FINISHED
+        self.goal, self.role, self.targets = hold, None, []
+        self.board.set_own(epoch=self.epoch, round=0, stable=False, more=False, role=-1, done=True)
+
+    def _next_formation(self, to: int, now: float, at: float | None) -> None:
         self.epoch = to
         self._reset_epoch()
         self._begin_agree(now)
