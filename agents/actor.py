@@ -30,17 +30,13 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Iterable
-from typing import TYPE_CHECKING
 
 from formation.agents.board import Board
+from formation.agents.config import TeamConfig
 from formation.agents.memo import remember
 from formation.agents.team import Completion, Peer, Peers
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
-
-if TYPE_CHECKING:
-    from formation.agents.config import RobotConfig
-    from formation.agents.path_robot import PathConfig
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
@@ -78,7 +74,7 @@ class Actor:
     ESTIMATE_EVERY: float | None = None    # s between "estimate" reports of z_i (None: none)
     completion: Completion      # eq. 11 on my current formation (the subclass's)
 
-    def __init__(self, rid: int, cfg: RobotConfig | PathConfig, bus: Bus, incarnation: int) -> None:
+    def __init__(self, rid: int, cfg: TeamConfig, bus: Bus, incarnation: int) -> None:
         self.id = rid
         self.incarnation = incarnation
         self.team = team = cfg.team

@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
 
 from formation.agents import control
 from formation.agents.actor import Actor
-from formation.agents.pathfollow import Gains, Offset, law
+from formation.agents.config import PathConfig
+from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
 from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
-from formation.scenarios.path import Path
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -59,38 +58,6 @@ BEND_STEP = 0.05        # m of formation centre between the entries of the speed
 GUARD_TOUCH = 1.2       # diameters within which no motion closes a gap (the core's 1.1 leaves 1 cm:
                         # at 25 Hz a robot at v_max closes 8 mm a frame, and 3 mm noise on both)
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (DESIGN.md)
-
-
-@dataclass(frozen=True)
-class PathConfig:
-    """What a path-following robot is told before it starts (not N)."""
-
-    team: str
-    path: Path
-    formations: tuple[tuple[str, tuple[tuple[float, float], ...]], ...]   # (name, offsets per role)
-    speed: float = 0.1                  # v_d, m/s along the path
-    gains: Gains = field(default_factory=Gains)
-    transition: float = 10.0            # s: offsets move to the next formation's over this time
-    hold: float = 20.0                  # s: errors within tolerance this long = task done
-    schedule: tuple[float, ...] | None = None   # s after the start at which formation k is complete
-    tolerance: float = 0.05             # m: distance and coordination errors counted as settled
-    heading_tolerance: float = 0.1      # rad
-    diameter: float = 0.12              # m
-    v_max: float = 0.2                  # m/s
-    omega_max: float = 3.24             # rad/s
-    threshold: float = 0.1              # eq. 11
-    k_z: float = 0.5                    # eq. 11
-    confirm: bool = True                # a switch also needs the board's word that all are done
-    rate: float = 10.0                  # Hz of broadcasts
-    peer_timeout: float = 1.0           # s: a neighbour not heard for this long is not counted
-    command_refresh: float = 0.0        # s: every observation's command goes out (the law's changes at each)
-    stale_after: float = 4.0            # s: a robot whose board line has not advanced for this long
-                                        # (it beats once a second) is no longer waited for
-
-    @property
-    def reach(self) -> float:
-        """Neighbours closer than this to a robot's reference point push it away, m."""
-        return 1.6 * self.diameter
 
 
 @functools.lru_cache(maxsize=8)     # (a process runs one team; tests and benches run many)

@@ -53,6 +53,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from formation.agents.control import wrap
 from formation.scenarios.path import Frame
 
 THETA_A = math.pi / 4      # the paper's theta_a
@@ -98,10 +99,6 @@ class Law(NamedTuple):
     err: Errors
     delta: float                # delta' = delta - beta, the heading the error is steered to, rad
     u: float                    # U, the reference point's desired speed, m/s
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def delta(ye: float, v_d: float, theta_a: float = THETA_A) -> float:

@@ -22,7 +22,7 @@ from livebus import sync, wait_until, zenoh_pair
 from formation.agents.robot import Robot
 from formation.scenarios.load import from_dict
 from formation.tools.launch.deploy import free_port
-from formation.tools.launch.run import robot_config, run
+from formation.tools.launch.run import agent_config, run
 from formation.transport import messages as m
 from formation.transport.auth import (
     ENV_KEY,
@@ -143,7 +143,7 @@ async def test_a_tag_does_not_fit_another_key() -> None:
 async def test_a_sender_without_the_key_cannot_inject_into_a_robot() -> None:
     mem = MemoryBus()
     robot_bus, peer, intruder = AuthBus(mem, KEY), AuthBus(mem, KEY), AuthBus(mem, OTHER)
-    robot = Robot(0, robot_config(from_dict(small())), robot_bus)
+    robot = Robot(0, agent_config(from_dict(small())), robot_bus)
     try:
         peer.publish(r2r(1), state(1, x=0.5))
         intruder.publish(r2r(2), state(2, x=9.0))          # a well-formed State, wrong key

@@ -314,14 +314,14 @@ def test_the_team_slows_in_a_bend_only_where_a_place_needs_it() -> None:
     no table at all, so its runs are as before), less on the bends of a sine where the
     outer place of a wide line would need more."""
     from formation.agents.path_robot import BEND_MARGIN, speed_tables
-    from formation.tools.launch.run import path_config
+    from formation.tools.launch.run import agent_config
 
     sc = load(PAPER)
-    assert all(t is None for t in speed_tables(path_config(sc)))
+    assert all(t is None for t in speed_tables(agent_config(sc)))
     data = paper()
     data["path"] = {"kind": "sine", "amplitude": 0.27, "wavelength": 3.0, "length": 30.0, "speed": 0.15}
     data["formations"][0]["offsets"] = [[0.0, 0.0], [0.0, 0.65], [0.0, -0.65]]
-    cfg = path_config(from_dict(data))
+    cfg = agent_config(from_dict(data))
     lo, table = speed_tables(cfg)[0]
     assert min(table) < 0.15 and max(table) == 0.15
     for i in range(0, len(table), 7):     # wherever the table says, every place keeps within the margin

@@ -23,7 +23,7 @@ from livebus import sync, wait_until
 from formation.agents.robot import Robot
 from formation.scenarios.load import from_dict
 from formation.tools.launch.deploy import free_port
-from formation.tools.launch.run import robot_config
+from formation.tools.launch.run import agent_config
 from formation.transport import messages as m
 from formation.transport.auth import AuthBus
 from formation.transport.bus import Bus, Inbox, key
@@ -135,7 +135,7 @@ def _team_scenario(team: str) -> dict:
 
 async def test_a_robot_rejects_a_message_of_another_team_on_its_own_key() -> None:
     bus = MemoryBus()
-    robot = Robot(0, robot_config(from_dict(_team_scenario("red"))), bus)
+    robot = Robot(0, agent_config(from_dict(_team_scenario("red"))), bus)
     try:
         k = key("red", "r2r", 1)                    # the right key, the wrong team inside
         bus.publish(k, _state(1, "blue", 1))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.agents.robot import Robot
+from formation.agents.actor import Actor
 from formation.scenarios.load import starts
 from formation.scenarios.schema import Scenario
 from formation.tools.launch.run import build_summary, robot_factory
@@ -216,7 +216,7 @@ async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait:
         await bus.close()
 
 
-def _on_peer(robot: Robot, k: str, up: bool) -> None:
+def _on_peer(robot: Actor, k: str, up: bool) -> None:
     rid = robot_of(k)
     if rid is None or rid == robot.id:
         return

@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 
 from formation.agents import placement
-from formation.agents.config import RobotConfig
-from formation.agents.path_robot import PathConfig, PathRobot
+from formation.agents.config import PathConfig, RobotConfig
+from formation.agents.path_robot import PathRobot
 from formation.agents.pathfollow import Gains
 from formation.agents.robot import Oracle, Robot
 from formation.scenarios.load import build_path, starts
-from formation.scenarios.schema import Scenario
+from formation.scenarios.schema import Formation, Scenario
 from formation.tools.study.optimum import optimum
 from formation.transport import vtime
 from formation.transport.auth import load_team_key, secure
@@ -27,19 +27,30 @@ from formation.world.trace import write_summary
 from formation.world.world import World
 
 
-def robot_config(sc: Scenario) -> RobotConfig:
-    return RobotConfig(
-        team=sc.team,
-        formations=tuple((f.name, tuple((float(p[0]), float(p[1])) for p in (f.points or [])))
-                         for f in sc.formations),
+def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
+    """What every robot of the scenario is told (agents/config.py): the fields both robots
+    take, then the formation switcher's — or, with a [path], the path follower's (the
+    formations' offsets instead of their points)."""
+    p = sc.path
+
+    def points(f: Formation) -> tuple[tuple[float, float], ...]:
+        return tuple((float(q[0]), float(q[1])) for q in (f.points if p is None else f.offsets) or [])
+
+    team = dict(
+        team=sc.team, formations=tuple((f.name, points(f)) for f in sc.formations),
         diameter=sc.robots.diameter, v_max=sc.robots.v_max, omega_max=sc.omega_max,
         tolerance=sc.sequencing.tolerance, threshold=sc.sequencing.threshold,
-        k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm,
-        method=sc.placement.method, max_iterations=sc.placement.max_iterations,
-        candidates=sc.placement.candidates, rule=sc.placement.rule, view=sc.placement.view,
-        angle_tolerance=sc.placement.angle_tolerance, k_c=sc.control.k_c,
-        length_scale=sc.control.length_scale, rate=sc.protocol.rate, agree_rate=sc.protocol.agree_rate,
-        proximity=sc.sensing.proximity)
+        k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm, rate=sc.protocol.rate)
+    if p is None:
+        pl = sc.placement
+        return RobotConfig(
+            **team, method=pl.method, max_iterations=pl.max_iterations, candidates=pl.candidates, rule=pl.rule,
+            view=pl.view, angle_tolerance=pl.angle_tolerance, k_c=sc.control.k_c,
+            length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate, proximity=sc.sensing.proximity)
+    return PathConfig(
+        **team, path=build_path(p), speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6),
+        transition=p.transition, hold=p.hold, schedule=tuple(p.schedule) if p.schedule is not None else None,
+        heading_tolerance=p.heading_tolerance)
 
 
 def planner(sc: Scenario, world: World) -> Oracle:
@@ -60,33 +71,17 @@ def planner(sc: Scenario, world: World) -> Oracle:
     return plan
 
 
-def path_config(sc: Scenario) -> PathConfig:
-    """What a path-following robot (agents/path_robot.py) is told: [path] and the offsets."""
-    p = sc.path
-    assert p is not None
-    return PathConfig(
-        team=sc.team, path=build_path(p),
-        formations=tuple((f.name, tuple((float(q[0]), float(q[1])) for q in (f.offsets or [])))
-                         for f in sc.formations),
-        speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6), transition=p.transition, hold=p.hold,
-        schedule=tuple(p.schedule) if p.schedule is not None else None, tolerance=sc.sequencing.tolerance,
-        heading_tolerance=p.heading_tolerance, diameter=sc.robots.diameter, v_max=sc.robots.v_max,
-        omega_max=sc.omega_max, threshold=sc.sequencing.threshold, k_z=sc.sequencing.forgetting,
-        confirm=sc.sequencing.confirm, rate=sc.protocol.rate)
-
-
 def robot_factory(sc: Scenario, oracle: Oracle | None = None) -> Callable[..., Robot | PathRobot]:
     """``make(rid, bus, incarnation=0)``: the scenario's robot actor — agents/robot.py, or
     agents/path_robot.py when the scenario has a [path].  Used by every transport.
     ``oracle``: the central planner of the "optimal" baseline (``planner``)."""
-    if sc.path is None:
-        rcfg = robot_config(sc)
-        if rcfg.rule == "optimal" and oracle is None:
+    cfg = agent_config(sc)      # (one path for all the robots of a process)
+    if isinstance(cfg, RobotConfig):
+        if cfg.rule == "optimal" and oracle is None:
             raise ValueError("placement.rule = \"optimal\" (a central planner) runs in-process only: "
                              "use --transport memory")
-        return lambda rid, bus, incarnation=0: Robot(rid, rcfg, bus, incarnation=incarnation, oracle=oracle)
-    pcfg = path_config(sc)     # one path for all the robots of a process
-    return lambda rid, bus, incarnation=0: PathRobot(rid, pcfg, bus, incarnation=incarnation)
+        return lambda rid, bus, incarnation=0: Robot(rid, cfg, bus, incarnation=incarnation, oracle=oracle)
+    return lambda rid, bus, incarnation=0: PathRobot(rid, cfg, bus, incarnation=incarnation)
 
 
 class Progress:
