@@ -47,6 +47,37 @@ def test_round_trip(msg: m.Message) -> None:
     assert out == msg
 
 
+# the bytes of one State and one PathState as the wire carries them (MessagePack arrays, the
+# tag first): fixed, so that a change of the structs that changes the wire fails here
+STATE_BYTES = bytes.fromhex(
+    "dc0011a5737461746503a47465616d0111cb4029000000000000cb3fd999999999999acbbff4000000000000cb3fd333"
+    "3333333333cb3fc33333333333330291930192cb3fe0000000000000cbbfd0000000000000cb3fe800000000000094cb"
+    "3ff0000000000000cb4000000000000000cb3fe0000000000000cb3ff000000000000000cb3fe3333333333333cbbfb9"
+    "99999999999a929903050102c3c204c2c09901020102c2c3ffc39301cb3fe0000000000000cbbfe0000000000000")
+PATH_STATE_BYTES = bytes.fromhex(
+    "dc0010aa706174685f737461746502a47465616d0009cb400a000000000000cb3ff8000000000000cb3fe00000000000"
+    "00cbbfe8000000000000cb3fb999999999999acb4010000000000000cb3fb851eb851eb852cb3ff0000000000000cb3f"
+    "e999999999999acb3fa999999999999a919902070000c2c201c3c0")
+
+
+def test_the_broadcasts_wire_bytes_are_fixed() -> None:
+    s = m.State(3, "team", 1, 17, 12.5, 0.4, -1.25, 0.3, 0.15, 2, [m.Sums(1, [0.5, -0.25], 0.75)],
+                [1.0, 2.0, 0.5, 1.0], 0, 0.6, -0.1,
+                [m.Entry(3, 5, 1, 2, True, False, 4, False),
+                 m.Entry(1, 2, 1, 2, False, True, -1, True, start=(1, 0.5, -0.5))])
+    p = m.PathState(2, "team", 0, 9, 3.25, 1.5, 0.5, -0.75, 0.1, 4.0, 0.095, 1.0, 0.8, 0.05,
+                    [m.Entry(2, 7, 0, 0, False, False, 1, True)])
+    assert m.encode(s) == STATE_BYTES and m.encode(p) == PATH_STATE_BYTES
+    assert m.decode(STATE_BYTES) == s and m.decode(PATH_STATE_BYTES) == p
+
+
+def test_both_broadcasts_open_with_the_header() -> None:
+    header = m.Header.__struct_fields__
+    assert len(header) == 9
+    for kind in (m.State, m.PathState):
+        assert issubclass(kind, m.Header) and kind.__struct_fields__[:9] == header
+
+
 def test_tags_tell_the_types_apart() -> None:
     # same field layout would otherwise be ambiguous: the tag decides
     c = m.Command(sender=1, t=0.0, v=0.0, omega=0.0)

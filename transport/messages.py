@@ -1,8 +1,10 @@
 """Every wire type of the framework, one tagged union, MessagePack on the wire.
 
-Robot-to-robot messages (``State``, ``Negotiate``, ``Swap``, ``Verdict``) carry the sender id, the
-team name and the formation epoch; they travel on ``formation/<team>/r2r/<sender>`` and
-are subject to the radio range and the injected network faults.  The others are the
+Robot-to-robot messages (``State``, ``PathState``, ``Negotiate``, ``Swap``, ``Verdict``) carry the
+sender id, the team name and the formation epoch; they travel on ``formation/<team>/r2r/<sender>``
+and are subject to the radio range and the injected network faults.  The two periodic
+broadcasts open with the same fields, ``Header``: a subclass's fields follow its base's,
+so the bytes are those of one flat array, the tag first.  The others are the
 local links between a robot and the physics process (observations, topology, commands,
 reports) and travel reliably.
 
@@ -41,8 +43,8 @@ class Sums(msgspec.Struct, frozen=True, array_like=True):
     weight: float
 
 
-class State(msgspec.Struct, frozen=True, tag="state", array_like=True):
-    """A robot's periodic broadcast to its radio neighbours."""
+class Header(msgspec.Struct, frozen=True, array_like=True):
+    """What every periodic broadcast opens with (``State``, ``PathState``)."""
 
     sender: int
     team: str
@@ -53,6 +55,11 @@ class State(msgspec.Struct, frozen=True, tag="state", array_like=True):
     y: float
     theta: float                   # heading, rad
     v: float                       # commanded forward speed, m/s
+
+
+class State(Header, frozen=True, tag="state", array_like=True):
+    """A robot's periodic broadcast to its radio neighbours."""
+
     round: int                     # consensus instance the sums belong to (epoch, round)
     sums: list[Sums]               # one per intended receiver
     placement: list[float]         # agreed [cx, cy, theta_f] once known, else []
@@ -161,18 +168,9 @@ class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
     t: float
 
 
-class PathState(msgspec.Struct, frozen=True, tag="path_state", array_like=True):
+class PathState(Header, frozen=True, tag="path_state", array_like=True):
     """A path-following robot's periodic broadcast (Section V, agents/path_robot.py)."""
 
-    sender: int
-    team: str
-    epoch: int
-    seq: int                       # per-sender counter, increases by one per broadcast
-    t: float                       # sender's clock when sent, s
-    x: float                       # sender's own position estimate, world frame, m
-    y: float
-    theta: float                   # heading, rad
-    v: float                       # commanded forward speed, m/s
     s: float                       # formation centre it implies: virtual vehicle's arc length
                                    # minus its along-path offset (eq. 17's s_j - s_dij part), m
     s_dot: float                   # its rate, m/s
