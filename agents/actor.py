@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.memo import remember
-from formation.agents.team import Completion, Peer, Peers
+from formation.agents.team import Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 
@@ -63,6 +63,16 @@ def _decode_radio(payload: bytes) -> m.Message:
     if msg is None:                 # (the oldest goes first: its deliveries are over)
         msg = remember(_DECODED, payload, m.decode(payload), _CACHE_MAX)
     return msg
+
+
+class _Publisher:
+    """The parts' outbox (agents/team.py, ``Outbox``): each item is published as it is put
+    in, so what the parts say goes out in the order they say it, among the actor's own."""
+
+    __slots__ = ("append",)
+
+    def __init__(self, send: Callable[[Out], None]) -> None:
+        self.append = send
 
 
 class Actor:
@@ -109,6 +119,7 @@ class Actor:
         self._last_cmd_t = -math.inf
         self._threshold, self._confirm = cfg.threshold, cfg.confirm
         self._estimate_report_at = -math.inf
+        self.out: Outbox = _Publisher(self._send)
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
@@ -314,3 +325,10 @@ class Actor:
     def report(self, kind: str, **data: int | float | str | bool | None) -> None:
         now = self._now()
         self.bus.publish(self._report_key, m.encode(m.Report(self.id, now, kind, self.epoch, data)))
+
+    def _send(self, item: Out) -> None:
+        """Publish what a part put in its outbox: a report for the trace, or a radio message."""
+        if isinstance(item, Report):
+            self.report(item.kind, **item.data)
+        else:
+            self.bus.publish(self._r2r_key, m.encode(item))

@@ -40,7 +40,7 @@ def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
     """Role for ``me`` from the optimal assignment of the known robots (squared
     distance); None if ``me`` is left out (more known robots than roles).  The assignment
     is memoised on its exact inputs: robots of one process with the same view (the team
-    view, agents/robot.py) solve it once."""
+    view, agents/agreement.py) solve it once."""
     ids = sorted(positions)
     memo_key = (tuple((i, positions[i]) for i in ids), tuple(targets))
     roles = _MEMO.get(memo_key)

@@ -42,7 +42,7 @@ class RobotConfig(TeamConfig):
     rule: str = "negotiate"         # roles: "negotiate" (Algorithm 1), "nearest" (baseline), "optimal"
                                     # (baseline: a central planner's placement and roles, in-process only)
     view: str = "neighbours"        # the Hungarian's view: radio neighbours (the paper's) or "team":
-                                    # every robot's start position, from the board (agents/robot.py)
+                                    # every robot's start position, from the board (agents/agreement.py)
     angle_tolerance: float = 1e-3   # rad
     k_c: float = 1.0                # eq. 10
     length_scale: float = 1.0       # m, eq. 10's tanh(e / L)

@@ -1,53 +1,90 @@
-"""Bodies the radio never told of (agents/robot.py, _watch_my_point): a robot that died
-before another came into its range lies where it fell; the proximity sensor sees it, no
-broadcast accounts for it, and a point it stands on must count as blocked — or the robot
-holding that point drives at it for ever."""
+"""Robots in the way and the bodies of dead ones (agents/bodies.py), without a bus or a
+clock: a robot that died before another came into its range lies where it fell; the
+proximity sensor sees it, no broadcast accounts for it, and a point it stands on must
+count as blocked — or the robot holding that point drives at it for ever."""
 
 from __future__ import annotations
 
+import pytest
+
+from formation.agents.board import Board
+from formation.agents.bodies import SILENT_AFTER, STANDING, UNHEARD, Bodies
 from formation.agents.config import RobotConfig
-from formation.agents.robot import MOVE, UNHEARD, Peer, Robot
-from formation.transport.memory import MemoryBus
+from formation.agents.team import Peer, Peers, Report
 from formation.transport.messages import Entry
 
-POINTS = ((0.0, 0.0), (1.0, 0.0))
+POINTS = [(0.0, 0.0), (1.0, 0.0)]
+CFG = RobotConfig(team="t", formations=(("pair", tuple(POINTS)),))
+POS = (-0.09, 0.0)                         # kept 9 cm short of point 0 ...
 
 
-def _robot_on_its_way() -> Robot:
-    r = Robot(0, RobotConfig(team="t", formations=(("pair", POINTS),)), MemoryBus())
-    r.reports = []  # type: ignore[attr-defined]
-    r.report = lambda kind, **data: r.reports.append((kind, data))  # type: ignore[method-assign]
-    r.phase, r.targets, r.role, r.assigned = MOVE, list(POINTS), 0, True
-    r.pose = (-0.09, 0.0, 0.0)            # kept 9 cm short of point 0 ...
-    r.nearby = [(0.07, 0.0)]              # ... by a robot standing 7 cm past it
-    return r
+def peer(x: float, y: float, t: float, v: float = 0.0, seq: int = 1) -> Peer:
+    return Peer(x, y, 0.0, v, t, t, 0, 1.0, 0.0, seq)
 
 
-def test_a_robot_sensed_on_my_point_that_nobody_hears_becomes_a_body_after_the_stale_window() -> None:
-    r = _robot_on_its_way()
-    stale = r.cfg.stale_after
-    r._watch_my_point(10.0)
-    r._watch_my_point(10.0 + 0.5 * stale)
-    assert r.ghosts == [] and r._body_roles() == {}          # not yet: it may be a robot I miss
-    r._watch_my_point(10.0 + stale)
-    assert r.ghosts == [(0.07, 0.0)]
-    assert r._body_roles() == {0: UNHEARD}                   # point 0 is blocked
-    assert r.reports == [("body_sensed", {"x": 0.07, "y": 0.0, "role": 0})]   # and the trace says so
+@pytest.fixture
+def bodies() -> Bodies:
+    b = Bodies(0, CFG, Board(0, stale_after=CFG.stale_after), Peers(), [])
+    b.nearby = [(0.07, 0.0)]               # ... by a robot standing 7 cm past it
+    return b
 
 
-def test_a_robot_i_hear_there_is_no_body() -> None:
-    r = _robot_on_its_way()
+def test_a_robot_sensed_on_my_point_that_nobody_hears_becomes_a_body_after_the_stale_window(bodies) -> None:
+    stale = CFG.stale_after
+    bodies.watch(10.0, POS, POINTS[0], 0)
+    bodies.watch(10.0 + 0.5 * stale, POS, POINTS[0], 0)
+    assert bodies.ghosts == [] and bodies.roles(POINTS, 15.0) == {}      # not yet: it may be a robot I miss
+    bodies.watch(10.0 + stale, POS, POINTS[0], 0)
+    assert bodies.ghosts == [(0.07, 0.0)]
+    assert bodies.roles(POINTS, 15.0) == {0: UNHEARD}                     # point 0 is blocked
+    assert bodies.out == [Report("body_sensed", {"x": 0.07, "y": 0.0, "role": 0})]   # and the trace says so
+
+
+def test_a_robot_i_hear_there_is_no_body(bodies) -> None:
     for t in (10.0, 20.0, 30.0):
-        r.peers[1] = Peer(0.07, 0.0, 0.0, 0.0, t, t, 0, 0.0, 0.0, int(t))     # it broadcasts
-        r.board.merge([Entry(1, int(t), 0, 0, False, False, 0, True)])
-        r._watch_my_point(t)
-    assert r.ghosts == [] and r._body_roles() == {}
+        bodies.peers.put(1, peer(0.07, 0.0, t, seq=int(t)))               # it broadcasts
+        bodies.board.merge([Entry(1, int(t), 0, 0, False, False, 0, True)])
+        bodies.watch(t, POS, POINTS[0], 0)
+    assert bodies.ghosts == [] and bodies.roles(POINTS, 30.0) == {}
 
 
-def test_a_body_no_longer_sensed_where_it_lay_is_forgotten() -> None:
-    r = _robot_on_its_way()
-    r.ghosts = [(0.07, 0.0)]
-    r.done = True                          # (watching my point or not, the memory is checked)
-    r.nearby = []                          # close enough to sense it, and nothing there
-    r._watch_my_point(50.0)
-    assert r.ghosts == []
+def test_nothing_is_watched_without_a_point(bodies) -> None:
+    """Done on my point (or holding none), a robot sensed there is nobody's concern."""
+    for t in (10.0, 20.0):
+        bodies.watch(t, POS, None, 0)
+    assert bodies.ghosts == [] and bodies.unexplained == []
+
+
+def test_a_body_no_longer_sensed_where_it_lay_is_forgotten(bodies) -> None:
+    bodies.ghosts = [(0.07, 0.0)]
+    bodies.nearby = []                     # close enough to sense it, and nothing there
+    bodies.watch(50.0, POS, None, 0)       # (watching my point or not, the memory is checked)
+    assert bodies.ghosts == []
+
+
+def test_a_silent_robot_with_a_stale_line_is_a_body_only_when_absence_can_be_judged(bodies) -> None:
+    """Robot 1 fell silent on point 1; robot 2 I hear lately.  Once 1's line is stale, its
+    body blocks point 1 — but not when I am the one cut off (nobody heard lately)."""
+    b = bodies.board
+    bodies.peers.put(1, peer(1.02, 0.0, 0.0))
+    bodies.peers.put(2, peer(3.0, 0.0, 0.0))
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, True), Entry(2, 1, 0, 0, False, False, -1, False)])
+    b.tick(5.0)                            # both lines stale ...
+    b.merge([Entry(2, 2, 0, 0, False, False, -1, False)])      # ... robot 2's advances again
+    assert b.stale_robots() == {1} and b.quorum()
+    bodies.peers.put(2, peer(3.0, 0.0, 4.9, seq=2))
+    assert bodies.absence_trusted(5.0) and bodies.roles(POINTS, 5.0) == {1: 1}
+    assert not bodies.absence_trusted(4.9 + SILENT_AFTER)       # nobody heard for SILENT_AFTER: me
+    assert bodies.roles(POINTS, 4.9 + SILENT_AFTER) == {}
+    assert bodies.roles(POINTS, 5.0, trusted=False) == {}
+
+
+def test_obstacles_are_the_sensed_the_heard_and_the_dead_once_each(bodies) -> None:
+    bodies.nearby = [(0.2, 0.0)]
+    bodies.peers.put(1, peer(0.21, 0.0, 10.0))           # heard, and sensed: counted once (the sensor's)
+    bodies.peers.put(2, peer(2.0, 0.0, 10.0, v=0.1))     # heard: where it is now, moved on
+    bodies.peers.put(3, peer(-2.0, 0.0, 0.0))            # silent long, its line not on the board: dead
+    got = bodies.obstacles(10.2, (0.0, 0.0))
+    assert got == [(0.2, 0.0), (pytest.approx(2.02), 0.0), (-2.0, 0.0)]
+    assert bodies.standing(10.2) == [(0.21, 0.0), (-2.0, 0.0)]    # robot 2 moves faster than STANDING
+    assert 0.1 > STANDING * CFG.v_max

@@ -43,7 +43,7 @@ def robot():
         r._tick(loop.time())
         r._switch(1, loop.time(), by="test")
         r._set_placement((0.3, 0.3, 1.0, 0.0), 0)
-        r._set_role(1, "test")
+        r._form().roles.set_role(1, "test")
         r._dispatch(R2R[0], m.encode(_state(0, 1, 50, placement=[0.3, 0.3, 1.0, 0.0], placement_origin=0)))
         r._dispatch(R2R[2], m.encode(_state(2, 1, 70)))
 
@@ -56,9 +56,10 @@ def robot():
 
 
 def decisions(r: Robot) -> tuple:
-    e = r.board.own
-    return (r.phase, r.epoch, r.round, r.role, r.placement, r.origin, tuple(r.targets), r.done,
-            e.version, sorted((x.robot, x.version) for x in r.board.entries.values()),
+    e, form = r.board.own, r._form()
+    roles = form.roles
+    return (r.phase, r.epoch, form.agreement.round, roles.role, form.placement, form.origin, tuple(roles.targets),
+            roles.done, e.version, sorted((x.robot, x.version) for x in r.board.entries.values()),
             {j: p.seq for j, p in r.peers.items()}, r.nbrs)
 
 

@@ -1,4 +1,4 @@
-"""``[placement] view = "team"`` (agents/robot.py, _team_view): every robot writes where it
+"""``[placement] view = "team"`` (agents/agreement.py, team_view): every robot writes where it
 stood when it began agreeing on a formation into its board line, and runs its Hungarian
 on every robot's start from the board — not only its radio neighbours' — so the team
 claims the roles of one assignment; a robot that assignment leaves out stays without a
@@ -14,7 +14,8 @@ from scipy.optimize import linear_sum_assignment
 
 from formation.agents.config import RobotConfig
 from formation.agents.placement import place
-from formation.agents.robot import AGREE, MOVE, TEAM_GRACE, Robot
+from formation.agents.robot import AGREE, MOVE, Robot
+from formation.agents.roles import TEAM_GRACE, Roles
 from formation.scenarios.load import ScenarioError, from_dict
 from formation.tools.launch.run import run
 from formation.tools.study.analysis import frame_at, load
@@ -26,6 +27,10 @@ from formation.transport.vtime import VirtualClockLoop
 
 TEAM = "team"
 PLACEMENT = (0.5, 0.0, 1.0, 0.0)          # role 0 at (0, 0), role 1 at (1, 0)
+
+
+def roles(r: Robot) -> Roles:
+    return r._form().roles
 
 
 def config(view: str) -> RobotConfig:
@@ -82,7 +87,7 @@ def test_the_hungarian_sees_robots_that_are_no_neighbours(robot_at) -> None:
     for view, role in (("team", 1), ("neighbours", 0)):
         r = robot_at(view, (0.4, 0.0), {1: (-0.2, 0.0)})
         r.move_tick(5.0)
-        assert r.role == role, view
+        assert roles(r).role == role, view
 
 
 def test_before_every_start_has_come_a_robot_waits_for_them_a_while(robot_at) -> None:
@@ -91,30 +96,30 @@ def test_before_every_start_has_come_a_robot_waits_for_them_a_while(robot_at) ->
     than claim from part of the team, and after TEAM_GRACE goes with what it has."""
     r = robot_at("team", (0.4, 0.0), {1: (-0.2, 0.0)}, settled=False)
     r.move_tick(5.0)
-    assert r.role is None and not r.assigned                 # waiting, not surplus
+    assert roles(r).role is None and not roles(r).assigned   # waiting, not surplus
     r.board.merge([m.Entry(1, 2, 0, 0, True, False, -1, False, start=(0, -0.2, 0.0))])
     r.move_tick(5.1)
-    assert r.role == 1                                        # every line settled: it claims
+    assert roles(r).role == 1                                 # every line settled: it claims
     late = robot_at("team", (0.4, 0.0), {1: (-0.2, 0.0)}, settled=False)
     late.move_tick(5.0)
     late.move_tick(5.0 + TEAM_GRACE)
-    assert late.role == 1                                     # nobody settled in time: it goes
+    assert roles(late).role == 1                              # nobody settled in time: it goes
 
 
 def test_a_line_from_another_formation_is_not_in_the_view(robot_at) -> None:
     r = robot_at("team", (0.4, 0.0), {})
     r.board.merge([m.Entry(1, 1, 0, 0, False, False, -1, False, start=(3, -0.2, 0.0))])
-    assert r._team_view() == {0: pytest.approx((0.4, 0.0))}
+    assert r._form().agreement.team_view() == {0: pytest.approx((0.4, 0.0))}
 
 
 def test_left_out_by_the_team_a_robot_waits_before_taking_a_free_point(robot_at) -> None:
     r = robot_at("team", (3.0, 0.0), {1: (0.0, 0.1), 2: (1.0, 0.1)})   # two robots stand on the points
     r.move_tick(5.0)
-    assert r.role is None and r.assigned
+    assert roles(r).role is None and roles(r).assigned
     r.move_tick(5.0 + 0.5 * TEAM_GRACE)             # their claims are not on the board yet: it waits
-    assert r.role is None
+    assert roles(r).role is None
     r.move_tick(5.0 + TEAM_GRACE)                   # still no claims: somebody is missing, it goes
-    assert r.role == 1
+    assert roles(r).role == 1
 
 
 def test_view_is_checked_in_the_scenario() -> None:
@@ -177,9 +182,9 @@ def test_a_robot_gives_up_a_role_the_board_shows_a_done_robot_holding(robot_at) 
     done on role 1, and a done robot always wins Algorithm 1, so robot 0 takes another
     role (at its next once-a-second check) instead of driving for an occupied point."""
     r = robot_at("neighbours", (0.9, 0.0), {})
-    r.on_loop(lambda: r._set_role(1, "test"))
-    r.on_loop(r._check_taken_by_done)
-    assert r.role == 1                                               # nobody else claims it
+    r.on_loop(lambda: roles(r).set_role(1, "test"))
+    r.on_loop(lambda: r._check_taken_by_done(5.0))
+    assert roles(r).role == 1                                 # nobody else claims it
     r.board.merge([m.Entry(1, 5, 0, 0, True, False, 1, True)])       # robot 1: done on role 1
-    r.on_loop(r._check_taken_by_done)
-    assert r.role == 0
+    r.on_loop(lambda: r._check_taken_by_done(5.0))
+    assert roles(r).role == 0

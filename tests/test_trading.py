@@ -1,4 +1,4 @@
-"""Neighbours trading roles (agents/robot.py, _offer_trade / _on_swap; agents/assignment.py):
+"""Neighbours trading roles (agents/roles.py, offer_trade / on_swap; agents/assignment.py):
 a trade is offered when it lowers the pair's summed squared distance by the margin, made
 by the asked robot from where it stands, and completed by the asker on the answer; done
 robots keep their roles."""
@@ -12,6 +12,7 @@ import pytest
 from formation.agents.assignment import SWAP_MARGIN, swap_gain
 from formation.agents.config import RobotConfig
 from formation.agents.robot import MOVE, Robot
+from formation.agents.roles import Roles
 from formation.transport import messages as m
 from formation.transport.bus import Inbox, key
 from formation.transport.memory import MemoryBus
@@ -50,7 +51,7 @@ class Pair:
                 r._dispatch(key(TEAM, "pose", i), m.encode(m.Pose(i, 0.1 * k, *pos[i], 0.0)))
             r._tick(self.loop.time())
             r._set_placement(PLACEMENT, 0)
-            r._set_role(roles[i], "test")
+            r._form().roles.set_role(roles[i], "test")
             assert r.phase == MOVE
         await self.exchange()               # each hears the other's state and board line
 
@@ -72,9 +73,13 @@ class Pair:
     def offer(self, i: int) -> list[m.Message]:
         async def go() -> list[m.Message]:
             r = self.r[i]
-            r._offer_trade(self.loop.time(), r._same_epoch_peers(self.loop.time()))
+            now = self.loop.time()
+            r._form().roles.offer_trade(now, r._pos(), r._same_epoch_peers(now))
             return await self.deliver()
         return self.run(go())
+
+    def roles(self, i: int) -> Roles:
+        return self.r[i]._form().roles
 
     def close(self) -> None:
         for r in self.r.values():
@@ -102,17 +107,17 @@ def test_crossed_robots_trade(pair_factory) -> None:
     out = p.offer(1)                                        # the higher id asks
     swaps = [x for x in out if isinstance(x, m.Swap)]
     assert len(swaps) == 1 and swaps[0].to == 0 and (swaps[0].mine, swaps[0].yours) == (1, 0)
-    assert p.r[0].role == 1                                 # the asked robot traded at once ...
+    assert p.roles(0).role == 1                                 # the asked robot traded at once ...
     reply = p.run(p.deliver())                              # ... and its answer completes it
     assert any(isinstance(x, m.Verdict) and x.winner == 1 for x in out + reply)
-    assert p.r[1].role == 0 and p.r[1].offer is None
-    assert p.r[0].traded.keys() == {1} and p.r[1].traded.keys() == {0}
+    assert p.roles(1).role == 0 and p.roles(1).offer is None
+    assert p.roles(0).traded.keys() == {1} and p.roles(1).traded.keys() == {0}
 
 
 def test_no_offer_when_a_trade_saves_less_than_the_margin(pair_factory) -> None:
     p = pair_factory({0: (0.0, 0.1), 1: (1.0, 0.1)}, {0: 0, 1: 1})       # already the best
     assert not [x for x in p.offer(1) if isinstance(x, m.Swap)]
-    assert (p.r[0].role, p.r[1].role) == (0, 1)
+    assert (p.roles(0).role, p.roles(1).role) == (0, 1)
 
 
 def test_the_lower_id_does_not_ask(pair_factory) -> None:
@@ -122,12 +127,12 @@ def test_the_lower_id_does_not_ask(pair_factory) -> None:
 
 def test_a_done_robot_keeps_its_role(pair_factory) -> None:
     p = pair_factory({0: (1.0, 0.1), 1: (0.0, 0.1)}, {0: 0, 1: 1})
-    p.r[0].done = True                                      # (its line says so only later)
+    p.roles(0).done = True                                      # (its line says so only later)
     out = p.offer(1)
     assert any(isinstance(x, m.Swap) for x in out)          # robot 1 does not know yet ...
     reply = p.run(p.deliver())
     assert any(isinstance(x, m.Verdict) and x.winner == -1 for x in out + reply)   # ... robot 0 says no
-    assert (p.r[0].role, p.r[1].role) == (0, 1)
+    assert (p.roles(0).role, p.roles(1).role) == (0, 1)
 
 
 def test_the_asked_robot_judges_from_where_it_stands(pair_factory) -> None:
@@ -144,7 +149,7 @@ def test_the_asked_robot_judges_from_where_it_stands(pair_factory) -> None:
     out = p.offer(1)
     reply = p.run(p.deliver())
     assert any(isinstance(x, m.Verdict) and x.winner == -1 for x in out + reply)
-    assert (p.r[0].role, p.r[1].role) == (0, 1)
+    assert (p.roles(0).role, p.roles(1).role) == (0, 1)
 
 
 def test_a_robot_without_a_role_asks_a_holder_whatever_their_ids(pair_factory) -> None:
@@ -156,13 +161,13 @@ def test_a_robot_without_a_role_asks_a_holder_whatever_their_ids(pair_factory) -
     out = p.offer(0)
     swaps = [x for x in out if isinstance(x, m.Swap)]
     assert len(swaps) == 1 and swaps[0].to == 1 and (swaps[0].mine, swaps[0].yours) == (-1, 1)
-    assert p.r[1].role is None                              # robot 1 gave its point up ...
+    assert p.roles(1).role is None                              # robot 1 gave its point up ...
     reply = p.run(p.deliver())
     assert any(isinstance(x, m.Verdict) and x.winner == 0 for x in out + reply)
-    assert p.r[0].role == 1                                 # ... and robot 0 holds it
+    assert p.roles(0).role == 1                                 # ... and robot 0 holds it
 
 
 def test_a_robot_without_a_role_does_not_take_a_nearer_holders_point(pair_factory) -> None:
     p = pair_factory({0: (2.0, 0.1), 1: (1.1, 0.1)}, {0: None, 1: 1})
     assert not [x for x in p.offer(0) if isinstance(x, m.Swap)]
-    assert (p.r[0].role, p.r[1].role) == (None, 1)
+    assert (p.roles(0).role, p.roles(1).role) == (None, 1)

@@ -102,8 +102,8 @@ def _report(w: World, robot: int, kind: str, **data: object) -> None:
 
 
 def test_a_robot_that_died_done_on_its_point_still_holds_it_when_the_formation_completes() -> None:
-    """Its body stands on the point and the others count it as filled (agents/robot.py,
-    _body_roles): the record says so.  One that died on its way holds nothing."""
+    """Its body stands on the point and the others count it as filled (agents/bodies.py,
+    Bodies.roles): the record says so.  One that died on its way holds nothing."""
     w = _world([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
     for i in range(3):
         _report(w, i, "role", role=i)

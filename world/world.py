@@ -451,7 +451,7 @@ class World:
     def _assignment(self, k: int) -> list[int | None]:
         """Robot -> role held as formation k completes: the live robots' roles, and the
         role of a robot that died done on its point — its body stands there, and the
-        others count it as filling the point (agents/robot.py, _body_roles) — unless a
+        others count it as filling the point (agents/bodies.py, Bodies.roles) — unless a
         live robot holds that role now.  Any other dead robot holds none; in path
         following none at all (the formation moves on, its body does not)."""
         roles = self.roles[k]

@@ -1,0 +1,276 @@
+"""Agreeing where one formation goes (Section IV-A): no bus, no clock.
+
+Consensus rounds (agents/consensus.py: ratio consensus, exact under loss) on the team's
+averages: round 0 the centroid; then, with ``method = "power"``, power iterations on the
+axis (eqs. 7-8, agents/placement.py), as many as the board's flags say; with
+``"moments"`` the second moments at once.  With ``candidates`` one more round (number
+CHOOSE) averages every robot's share of the cost of K turns of the agreed axis and picks
+the cheapest.  With the team view (``view = "team"``) every robot's start travels on the
+board: the candidates are then fitted alone, and ``method = "gather"`` needs no consensus
+at all — the placement comes from the starts themselves once every robot is known.
+
+A round ends when my estimate has settled (SETTLE_TICKS ticks with word from every radio
+neighbour, within the round's EPS) and the board says every robot known has settled it
+too — or has moved on — and I count a majority (agents/board.py).  My board line carries
+the round, "settled" and "wants another iteration".
+
+``Agreement.tick`` takes the radio neighbours worth sending mass to and the neighbour
+table, steps the round and returns the placement once it is agreed (a ``Placed``: the
+actor reports and applies it); ``hear`` takes a neighbour's running sums; ``out_sums``
+are the sums my next broadcast carries.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import NamedTuple
+
+from formation.agents import placement
+from formation.agents.board import Board
+from formation.agents.config import RobotConfig
+from formation.agents.consensus import RatioConsensus
+from formation.agents.team import Peer
+from formation.transport import messages as m
+
+SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold
+EPS_POS = 2e-5              # m: centroid settled
+EPS_DIR = 2e-5              # rad: power-iteration direction settled
+EPS_COST = 1e-5             # m^2 (and m): candidate shares settled
+CHOOSE = 4096               # the candidates round's number: past any power iteration, so a
+                            # robot still iterating sees the team has moved on to choosing
+
+Sums = dict[int, tuple[list[float], float]]        # receiver -> running sums (values, weight)
+
+
+class Placed(NamedTuple):
+    """An agreed placement (centroid, axis) and what the trace says of it."""
+
+    placement: tuple[float, float, float, float]
+    report: dict[str, int | float | str | bool | None]
+
+
+class Agreement:
+    """The consensus on formation ``epoch``'s placement, from where I stood (``snapshot``)
+    when I began agreeing on it."""
+
+    def __init__(self, me: int, epoch: int, cfg: RobotConfig, template: list[list[float]],
+                 snapshot: tuple[float, float], board: Board) -> None:
+        self.me, self.epoch, self.cfg, self.template, self.board = me, epoch, cfg, template, board
+        self.snapshot = snapshot
+        self.round = 0
+        self.cons: RatioConsensus | None = None
+        self.stash: Sums = {}                   # sums that came before their round
+        self.out_sums: Sums = {}
+        self.heard_round: set[int] = set()
+        self.mark_est: list[float] | None = None
+        self.mark_ticks = 0
+        self.stable_est: list[float] | None = None
+        self.centre: tuple[float, float] = snapshot       # the agreed centroid, from round 1 on
+        self.q: tuple[float, float] = placement.Q0
+        self.choosing = False         # the candidates round (after the axis is agreed)
+        self.iterations = 0           # power iterations before it
+        self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
+
+        self.last_step: float | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def hear(self, sender: int, rnd: int, sums: list[m.Sums]) -> None:
+        """A neighbour's running sums of its round ``rnd``: mine now, or the next round's
+        (kept until I start it)."""
+        cons = self.cons
+        for sm in sums:
+            if sm.to != self.me:
+                continue
+            if rnd == self.round and cons is not None:
+                if cons.receive(sender, sm.values, sm.weight):
+                    self.heard_round.add(sender)
+            elif rnd == self.round + 1 or (rnd == self.round and cons is None):
+                self.stash[sender] = (sm.values, sm.weight)
+
+    def end(self) -> None:
+        """The placement is known: nothing more to send or keep."""
+        self.cons, self.out_sums, self.stash = None, {}, {}
+
+    def team_view(self) -> dict[int, tuple[float, float]] | None:
+        """With ``view = "team"``: where every robot on the board stood when it began
+        agreeing on this formation (mine included), else None.  The robots stand still
+        while they agree, far longer than the board takes to cross the team, so every
+        robot's Hungarian sees the same robots at the same places, and they claim the
+        roles of one optimal assignment without a conflict; a robot missing from a view
+        (its line late) is what negotiation and trading are still there for."""
+        if self.cfg.view != "team":
+            return None
+        ep = self.epoch
+        known = {e.robot: (e.start[1], e.start[2]) for e in self.board.live()
+                 if e.start is not None and e.start[0] == ep}
+        known[self.me] = self.snapshot
+        # in id order: robots with the same view then sum the moments in the same order and
+        # place the formation on the same floats (and the memoised fit is asked once)
+        return dict(sorted(known.items()))
+
+    # ------------------------------------------------------------------ the rounds
+    def tick(self, nbrs: list[int], peers: Mapping[int, Peer]) -> Placed | None:
+        """One consensus step towards ``nbrs`` (the radio neighbours worth sending mass
+        to); the placement once it is agreed."""
+        if self.cfg.method == "gather":
+            return self._gather(nbrs, peers)
+        if self.cons is None:
+            self._start_round(nbrs, peers)
+        cons = self.cons
+        assert cons is not None
+        self.out_sums = cons.step(nbrs)
+        est = cons.estimate
+        # neighbours already past this round no longer send its sums
+        waiting = [j for j in nbrs if j not in self.heard_round and not self._past_round(j)]
+        board = self.board
+        if self.stable_est is None:
+            if self.mark_est is None:
+                self.mark_est, self.mark_ticks = est, 0
+                self.heard_round = set()
+            else:
+                self.mark_ticks += 1
+                if self.mark_ticks >= SETTLE_TICKS and not waiting:
+                    if self._settled_delta(est, self.mark_est) < 1.0:
+                        self.stable_est = est
+                        board.set_own(stable=True, more=self._want_more(est))
+                    else:
+                        self.mark_est, self.mark_ticks = est, 0
+                        self.heard_round = set()
+        elif self._settled_delta(est, self.stable_est) > 5.0:
+            self.stable_est, self.mark_est = None, None        # withdraw: something arrived late
+            board.set_own(stable=False, more=False)
+        if self.stable_est is not None and (board.all_settled(self.epoch, self.round) or self._team_moved_on()) \
+                and board.quorum():
+            return self._end_round(est, nbrs, peers)
+        return None
+
+    def _gather(self, nbrs: list[int], peers: Mapping[int, Peer]) -> Placed | None:
+        """``method = "gather"`` (with the team view): no consensus.  Every robot's start is
+        on its board line; my line says "settled" once the line of every radio neighbour
+        has come with its start, and once every robot I know of has said so, every robot
+        of a connected team is on my board (the argument of agents/board.py) and I place
+        the formation from the starts themselves: their centroid and the axis of their
+        second moments — the values the consensus rounds converge to — then, with
+        ``candidates``, the cheapest turn, fitted (agents/placement.py, fit_candidates)."""
+        board, ep = self.board, self.epoch
+        if not board.own.stable and all((e := board.entries.get(j)) is not None and e.start is not None
+                                        and e.start[0] == ep for j in nbrs):
+            board.set_own(stable=True, more=False)
+        if board.own.stable and (board.all_settled(ep, 0) or self._team_moved_on()) and board.quorum():
+            view = self.team_view()
+            assert view is not None          # (the scenario's check: gather needs the team view)
+            moments = [sum(col) / len(view) for col in zip(*(placement.moments_input(x, y) for x, y in view.values()))]
+            return self._finalize(*placement.axis_from_moments(moments), nbrs, peers)
+        return None
+
+    def _round_values(self, nbrs: list[int], peers: Mapping[int, Peer]) -> list[float]:
+        sx, sy = self.snapshot
+        if self.choosing:          # (with the team view a robot chooses alone: _finalize)
+            known = {j: (p.x, p.y) for j in nbrs if (p := peers.get(j)) is not None and p.epoch == self.epoch}
+            known[self.me] = (sx, sy)
+            return placement.candidate_shares(self.me, known, self.template, self.centre, self.q,
+                                              self.cfg.candidates)
+        if self.cfg.method == "moments":
+            return placement.moments_input(sx, sy)
+        if self.round == 0:
+            return [sx, sy]
+        return placement.power_input(sx, sy, self.centre[0], self.centre[1], self.q)
+
+    def _start_round(self, nbrs: list[int], peers: Mapping[int, Peer]) -> None:
+        self.cons = cons = RatioConsensus(self._round_values(nbrs, peers))
+        self.out_sums = {}          # the last round's sums must not go out labelled with this one
+        self.heard_round = set()
+        for j, (v, w) in sorted(self.stash.items()):
+            if cons.receive(j, v, w):
+                self.heard_round.add(j)
+        self.stash = {}
+        self.mark_est, self.mark_ticks, self.stable_est = None, 0, None
+        self.board.set_own(round=self.round, stable=False, more=False)
+
+    def _settled_delta(self, a: list[float], b: list[float]) -> float:
+        """How far apart two estimates of this round are, in the round's own units
+        (metres for the centroid, radians for a power-iteration direction)."""
+        if self.choosing:
+            return max(abs(x - y) for x, y in zip(a, b)) / EPS_COST
+        if self.cfg.method == "moments" or self.round == 0:
+            return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
+        qa = placement.power_step(a, self.q)
+        qb = placement.power_step(b, self.q)
+        rel = abs(math.hypot(*a) - math.hypot(*b)) / max(math.hypot(*a), 1e-12)
+        return max(placement.angle_between_lines(qa, qb) / EPS_DIR, rel / 1e-4)
+
+    def _past_round(self, j: int) -> bool:
+        e = self.board.entries.get(j)
+        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round))
+
+    def _team_moved_on(self) -> bool:
+        return self.board.ahead(self.epoch, self.round)
+
+    def _want_more(self, est: list[float]) -> bool:
+        """Another power iteration?  The power method contracts the angle error by about
+        r = lambda2 / lambda1 per iteration; with r estimated from the last two steps the
+        error left is about step * r / (1 - r).  Iterate until that is under tolerance."""
+        if self.cfg.method == "moments" or self.choosing:
+            return False
+        if self.round == 0:
+            return True
+        step = placement.angle_between_lines(placement.power_step(est, self.q), self.q)
+        prev = self.last_step
+        self.last_step = step
+        if self.round >= self.cfg.max_iterations:
+            return False
+        if prev is None or prev <= 0.0:
+            return step > self.cfg.angle_tolerance
+        r = min(step / prev, 0.999)
+        return step * r / (1.0 - r) > self.cfg.angle_tolerance
+
+    def _end_round(self, est: list[float], nbrs: list[int], peers: Mapping[int, Peer]) -> Placed | None:
+        cfg, board = self.cfg, self.board
+        if self.choosing:
+            surplus = len(self.template) < len(board.entries)      # the robots known, hop by hop
+            k, centre, axis, _ = placement.choose_candidate(est, self.centre, self.q, cfg.candidates, surplus)
+            return self._finalize(centre, axis, nbrs, peers, candidate=k)
+        if cfg.method == "moments":
+            centre, axis = placement.axis_from_moments(est)
+            return self._finalize(centre, axis, nbrs, peers)
+        if self.round == 0:
+            self.centre = (est[0], est[1])
+            self.q = placement.Q0
+            self.round = 1
+            self._start_round(nbrs, peers)
+            return None
+        q_new = placement.power_step(est, self.q)
+        choosing = cfg.candidates > 0 and board.ahead(self.epoch, CHOOSE - 1)
+        if board.wants_more(self.epoch, self.round) and not choosing:
+            self.q = q_new
+            self.round += 1
+            self._start_round(nbrs, peers)
+            return None
+        return self._finalize(self.centre, q_new, nbrs, peers)
+
+    def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], nbrs: list[int],
+                  peers: Mapping[int, Peer], candidate: int | None = None) -> Placed | None:
+        cfg = self.cfg
+        if cfg.candidates > 0 and candidate is None:
+            # the axis and centroid are agreed: choose among its turns — alone with the whole
+            # team in view, else by one more consensus round
+            self.centre, self.q = centre, placement.canonical(*axis)
+            self.agreed = (centre[0], centre[1], self.q[0], self.q[1])
+            team = self.team_view()
+            self.iterations = self.round
+            if team is not None:
+                k, centre, axis, _ = placement.fit_candidates(team, self.template, centre, self.q, cfg.candidates)
+                return self._finalize(centre, axis, nbrs, peers, candidate=k)
+            self.choosing = True
+            self.round = CHOOSE
+            self._start_round(nbrs, peers)
+            return None
+        ax, ay = placement.canonical(*axis) if candidate is None else axis
+        extra: dict[str, int | float | str | bool | None] = {}
+        if candidate is not None:      # what the consensus agreed, before the choice
+            extra = {"candidate": candidate, "centroid_x": self.agreed[0], "centroid_y": self.agreed[1],
+                     "axis_x": self.agreed[2], "axis_y": self.agreed[3]}
+        report = dict(cx=centre[0], cy=centre[1], qx=ax, qy=ay, adopted=False,
+                      rounds=self.iterations if candidate is not None else self.round, **extra)
+        return Placed((centre[0], centre[1], ax, ay), report)

@@ -1,0 +1,143 @@
+"""Robots in the way, and the bodies of dead ones: no bus, no clock.
+
+The world stops a robot it no longer hears, so a robot that died stays where it fell —
+an obstacle nobody will report, and a point nobody can take if it lies on one.  A robot
+presumed dead is one I heard of whose board line is gone or stale, when absence can be
+judged at all (``absence_trusted``: not while I am the one cut off, nor without a
+majority).  The proximity sensor sees robots the radio does not: one that died before I
+came into its range never told me where it lies; ``watch`` makes a robot sensed on my
+point, that no robot I hear accounts for, a body ("ghost") once it has stood there for
+the board's stale window.
+
+``Bodies`` answers: which points a body blocks (``roles``), what to steer round
+(``obstacles``), and where robots stand still (``standing``, for a robot without a role
+looking for room).  It reads the board and the neighbour table it is given, and says
+"body_sensed" in its outbox.
+"""
+
+from __future__ import annotations
+
+import math
+
+from formation.agents.board import Board
+from formation.agents.config import RobotConfig
+from formation.agents.team import Outbox, Peer, Peers, Report, where
+
+UNHEARD = -1                # who holds a point blocked by a body sensed, never heard (``watch``)
+SILENT_AFTER = 2.0          # s: a robot that has heard nobody this long is the one cut off
+STANDING = 0.05             # a robot commanding under this fraction of v_max stands (nearly) still
+
+
+class Bodies:
+    """What the proximity sensor shows (``nearby``: its latest observation) and the
+    bodies it has found (``ghosts``)."""
+
+    def __init__(self, me: int, cfg: RobotConfig, board: Board, peers: Peers[Peer], out: Outbox) -> None:
+        self.me, self.cfg, self.board, self.peers, self.out = me, cfg, board, peers, out
+        self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
+        self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
+        self.unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
+
+    def absence_trusted(self, now: float) -> bool:
+        """May a stale line mean its robot is gone — its claim void, its body in the way?
+        Not when I am the one cut off: having heard no robot for SILENT_AFTER s, every
+        line on my board ages for the same reason, me (a robot left over that strayed out
+        of range took a point another robot was driving to, and the team completed with
+        the role held twice); nor without a majority, as for every decision a partition
+        could split (agents/board.py, quorum)."""
+        if not self.board.quorum():
+            return False
+        return any(now - p.heard < SILENT_AFTER for p in self.peers.values())
+
+    def roles(self, targets: list[tuple[float, float]], now: float, trusted: bool | None = None) -> dict[int, int]:
+        """role -> presumed-dead robot whose body stands within reach of that role's point
+        (any formation: a body stays where it died).  Presumed dead: known gone, or — when
+        absence can be judged (``trusted``, else ``absence_trusted``) — its line stale."""
+        if not targets:
+            return {}
+        reach = self.cfg.tolerance + self.cfg.diameter
+        out: dict[int, int] = {}
+        peers = self.peers
+        silent = self.board.not_live(peers.keys()) - {self.me}          # (usually none)
+        if not silent and not self.ghosts:
+            return out
+        stale = self.board.stale_robots() & silent
+        if stale and not (self.absence_trusted(now) if trusted is None else trusted):
+            silent -= stale
+        for j in sorted(silent):
+            p = peers[j]
+            for k, (tx, ty) in enumerate(targets):
+                if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
+                    out[k] = j
+        for gx, gy in self.ghosts:
+            for k, (tx, ty) in enumerate(targets):
+                if k not in out and math.hypot(gx - tx, gy - ty) <= reach:
+                    out[k] = UNHEARD
+        return out
+
+    def watch(self, now: float, pos: tuple[float, float], point: tuple[float, float] | None, role: int | None) -> None:
+        """A robot sensed within reach of my ``point`` (None: I hold none, or am done on
+        it) that no robot heard lately accounts for, standing there for ``stale_after``
+        s, is a body — remembered in ``ghosts`` (a body does not move), and the point is
+        blocked (``roles``): without it I would drive at the point for ever, kept off it
+        by the body (seen with 21 robots, one dead since 12 s).  A body I would sense if
+        it were there but do not (a robot restarted, and drove off) is forgotten."""
+        cfg, nearby = self.cfg, self.nearby
+        if self.ghosts:
+            x, y, d = pos[0], pos[1], cfg.diameter
+            near = 0.9 * cfg.proximity
+            self.ghosts = [(gx, gy) for gx, gy in self.ghosts if math.hypot(gx - x, gy - y) >= near
+                           or any(math.hypot(gx - qx, gy - qy) < d for qx, qy in nearby)]
+        if point is None or not nearby:
+            self.unexplained = []
+            return
+        tx, ty = point
+        reach = cfg.tolerance + cfg.diameter
+        seen = [q for q in nearby if math.hypot(q[0] - tx, q[1] - ty) <= reach]
+        if not seen:
+            self.unexplained = []
+            return
+        heard = [where(p, now) for p in self.peers.values() if now - p.heard <= cfg.peer_timeout]
+        match = 0.5 * cfg.diameter     # two robots are a diameter apart at least: nearer is the same one
+        still: list[tuple[float, float, float]] = []
+        for qx, qy in seen:
+            if any(math.hypot(x - qx, y - qy) < match for x, y in heard):
+                continue                      # a robot I hear is there
+            since = next((t for x, y, t in self.unexplained if math.hypot(x - qx, y - qy) < 0.5 * cfg.diameter), now)
+            if now - since < cfg.stale_after:
+                still.append((qx, qy, since))
+            elif all(math.hypot(x - qx, y - qy) >= cfg.diameter for x, y in self.ghosts):
+                self.ghosts.append((qx, qy))
+                self.out.append(Report("body_sensed", {"x": round(qx, 4), "y": round(qy, 4), "role": role}))
+        self.unexplained = still
+
+    def obstacles(self, now: float, pos: tuple[float, float]) -> list[tuple[float, float]]:
+        """Where the other robots are, as far as I know: what the sensor sees, neighbours
+        from their latest broadcast (extrapolated a little), and robots presumed dead —
+        silent, and their board line stale — where they fell silent."""
+        nearby = self.nearby
+        out = list(nearby)
+        x, y = pos
+        near = 0.9 * self.cfg.proximity
+        timeout, is_live = self.cfg.peer_timeout, self.board.is_live
+        for j, p in self.peers.items():
+            if now - p.heard <= timeout:
+                q = where(p, now)
+            else:
+                if is_live(j):
+                    continue
+                q = (p.x, p.y)
+            # the proximity sensor already reports robots this close: do not count them twice
+            if nearby and math.hypot(q[0] - x, q[1] - y) < near:
+                continue
+            out.append(q)
+        return out
+
+    def standing(self, now: float) -> list[tuple[float, float]]:
+        """Where other robots stand (nearly) still, as far as I know: neighbours heard
+        lately whose last broadcast said a speed under STANDING of v_max — one holding its
+        place creeps at a fraction of a mm/s —, and the bodies of robots presumed dead."""
+        timeout, is_live = self.cfg.peer_timeout, self.board.is_live
+        slow = STANDING * self.cfg.v_max
+        return [(p.x, p.y) for j, p in self.peers.items()
+                if (abs(p.v) < slow if now - p.heard <= timeout else not is_live(j))]

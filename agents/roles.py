@@ -1,0 +1,343 @@
+"""Who takes which point of one formation (Section III): no bus, no clock.
+
+A robot claims a role once the placement is known: by its local Hungarian over its
+neighbours' positions — or, with the team view, every robot's start —, or by a baseline
+rule (``"nearest"``: the nearest point no lower id claims; ``"optimal"``: the planner's).
+Two neighbours on one point settle it by Algorithm 1 (agents/assignment.py, ``wins``):
+the higher id asks (``Negotiate``), the other answers (``Verdict``), and the loser takes
+the nearest point nobody claims.  Neighbours trade roles when that saves enough
+(``Swap``); a robot without a role takes a point the board shows free.  A point a body
+blocks (agents/bodies.py) is lost at once; a role the board shows a done robot holding
+too.  My task is done on my point within ``tolerance`` with no conflict open — or,
+without a role, once every point is claimed and I keep clear of them.
+
+``Roles`` holds my role and task on one formation; the messages and reports it has to
+send go into its outbox, which the actor publishes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+
+from formation.agents import assignment, control
+from formation.agents.board import Board
+from formation.agents.bodies import Bodies
+from formation.agents.config import RobotConfig
+from formation.agents.team import Outbox, Peer, Report
+from formation.transport import messages as m
+
+NEGOTIATE_RETRY = 0.5       # s before a negotiation request (or a trade offer) is sent again
+TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate with each other
+TEAM_GRACE = 2.0            # s a robot the team view leaves without a role waits before taking a
+                            # point the board shows free (the others' claims are still on their
+                            # way); and at most this long for every start before its Hungarian
+BODY = -1000                # claims[BODY - k]: point k is held by a dead robot's body
+
+Pos = tuple[float, float]
+Extra = int | float | str | bool | None
+
+
+class Roles:
+    """My role on formation ``epoch``; ``targets`` (its points) once placed."""
+
+    def __init__(self, me: int, team: str, epoch: int, cfg: RobotConfig, board: Board, bodies: Bodies,
+                 out: Outbox) -> None:
+        self.me, self.team, self.epoch, self.cfg = me, team, epoch, cfg
+        self.board, self.bodies, self.out = board, bodies, out
+        self.targets: list[Pos] = []
+        self.centre: Pos = (0.0, 0.0)                 # the placement's centroid (with the targets)
+        self.role: int | None = None
+        self.assigned = False
+        self.done = False
+        self.arrived = False                          # at my goal (within the tolerance's hysteresis)
+        self.goal: Pos | None = None                  # where to stand without a role
+        self.surplus_since = -math.inf    # when the team view left me without a role
+        self.moving_since: float | None = None   # first move tick of this formation
+        self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
+        self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
+        self.traded: dict[int, float] = {}                 # robot -> when we traded roles
+        self.nonce = 0
+
+    def place(self, targets: list[Pos], centre: Pos) -> None:
+        self.targets, self.centre = targets, centre
+
+    def current_goal(self) -> Pos | None:
+        if self.role is not None and self.targets:
+            return self.targets[self.role]
+        return self.goal
+
+    def dist(self, pos: Pos) -> float:
+        """From ``pos`` to my role's point (inf without one)."""
+        if self.role is None:
+            return math.inf
+        tx, ty = self.targets[self.role]
+        return math.hypot(tx - pos[0], ty - pos[1])
+
+    def _point(self, role: int | None) -> Pos | None:
+        return None if role is None else self.targets[role]
+
+    def _report(self, kind: str, **data: Extra) -> None:
+        self.out.append(Report(kind, data))
+
+    # ------------------------------------------------------------------ my role
+    def set_role(self, role: int | None, reason: str, **extra: Extra) -> None:
+        if role == self.role and self.assigned:
+            return
+        self.role = role
+        self.assigned = True
+        self.arrived = False
+        self.pending.clear()
+        # a done robot keeps its role (Algorithm 1 here), so this only happens to a
+        # surplus robot taking over the role of a robot that is gone: it is not done
+        if self.done:
+            self.done = False
+            self._report("undone", role=role)
+        self.board.set_own(role=-1 if role is None else role, done=False)
+        self._report("role", role=role, reason=reason, **extra)
+
+    def claims(self, now: float) -> dict[int, int]:
+        """robot -> role it holds on this formation: the board's live claims, and the roles
+        of robots presumed dead whose body stands at (or next to) their point — the body
+        fills the place, and nobody could get there anyway."""
+        trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
+        claims = self.board.claims(self.epoch, stale_too=not trusted)
+        bodies = self.bodies.roles(self.targets, now, trusted)
+        if bodies:
+            taken = set(claims.values())
+            for role in bodies:
+                if role not in taken:
+                    claims[BODY - role] = role      # one pseudo-claimant per blocked point
+        return claims
+
+    def lose(self, role: int, to: int, now: float, pos: Pos) -> None:
+        claims = self.claims(now)
+        claims[to] = role
+        free = assignment.available(len(self.targets), claims, self.me, exclude=role)
+        new = assignment.nearest(pos, self.targets, free) if free else None
+        self.set_role(new, "lost", to=to, lost=role)
+
+    def leave(self, now: float) -> None:
+        """Regrouping (agents/regroup.py), I leave my point: no longer done (the latch
+        holds only while I stand there), or the team would complete the formation at the
+        heal with me away; nor do I hold it: a majority on the other side of the cut
+        counts my line stale and gives the point to another robot — claiming it still
+        would hold the role twice when they complete.  Back in touch, I take a point that
+        is free, like any robot without a role."""
+        if self.done:
+            self.done = self.arrived = False
+            self.board.set_own(done=False)
+            self._report("undone", role=self.role, reason="regroup")
+        if self.role is not None:
+            self.set_role(None, "regroup")
+            self.surplus_since = now
+
+    def check_taken_by_done(self, now: float, pos: Pos) -> None:
+        """The board shows another robot done on my role: a robot that is done always wins
+        Algorithm 1 (assignment.wins), so I have lost the role without asking — the nearest
+        available one instead.  Negotiation is between radio neighbours: out of range of
+        each other the two would never settle it, and I would drive for a point a robot
+        stands on (seen at N = 250 with 30 % loss: a formation held up for 50 s)."""
+        if self.role is None or self.done or self.cfg.rule != "negotiate":
+            return
+        entries = self.board.entries
+        for j, r in self.board.claims(self.epoch).items():
+            if r == self.role and j != self.me and (e := entries.get(j)) is not None and e.done \
+                    and e.epoch == self.epoch:
+                self.lose(self.role, j, now, pos)
+                return
+
+    # ------------------------------------------------------------------ the move tick
+    def assign(self, now: float, pos: Pos, peers: Mapping[int, Peer],
+               team_view: Callable[[], dict[int, Pos] | None]) -> bool:
+        """Claim a role by my rule, if I have none yet.  False: the placement came before
+        every start of the team view reached me — wait for them (a while)."""
+        rule = self.cfg.rule
+        if rule == "nearest":
+            self._nearest_rule(now, pos)
+        elif rule == "optimal":
+            pass                                   # the planner's roles stand
+        elif not self.assigned:
+            if self.moving_since is None:
+                self.moving_since = now
+            if self.cfg.view == "team" and not self.board.all_settled(self.epoch, 0) \
+                    and now - self.moving_since < TEAM_GRACE:
+                return False
+            team = team_view()
+            known = team if team is not None else {j: (p.x, p.y) for j, p in peers.items()}
+            if team is None:
+                known[self.me] = pos
+            role = assignment.local_hungarian(self.me, known, self.targets)
+            if role is not None:
+                self.set_role(role, "hungarian")
+            elif team is not None:
+                self.set_role(None, "surplus")       # left out of the team's assignment
+                self.surplus_since = now
+            else:
+                self.set_role(assignment.nearest(pos, self.targets), "nearest")
+        return True
+
+    def step(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:
+        """After the claim (and the bodies watched): a body on my point, a free point for
+        a robot without one, negotiation and trading, where to stand without a role, and
+        whether my task is done."""
+        cfg, targets, rule = self.cfg, self.targets, self.cfg.rule
+        if self.role is not None:
+            body = self.bodies.roles(targets, now).get(self.role)
+            if body is not None:                   # a dead robot's body stands on my point
+                self.lose(self.role, body, now, pos)
+        if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
+                and self.board.quorum():          # (a minority cut off decides nothing)
+            free = assignment.available(len(targets), self.claims(now), self.me)
+            if free:
+                self.set_role(assignment.nearest(pos, targets, free), "available")
+        if rule == "negotiate":
+            self.negotiate(now, pos, peers)
+            self.offer_trade(now, pos, peers)
+        if self.role is None:
+            self.goal = control.surplus_goal(pos[0], pos[1], targets, self.centre, cfg.clearance,
+                                             self._keep_radius(), standing=self.bodies.standing(now),
+                                             room=2.0 * cfg.diameter)
+        self._check_done(now, pos, peers)
+
+    def _keep_radius(self) -> float:
+        cx, cy = self.centre
+        spread = max(math.hypot(tx - cx, ty - cy) for tx, ty in self.targets)
+        return spread + self.cfg.clearance
+
+    def _nearest_rule(self, now: float, pos: Pos) -> None:
+        """The naive baseline: head for the nearest point that no lower id claims (the
+        board's claims, hop by hop); none left: surplus.  No negotiation."""
+        lower = {r for j, r in self.claims(now).items() if j < self.me and r >= 0}
+        if self.assigned and self.role is not None and self.role not in lower:
+            return                                 # nobody with priority wants my point
+        free = [k for k in range(len(self.targets)) if k not in lower]
+        role = assignment.nearest(pos, self.targets, free) if free else None
+        if not self.assigned or role != self.role:
+            self.set_role(role, "nearest-free")
+
+    def _check_done(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:
+        if self.done:
+            return
+        if self.role is not None:
+            if self.dist(pos) > self.cfg.tolerance or self.pending:
+                return
+            entries = self.board.entries
+            if any(e.role == self.role and e.epoch == self.epoch for j in peers if (e := entries.get(j)) is not None):
+                return
+        else:
+            claims = self.claims(now)
+            if len(set(claims.values())) < len(self.targets):
+                return
+            near = min(math.hypot(tx - pos[0], ty - pos[1]) for tx, ty in self.targets)
+            if near < 0.9 * self.cfg.clearance:
+                return
+        self.done = True
+        self.board.set_own(done=True)
+        self._report("done", role=self.role, d=self.dist(pos) if self.role is not None else None)
+
+    # ------------------------------------------------------------------ Algorithm 1
+    def negotiate(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:
+        """Ask every neighbour that claims my role, and has a lower id, to settle it."""
+        if self.role is None:
+            return
+        entries, traded = self.board.entries, self.traded
+        nbr_claims = {j: e.role for j in peers
+                      if (e := entries.get(j)) is not None and e.epoch == self.epoch and e.role >= 0
+                      and now - traded.get(j, -math.inf) >= TRADE_GRACE}
+        queue = assignment.conflict_queue(self.me, self.role, nbr_claims)
+        # a request whose conflict is gone is settled, whether or not its verdict arrived
+        for k in [k for k in self.pending if k not in queue]:
+            del self.pending[k]
+        for k in queue:
+            if k > self.me:
+                continue      # the higher index starts the negotiation (Section III)
+            sent = self.pending.get(k)
+            if sent is not None and now - sent[1] < NEGOTIATE_RETRY:
+                continue
+            self.nonce += 1
+            self.pending[k] = (self.nonce, now)
+            self.out.append(m.Negotiate(self.me, self.team, self.epoch, k, self.role, self.dist(pos), self.done,
+                                        self.nonce))
+
+    def on_negotiate(self, msg: m.Negotiate, now: float, pos: Pos) -> None:
+        role = self.role
+        if role != msg.role:
+            winner = -1
+        elif assignment.wins(self.dist(pos), self.done, self.me, msg.d, msg.done, msg.sender):
+            winner = self.me
+        else:
+            winner = msg.sender
+        self.out.append(m.Verdict(self.me, self.team, self.epoch, msg.sender, msg.role, winner, msg.nonce))
+        if winner >= 0:
+            self._report("negotiation", role=msg.role, asked_by=msg.sender, winner=winner,
+                         d_self=self.dist(pos), d_other=msg.d)
+        if winner == msg.sender:
+            self.lose(msg.role, msg.sender, now, pos)
+
+    def on_verdict(self, msg: m.Verdict, now: float, pos: Pos) -> None:
+        offer = self.offer
+        if offer is not None and msg.nonce == offer[3] and msg.sender == offer[0]:
+            self.offer = None
+            if msg.winner == self.me and self.role == offer[1]:
+                self.traded[msg.sender] = now
+                self.set_role(offer[2], "traded", to=msg.sender, gave=offer[1])
+            return
+        sent = self.pending.get(msg.sender)
+        if sent is not None and sent[0] == msg.nonce:
+            del self.pending[msg.sender]
+        if msg.role == self.role and msg.winner == msg.sender:
+            self.lose(msg.role, msg.sender, now, pos)
+
+    # ------------------------------------------------------------------ trading
+    def offer_trade(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:
+        """Offer the neighbour with whom a trade of roles saves most (see
+        agents/assignment.py, trading roles) to trade; one offer at a time, none while a
+        negotiation is open or once done (a done robot keeps its role).  Between two
+        robots holding roles the higher id offers; a robot without a role offers any
+        neighbour holding one (who never offers it: only a holder is offered to) — so two
+        offers never cross, and a surplus robot nearer a point than its holder takes it
+        whatever their ids (with M < N, who is left out is otherwise down to the order
+        in which conflicts were settled)."""
+        if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY):
+            return
+        self.offer = None
+        mine = self._point(self.role)
+        entries, n = self.board.entries, len(self.targets)
+        best: tuple[float, int, int, float] | None = None
+        blocked: dict[int, int] | None = None        # points a body stands on: not worth taking
+        for j, p in peers.items():
+            e = entries.get(j)
+            if (j > self.me and self.role is not None) or e is None or e.epoch != self.epoch or e.done \
+                    or not 0 <= e.role < n or e.role == self.role:
+                continue
+            share = assignment.swap_gain(pos, mine, self.targets[e.role])
+            gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)
+            if gain > assignment.SWAP_MARGIN and (best is None or gain > best[0]):
+                if blocked is None:
+                    blocked = self.bodies.roles(self.targets, now)
+                if e.role not in blocked:
+                    best = (gain, j, e.role, share)
+        if best is None:
+            return
+        _, j, yours, share = best
+        self.nonce += 1
+        self.offer = (j, self.role, yours, self.nonce, now)
+        self.out.append(m.Swap(self.me, self.team, self.epoch, j, -1 if self.role is None else self.role, yours,
+                               share, self.nonce))
+
+    def on_swap(self, msg: m.Swap, now: float, pos: Pos) -> None:
+        """A trade offer: made when I still hold ``yours``, am free (not done, nothing
+        open) and, with my own share from where I stand, it saves enough."""
+        n = len(self.targets)
+        mine = None if msg.mine < 0 else msg.mine
+        ok = (self.role == msg.yours and (mine is None or mine < n) and not self.done and not self.pending
+              and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY))
+        if ok:
+            ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
+                > assignment.SWAP_MARGIN and (mine is None or mine not in self.bodies.roles(self.targets, now))
+        self.out.append(m.Verdict(self.me, self.team, self.epoch, msg.sender, msg.yours,
+                                  msg.sender if ok else -1, msg.nonce))
+        if ok:
+            self.traded[msg.sender] = now
+            self.set_role(mine, "traded", to=msg.sender, gave=msg.yours)
