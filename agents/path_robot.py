@@ -35,28 +35,32 @@ from __future__ import annotations
 
 import functools
 import math
+from enum import Enum
 
 from formation.agents import control
 from formation.agents.actor import Actor
 from formation.agents.config import PathConfig
 from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
+from formation.agents.stepaside import GUARD_TOUCH, StepAside
 from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
-WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
+
+class Phase(Enum):
+    WAIT = "wait"           # for the first observation and the topology
+    FOLLOW = "follow"       # the path, in my formation
+    FINISHED = "finished"   # the last formation is complete: following the path in it
+
+
+WAIT, FOLLOW, FINISHED = Phase.WAIT, Phase.FOLLOW, Phase.FINISHED
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
-YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
-YIELD_FOR = 3.0         # s the step aside lasts (at most)
-STEP_K_C = 2.0          # eq. 10's k_c for the step aside
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
 BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
 BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
 BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
-GUARD_TOUCH = 1.2       # diameters within which no motion closes a gap (the core's 1.1 leaves 1 cm:
-                        # at 25 Hz a robot at v_max closes 8 mm a frame, and 3 mm noise on both)
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (DESIGN.md)
 
 
@@ -109,9 +113,7 @@ class PathRobot(Actor):
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
         self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
         self._turn: float | None = None      # the detour taken at the last observation (control.detour)
-        self._blocked_since: float | None = None     # the guard has held me still since
-        self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
-        self._asides = 0                     # steps aside since I last moved freely
+        self.step_aside = StepAside(cfg, self.out)      # when two robots block each other
         self._speeds = speed_tables(cfg)
         self._reset_epoch()
 
@@ -181,7 +183,7 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ inputs
     def _on_pose(self, p: m.Pose, now: float) -> None:
-        self.pose = (p.x, p.y, p.theta)
+        self.pose = pose = (p.x, p.y, p.theta)
         self.nearby = [(q[0], q[1]) for q in p.nearby if len(q) == 2]
         if self.t_start is None:
             self.t_start = p.t
@@ -189,13 +191,13 @@ class PathRobot(Actor):
             if self.nbrs is None:
                 self._command(now, 0.0, 0.0)
                 return
-            self._begin(now)
-        self._control(now)
+            self._begin(now, pose)
+        self._control(now, pose)
 
-    def _begin(self, now: float) -> None:
+    def _begin(self, now: float, pose: tuple[float, float, float]) -> None:
         """Start following: the virtual vehicle starts at my closest path point (of the
         path's first pass near me: ``Path.enter``), at rest."""
-        x, y, _ = self.pose  # type: ignore[misc]
+        x, y, _ = pose
         self.sigma, _ = self.path.enter((x, y))
         self.sigma_dot = 0.0
         self.phase = FOLLOW
@@ -207,7 +209,7 @@ class PathRobot(Actor):
         self.board.set_own(epoch=0, role=self.role, done=False)
         self.report("role", role=self.role, reason="path")
 
-    def _control(self, now: float) -> None:
+    def _control(self, now: float, pose: tuple[float, float, float]) -> None:
         """One step of eqs. 15-17 at an observation."""
         cfg = self.cfg
         dt = min(max(now - (self.t_ctrl if self.t_ctrl is not None else now), 0.0), MAX_DT)
@@ -222,7 +224,7 @@ class PathRobot(Actor):
                 self.report("path_end", s=self.sigma)
             self._command(now, 0.0, 0.0)
             return
-        x, y, th = self.pose  # type: ignore[misc]
+        x, y, th = pose
         f = self.path.frame(self.sigma)
         plan = self._planned(now)
         rep = self.repulsion
@@ -275,56 +277,13 @@ class PathRobot(Actor):
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
         if approach or not rep.idle or len(others) > len(heard):     # the core's last safety layer too
             wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter, GUARD_TOUCH)
-            v, w = self._unblock(now, wanted, v, w, others)
+            v, w = self.step_aside.unblock(now, pose, wanted, v, w, others)
         else:
             # holding my place: the paper's law alone — but never into another robot (a
             # robot backing onto its reference point with one right behind it)
             v = control.guard(v, x, y, th, others, cfg.diameter, cone=False)
-            self._blocked_since = self._aside = None
-            self._asides = 0
+            self.step_aside.clear()
         self._command(now, v, w)
-
-    def _unblock(self, now: float, wanted: float, v: float, w: float,
-                 others: list[tuple[float, float]]) -> tuple[float, float]:
-        """Two robots each in the other's way (one to pass the other, which must back into
-        it) wait for each other for ever: after YIELD_AFTER held still by the guard, step
-        aside — two diameters to the left of the way to the nearest robot, so that two
-        robots stepping aside at once part; to the right when the left is taken or the
-        last step aside left me held still again — then go on."""
-        cfg = self.cfg
-        x, y, th = self.pose  # type: ignore[misc]
-        if self._aside is not None:
-            ax, ay, until = self._aside
-            if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
-                gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
-                va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
-                return control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH), wa
-            self._aside = None
-            self._blocked_since = now          # (a new wait before the next step aside)
-        if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:
-            self._blocked_since = None
-            self._asides = 0
-            return v, w
-        if self._blocked_since is None:
-            self._blocked_since = now
-            return v, w
-        if now - self._blocked_since < YIELD_AFTER:
-            return v, w
-        ox, oy = min(others, key=lambda o: math.hypot(o[0] - x, o[1] - y))
-        d = max(math.hypot(ox - x, oy - y), 1e-9)
-        ux, uy = (ox - x) / d, (oy - y) / d
-        # left first; the other side after a step aside that left me held still again
-        # (or when the left is taken): a body or a wall of robots there
-        sides = [(x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux),
-                 (x + 2.0 * cfg.diameter * uy, y - 2.0 * cfg.diameter * ux)]
-        if self._asides % 2:
-            sides.reverse()
-        free = [q for q in sides if all(math.hypot(q[0] - a, q[1] - b) >= 1.5 * cfg.diameter for a, b in others)]
-        ax, ay = (free or sides)[0]
-        self._asides += 1
-        self._aside = (ax, ay, now + YIELD_FOR)
-        self.report("step_aside", x=ax, y=ay)
-        return v, w
 
     def _on_state(self, s: m.PathState, now: float) -> None:
         if not self._hear(s, heard_path(s, now)):

@@ -1,0 +1,49 @@
+"""Regrouping after a lost majority (agents/regroup.py), without a bus or a clock."""
+
+from __future__ import annotations
+
+from formation.agents.board import Board
+from formation.agents.regroup import REGROUP_AFTER, Regroup
+from formation.agents.team import Peer, Peers
+from formation.transport.messages import Entry
+
+
+def cut_off() -> tuple[Board, Peers[Peer]]:
+    """Robot 0 heard robots 1-3, whose lines have all gone stale: no majority."""
+    board, peers = Board(0, stale_after=4.0), Peers()
+    for j, x in ((1, 1.0), (2, 2.0), (3, 3.0)):
+        peers.put(j, Peer(x, 1.0, 0.0, 0.0, 0.0, 0.0, 0, 1.0, 0.0, 1))
+    board.merge([Entry(j, 1, 0, 0, False, False, -1, False) for j in (1, 2, 3)])
+    board.tick(10.0)
+    return board, peers
+
+
+def test_without_a_majority_for_a_while_drive_to_where_the_others_were_last_heard() -> None:
+    board, peers = cut_off()
+    g = Regroup()
+    assert not board.quorum()
+    assert not g.check(20.0, True, board, peers)                    # no majority since now
+    assert not g.check(20.0 + 0.5 * REGROUP_AFTER, True, board, peers) and g.point is None
+    assert g.check(20.0 + REGROUP_AFTER, True, board, peers)
+    assert g.point == (2.0, 1.0)                                    # their centroid
+    assert g.check(21.0 + REGROUP_AFTER, True, board, peers)        # (and again at every check)
+
+
+def test_a_majority_again_or_another_phase_ends_it() -> None:
+    board, peers = cut_off()
+    g = Regroup()
+    g.check(20.0, True, board, peers)
+    g.check(20.0 + REGROUP_AFTER, True, board, peers)
+    assert g.point is not None
+    assert not g.check(27.0, False, board, peers) and (g.since, g.point) == (None, None)   # not agreeing, moving
+    g.check(30.0, True, board, peers)
+    g.check(30.0 + REGROUP_AFTER, True, board, peers)
+    board.merge([Entry(j, 2, 0, 0, False, False, -1, False) for j in (1, 2)])             # heard of again
+    assert board.quorum() and not g.check(37.0, True, board, peers) and g.point is None
+
+
+def test_with_a_majority_nothing_happens() -> None:
+    board, peers = Board(0, stale_after=4.0), Peers()
+    g = Regroup()
+    assert board.quorum()
+    assert not any(g.check(t, True, board, peers) for t in (0.0, 10.0, 100.0)) and g.since is None

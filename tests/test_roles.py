@@ -1,0 +1,184 @@
+"""Who takes which point (agents/roles.py), without a bus or a clock: claims, Algorithm 1
+between two neighbours, trading, a task done, losing a role to a done robot or a body,
+and leaving it to regroup — each robot's outbox holds what it would send."""
+
+from __future__ import annotations
+
+import pytest
+
+from formation.agents.board import Board
+from formation.agents.bodies import UNHEARD, Bodies
+from formation.agents.config import RobotConfig
+from formation.agents.roles import BODY, NEGOTIATE_RETRY, Roles
+from formation.agents.team import Out, Peer, Peers, Report
+from formation.transport import messages as m
+from formation.transport.messages import Entry
+
+POINTS = [(0.0, 0.0), (1.0, 0.0)]
+CFG = RobotConfig(team="t", formations=(("pair", tuple(POINTS)),))
+
+
+def roles_of(me: int, **cfg: str) -> Roles:
+    c = RobotConfig(team="t", formations=CFG.formations, **cfg) if cfg else CFG
+    board, peers, out = Board(me, stale_after=c.stale_after), Peers(), list[Out]()
+    r = Roles(me, "t", 0, c, board, Bodies(me, c, board, peers, out), out)
+    r.place(list(POINTS), (0.5, 0.0))
+    return r
+
+
+def outbox(r: Roles) -> list[Out]:
+    """What ``r`` put in its outbox since the last look."""
+    out = r.out
+    assert isinstance(out, list)
+    got = list(out)
+    out.clear()
+    return got
+
+
+def claim(r: Roles, j: int, role: int, done: bool = False, version: int = 1) -> None:
+    """Robot ``j``'s board line, as it reaches ``r``, claiming ``role``."""
+    r.board.merge([Entry(j, version, 0, 0, False, False, role, done)])
+
+
+def peer(x: float, y: float = 0.1) -> Peer:
+    return Peer(x, y, 0.0, 0.0, 0.0, 0.0, 0, 1.0, 0.0, 1)
+
+
+def test_a_role_goes_on_the_board_and_in_the_trace_once() -> None:
+    r = roles_of(0)
+    r.set_role(1, "test", extra=3)
+    assert r.board.own.role == 1 and outbox(r) == [Report("role", {"role": 1, "reason": "test", "extra": 3})]
+    r.set_role(1, "again")
+    assert outbox(r) == []
+    r.done = True
+    r.set_role(0, "taken over")               # a done robot made to move on is no longer done
+    assert [x.kind for x in outbox(r)] == ["undone", "role"] and not r.done and not r.board.own.done
+
+
+def test_algorithm_1_the_higher_id_asks_the_nearer_keeps_the_role_the_other_takes_a_free_one() -> None:
+    r0, r1 = roles_of(0), roles_of(1)
+    pos0, pos1 = (0.1, 0.0), (0.4, 0.0)
+    for r, other in ((r0, 1), (r1, 0)):
+        r.set_role(0, "hungarian")
+        claim(r, other, 0)
+        outbox(r)
+    r0.negotiate(1.0, pos0, {1: peer(*pos1)})
+    assert outbox(r0) == []                   # the lower id waits to be asked
+    r1.negotiate(1.0, pos1, {0: peer(*pos0)})
+    (ask,) = outbox(r1)
+    assert isinstance(ask, m.Negotiate) and (ask.to, ask.role, ask.d) == (0, 0, pytest.approx(0.4))
+    r1.negotiate(1.0 + 0.5 * NEGOTIATE_RETRY, pos1, {0: peer(*pos0)})
+    assert outbox(r1) == []                   # one request open at a time, repeated after a while
+    r0.on_negotiate(ask, 1.1, pos0)
+    verdict, said = outbox(r0)
+    assert isinstance(verdict, m.Verdict) and (verdict.to, verdict.role, verdict.winner) == (1, 0, 0)
+    assert said == Report("negotiation", {"role": 0, "asked_by": 1, "winner": 0, "d_self": pytest.approx(0.1),
+                                          "d_other": pytest.approx(0.4)})
+    assert r0.role == 0
+    r1.on_verdict(verdict, 1.2, pos1)
+    assert r1.role == 1 and r1.pending == {}
+    assert outbox(r1) == [Report("role", {"role": 1, "reason": "lost", "to": 0, "lost": 0})]
+
+
+def test_a_done_robot_keeps_its_role_even_when_farther() -> None:
+    r0 = roles_of(0)
+    r0.set_role(0, "hungarian")
+    r0.done = True
+    outbox(r0)
+    r0.on_negotiate(m.Negotiate(1, "t", 0, 0, 0, 0.01, False, 7), 2.0, (0.04, 0.0))
+    verdict, _ = outbox(r0)
+    assert isinstance(verdict, m.Verdict) and verdict.winner == 0 and r0.role == 0
+
+
+def test_my_task_is_done_at_my_point_with_no_conflict_open() -> None:
+    r = roles_of(0)
+    r.set_role(0, "hungarian")
+    outbox(r)
+    r.step(1.0, (0.2, 0.0), {})
+    assert not r.done                         # 20 cm off
+    r.pending[1] = (1, 1.0)
+    r._check_done(1.1, (0.01, 0.0), {})
+    assert not r.done                         # a negotiation open
+    r.pending.clear()
+    claim(r, 1, 0)
+    r._check_done(1.2, (0.01, 0.0), {1: peer(0.3)})
+    assert not r.done                         # a neighbour claims my point too
+    claim(r, 1, 1, version=2)
+    r._check_done(1.3, (0.01, 0.0), {1: peer(0.3)})
+    assert r.done and r.board.own.done
+    assert outbox(r) == [Report("done", {"role": 0, "d": pytest.approx(0.01)})]
+
+
+def test_without_a_role_done_once_every_point_is_claimed_and_i_keep_clear() -> None:
+    r = roles_of(2)
+    claim(r, 0, 0)
+    r._check_done(1.0, (0.5, 2.0), {})
+    assert not r.done                         # point 1 unclaimed
+    claim(r, 1, 1)
+    r._check_done(1.0, (0.9, 0.1), {})
+    assert not r.done                         # too near a point (under 0.9 of the clearance)
+    r._check_done(1.0, (0.5, 2.0), {})
+    assert r.done and outbox(r)[-1] == Report("done", {"role": None, "d": None})
+
+
+def test_a_role_the_board_shows_a_done_robot_holding_is_lost() -> None:
+    r = roles_of(0)
+    r.set_role(1, "test")
+    claim(r, 1, 1)
+    r.check_taken_by_done(3.0, (0.9, 0.0))
+    assert r.role == 1                        # robot 1 claims it, not done: negotiation's business
+    claim(r, 1, 1, done=True, version=2)
+    r.check_taken_by_done(3.0, (0.9, 0.0))
+    assert r.role == 0
+
+
+def test_a_body_on_a_point_claims_it_and_a_robot_holding_it_moves_on() -> None:
+    r = roles_of(0)
+    r.bodies.ghosts = [(1.02, 0.0)]           # sensed, never heard: a body on point 1
+    assert r.claims(1.0) == {BODY - 1: 1}
+    assert r.bodies.roles(r.targets, 1.0) == {1: UNHEARD}
+    r.set_role(1, "hungarian")
+    r.step(1.0, (0.9, 0.0), {})
+    assert r.role == 0
+
+
+def test_regrouping_leaves_the_point_done_and_the_role_in_that_order() -> None:
+    r = roles_of(0)
+    r.set_role(1, "hungarian")
+    r.done = r.arrived = True
+    outbox(r)
+    r.leave(7.0)
+    assert (r.role, r.done, r.arrived, r.surplus_since) == (None, False, False, 7.0)
+    assert outbox(r) == [Report("undone", {"role": 1, "reason": "regroup"}),
+                         Report("role", {"role": None, "reason": "regroup"})]
+
+
+def test_the_nearest_rule_leaves_a_lower_ids_point_alone() -> None:
+    r = roles_of(1, rule="nearest")
+    claim(r, 0, 0)
+    assert r.assign(1.0, (0.1, 0.0), {}, lambda: None)
+    assert r.role == 1                        # point 0 is nearer, and robot 0's
+    r2 = roles_of(0, rule="nearest")
+    claim(r2, 1, 0)
+    r2.assign(1.0, (0.1, 0.0), {}, lambda: None)
+    assert r2.role == 0                       # a higher id's claim does not count
+
+
+def test_a_crossed_pair_trades_when_it_saves_enough() -> None:
+    r0, r1 = roles_of(0), roles_of(1)
+    pos0, pos1 = (1.0, 0.1), (0.0, 0.1)       # each stands at the other's point
+    r0.set_role(0, "hungarian")
+    r1.set_role(1, "hungarian")
+    claim(r0, 1, 1)
+    claim(r1, 0, 0)
+    outbox(r0)
+    outbox(r1)
+    r1.offer_trade(1.0, pos1, {0: peer(*pos0)})
+    (offer,) = outbox(r1)
+    assert isinstance(offer, m.Swap) and (offer.to, offer.mine, offer.yours) == (0, 1, 0)
+    r0.on_swap(offer, 1.1, pos0)
+    verdict, said = outbox(r0)
+    assert isinstance(verdict, m.Verdict) and verdict.winner == 1 and r0.role == 1
+    assert said == Report("role", {"role": 1, "reason": "traded", "to": 1, "gave": 0})
+    r1.on_verdict(verdict, 1.2, pos1)
+    assert r1.role == 0 and r1.offer is None and r1.traded.keys() == {0}
