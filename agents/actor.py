@@ -23,6 +23,10 @@ within omega_max, an unchanged one repeated only every ``command_refresh`` s
 (``_command``); eq. 11's step with its reports (``_estimate``); and the switch when it is
 due (``_maybe_switch``, ``_switch``: the subclass leaves its formation in ``_finish`` or
 ``_next_formation``).
+
+A robot's parts (agents/roles.py, bodies.py, stepaside.py) have no bus: what they have to
+say goes into ``out``, which publishes each report or radio message as it is put in — in
+the order the parts say it, among the actor's own publications.
 """
 
 from __future__ import annotations

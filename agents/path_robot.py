@@ -1,8 +1,9 @@
 """One robot of a coordinated path-following team (Section V): an asyncio actor.
 
-The same actor shell as agents/robot.py (agents/actor.py) — an inbox reader in which every pose
-observation drives the controller at the camera rate, and a ticker that broadcasts at
-``rate`` and runs the task sequencing — but the mind is different:
+The same actor shell and team layer as agents/robot.py (agents/actor.py, agents/team.py:
+the neighbour table, the heartbeat, eq. 11 and the switch) — an inbox reader in which
+every pose observation drives the controller at the camera rate, and a ticker that
+broadcasts at ``rate`` and runs the task sequencing — but the mind is different:
 
 * a virtual vehicle with arc length sigma_i, integrated here from eq. 17, whose
   coordination terms use the neighbours' s_j, s_j' from their ``PathState``
@@ -25,10 +26,11 @@ tail of a transient.
 
 Beyond the paper, for robots that start anywhere and for faults: robots far from their
 reference point avoid each other as the core does, and step aside when two block each
-other; a robot cut off coordinates with the team's dead-reckoned centre; the team slows
-in bends where a place on the outside would need more than v_max.  After the last formation the team
-goes on following the path in it.  (Or a fixed ``schedule``: formation k is complete at
-``schedule[k]`` seconds after the start.)
+other (agents/stepaside.py); a robot cut off coordinates with the team's dead-reckoned
+centre; the team slows in bends where a place on the outside would need more than v_max
+(``speed_tables``).  After the last formation the team goes on following the path in it.
+(Or a fixed ``schedule``: formation k is complete at ``schedule[k]`` seconds after the
+start.)
 """
 
 from __future__ import annotations

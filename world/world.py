@@ -30,85 +30,6 @@ from formation.world.pathmetrics import PathLog
 from formation.world.trace import TraceWriter
 
 
-class RadioRange:
-    """The radio model the in-memory bus asks (transport/memory.py), from the true
-    positions at send time: ``in_range(a, b)`` — does robot b hear robot a? — and
-    ``in_range.receivers(a)``, every robot that hears a now, in increasing order.
-
-    The world's poses are those of its last event (``World._t``, integrated lazily); since
-    then no robot has moved more than v_max times the age.  So a pair farther than twice
-    that from the edge of the range is judged from those poses, and only a pair near the
-    edge is brought to the present (``World.position_at``): exact at any age.  Which
-    robots to look at comes from candidate lists, made from the poses of one moment with
-    a margin that covers the next ``CANDIDATES_FOR`` seconds (every robot, for a small
-    team), so that a broadcast costs its neighbourhood, not the team."""
-
-    __slots__ = ("world", "_xy", "_cand", "_cand_until")
-    CANDIDATES_FOR = 0.1        # s a set of candidate lists serves (large teams)
-
-    def __init__(self, world: World) -> None:
-        self.world = world
-        self._xy: list[list[float]] | None = None
-        self._cand: list[list[int]] | None = None
-        self._cand_until = -math.inf
-
-    def moved(self) -> None:
-        """The robots moved: forget the poses (the candidate lists stay valid)."""
-        self._xy = None
-
-    def __call__(self, a: int, b: int) -> bool:
-        n = self.world.n
-        if not (0 <= a < n and 0 <= b < n):
-            return False
-        return a == b or b in self.receivers(a)
-
-    def _candidates(self, now: float) -> list[list[int]]:
-        w = self.world
-        if w.n <= radio.DENSE_MAX:
-            self._cand_until = math.inf
-            return [[j for j in range(w.n) if j != i] for i in range(w.n)]
-        # a pair can close by 2 v_max per second: who may be in range until then
-        until = max(w._t, now) + self.CANDIDATES_FOR
-        reach = w.sc.radio.range + 2.0 * w.sc.robots.v_max * (until - w._t)
-        self._cand_until = until
-        return radio.neighbour_lists(w.poses[:, :2], reach * (1.0 + 1e-9))
-
-    def receivers(self, a: int) -> list[int]:
-        w = self.world
-        if not 0 <= a < w.n:
-            return []
-        now = w.now()
-        cand = self._cand
-        if cand is None or now > self._cand_until:
-            cand = self._cand = self._candidates(now)
-        xy = self._xy
-        if xy is None:
-            xy = self._xy = w.poses[:, :2].tolist()
-        r = w.sc.radio.range
-        slack = 2.0 * w.sc.robots.v_max * max(0.0, now - w._t)
-        sure = (r - slack) ** 2 if r > slack else -1.0      # closer: in range whatever the motion since
-        maybe = (r + slack) ** 2                            # farther: out of range
-        cut = w._cut_now
-        xa, ya = xy[a]
-        pa: tuple[float, float] | None = None
-        out = []
-        for b in cand[a]:
-            xb, yb = xy[b]
-            d2 = (xa - xb) ** 2 + (ya - yb) ** 2
-            if d2 >= maybe:
-                continue
-            if d2 >= sure:          # near the edge: where are the two now?
-                if pa is None:
-                    pa = w.position_at(a, now)
-                pb = w.position_at(b, now)
-                if (pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 >= r * r:
-                    continue
-            if cut is not None and a in cut and b in cut and cut[a] != cut[b]:
-                continue
-            out.append(b)
-        return out
-
-
 @dataclass
 class FormationRecord:
     name: str
@@ -151,7 +72,7 @@ class World:
         self._done_now: list[set[int]] = [set() for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
-        self.in_range = RadioRange(self)      # tools/run.py hands it to the in-memory bus
+        self.in_range = radio.RadioRange(self)      # tools/launch/run.py hands it to the in-memory bus
         self._nbrs: list[list[int]] = [[] for _ in range(self.n)]
         self._nbr_sent_at = -math.inf
         self._done_at: float | None = None
