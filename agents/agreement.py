@@ -66,12 +66,12 @@ class Agreement:
         self.mark_est: list[float] | None = None
         self.mark_ticks = 0
         self.stable_est: list[float] | None = None
-        self.centre: tuple[float, float] = snapshot       # the agreed centroid, from round 1 on
+        self.centre: tuple[float, float] = snapshot       # the agreed centroid once round 0 ends
+                                                          # (read only from then on)
         self.q: tuple[float, float] = placement.Q0
         self.choosing = False         # the candidates round (after the axis is agreed)
         self.iterations = 0           # power iterations before it
         self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
-
         self.last_step: float | None = None
 
     # ------------------------------------------------------------------ inputs

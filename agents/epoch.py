@@ -36,4 +36,4 @@ class Epoch:
         """Formation ``k``, as I begin agreeing on it standing at ``snapshot``."""
         template = [list(p) for p in cfg.formations[k][1]]
         return cls(k, template, Agreement(me, k, cfg, template, snapshot, board),
-                   Roles(me, cfg.team, k, cfg, board, bodies, out), Completion(cfg.k_z))
+                   Roles(me, k, cfg, board, bodies, out), Completion(cfg.k_z))

@@ -41,9 +41,8 @@ Extra = int | float | str | bool | None
 class Roles:
     """My role on formation ``epoch``; ``targets`` (its points) once placed."""
 
-    def __init__(self, me: int, team: str, epoch: int, cfg: RobotConfig, board: Board, bodies: Bodies,
-                 out: Outbox) -> None:
-        self.me, self.team, self.epoch, self.cfg = me, team, epoch, cfg
+    def __init__(self, me: int, epoch: int, cfg: RobotConfig, board: Board, bodies: Bodies, out: Outbox) -> None:
+        self.me, self.team, self.epoch, self.cfg = me, cfg.team, epoch, cfg
         self.board, self.bodies, self.out = board, bodies, out
         self.targets: list[Pos] = []
         self.centre: Pos = (0.0, 0.0)                 # the placement's centroid (with the targets)

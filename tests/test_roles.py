@@ -21,7 +21,7 @@ CFG = RobotConfig(team="t", formations=(("pair", tuple(POINTS)),))
 def roles_of(me: int, **cfg: str) -> Roles:
     c = RobotConfig(team="t", formations=CFG.formations, **cfg) if cfg else CFG
     board, peers, out = Board(me, stale_after=c.stale_after), Peers(), list[Out]()
-    r = Roles(me, "t", 0, c, board, Bodies(me, c, board, peers, out), out)
+    r = Roles(me, 0, c, board, Bodies(me, c, board, peers, out), out)
     r.place(list(POINTS), (0.5, 0.0))
     return r
 
