@@ -1,8 +1,9 @@
 """One robot of a coordinated path-following team (Section V): an asyncio actor.
 
-The same actor shell as agents/robot.py (agents/actor.py) — an inbox reader in which every pose
-observation drives the controller at the camera rate, and a ticker that broadcasts at
-``rate`` and runs the task sequencing — but the mind is different:
+The same actor shell and team layer as agents/robot.py (agents/actor.py, agents/team.py:
+the neighbour table, the heartbeat, eq. 11 and the switch) — an inbox reader in which
+every pose observation drives the controller at the camera rate, and a ticker that
+broadcasts at ``rate`` and runs the task sequencing — but the mind is different:
 
 * a virtual vehicle with arc length sigma_i, integrated here from eq. 17, whose
   coordination terms use the neighbours' s_j, s_j' from their ``PathState``
@@ -20,78 +21,49 @@ that hears no neighbour is not settled.  Then, as in the core: eq. 11's estimate
 under the threshold *and* the team board — lines stale after ``stale_after``, a majority
 — says every robot is done, and the robot switches; a robot that hears a neighbour on a
 later formation follows.  The hold makes the last 30 % of each formation's interval —
-DESIGN.md's steady state — a stretch in which the team has held the formation, not the
+docs/design.md's steady state — a stretch in which the team has held the formation, not the
 tail of a transient.
 
 Beyond the paper, for robots that start anywhere and for faults: robots far from their
 reference point avoid each other as the core does, and step aside when two block each
-other; a robot cut off coordinates with the team's dead-reckoned centre; the team slows
-in bends where a place on the outside would need more than v_max.  After the last formation the team
-goes on following the path in it.  (Or a fixed ``schedule``: formation k is complete at
-``schedule[k]`` seconds after the start.)
+other (agents/stepaside.py); a robot cut off coordinates with the team's dead-reckoned
+centre; the team slows in bends where a place on the outside would need more than v_max
+(``speed_tables``).  After the last formation the team goes on following the path in it.
+(Or a fixed ``schedule``: formation k is complete at ``schedule[k]`` seconds after the
+start.)
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from enum import Enum
 
 from formation.agents import control
 from formation.agents.actor import Actor
-from formation.agents.board import Board
-from formation.agents.pathfollow import Gains, Offset, law
+from formation.agents.config import PathConfig
+from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
-from formation.agents.sequencing import PIEstimator
-from formation.scenarios.path import Path
+from formation.agents.stepaside import GUARD_TOUCH, StepAside
+from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
-WAIT, FOLLOW, FINISHED = "wait", "follow", "finished"
-MAX_AGE = 0.5           # s: a neighbour's s_j is extrapolated over at most this age
+
+class Phase(Enum):
+    WAIT = "wait"           # for the first observation and the topology
+    FOLLOW = "follow"       # the path, in my formation
+    FINISHED = "finished"   # the last formation is complete: following the path in it
+
+
+WAIT, FOLLOW, FINISHED = Phase.WAIT, Phase.FOLLOW, Phase.FINISHED
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
-YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
-YIELD_FOR = 3.0         # s the step aside lasts (at most)
-STEP_K_C = 2.0          # eq. 10's k_c for the step aside
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
 BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
 BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
 BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
-GUARD_TOUCH = 1.2       # diameters within which no motion closes a gap (the core's 1.1 leaves 1 cm:
-                        # at 25 Hz a robot at v_max closes 8 mm a frame, and 3 mm noise on both)
-STEADY = 0.3            # the share of a formation's interval judged as its steady state (DESIGN.md)
-
-
-@dataclass(frozen=True)
-class PathConfig:
-    """What a path-following robot is told before it starts (not N)."""
-
-    team: str
-    path: Path
-    formations: tuple[tuple[str, tuple[tuple[float, float], ...]], ...]   # (name, offsets per role)
-    speed: float = 0.1                  # v_d, m/s along the path
-    gains: Gains = field(default_factory=Gains)
-    transition: float = 10.0            # s: offsets move to the next formation's over this time
-    hold: float = 20.0                  # s: errors within tolerance this long = task done
-    schedule: tuple[float, ...] | None = None   # s after the start at which formation k is complete
-    tolerance: float = 0.05             # m: distance and coordination errors counted as settled
-    heading_tolerance: float = 0.1      # rad
-    diameter: float = 0.12              # m
-    v_max: float = 0.2                  # m/s
-    omega_max: float = 3.24             # rad/s
-    threshold: float = 0.1              # eq. 11
-    k_z: float = 0.5                    # eq. 11
-    confirm: bool = True                # a switch also needs the board's word that all are done
-    rate: float = 10.0                  # Hz of broadcasts
-    peer_timeout: float = 1.0           # s: a neighbour not heard for this long is not counted
-    stale_after: float = 4.0            # s: a robot whose board line has not advanced for this long
-                                        # (it beats once a second) is no longer waited for
-
-    @property
-    def reach(self) -> float:
-        """Neighbours closer than this to a robot's reference point push it away, m."""
-        return 1.6 * self.diameter
+STEADY = 0.3            # the share of a formation's interval judged as its steady state (docs/design.md)
 
 
 @functools.lru_cache(maxsize=8)     # (a process runs one team; tests and benches run many)
@@ -118,30 +90,15 @@ def speed_tables(cfg: PathConfig) -> list[tuple[float, list[float]] | None]:
     return out
 
 
-@dataclass
-class PathPeer:
-    x: float
-    y: float
-    th: float
-    v: float
-    s: float          # formation centre the neighbour implies, m
-    s_dot: float      # m/s
-    t: float          # sender's clock at sending
-    heard: float      # my clock at receipt
-    epoch: int
-    z: float
-    eta: float
-    seq: int
-
-
 class PathRobot(Actor):
+    KEEPS_THE_GONE = False      # a gone robot is not coordinated with, even dead-reckoned
+    peers: Peers[PathPeer]
+
     def __init__(self, rid: int, cfg: PathConfig, bus: Bus, incarnation: int = 0) -> None:
-        super().__init__(rid, cfg.team, bus, Board(rid, incarnation, stale_after=cfg.stale_after),
-                         len(cfg.formations), incarnation)
+        super().__init__(rid, cfg, bus, incarnation)
         self.cfg = cfg
         self.path = cfg.path
         self.roles = role_maps([offs for _, offs in cfg.formations])
-        self.peers: dict[int, PathPeer] = {}
         self.phase = WAIT
         # the virtual vehicle (eq. 17) and the reference in the path frame
         self.sigma = 0.0
@@ -154,15 +111,11 @@ class PathRobot(Actor):
         self.to_off: tuple[float, float] = (0.0, 0.0)
         self.off = Offset()
         self.repulsion = Repulsion(cfg.reach)
-        self.v_cmd = 0.0
         self.at_end = False
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
         self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
         self._turn: float | None = None      # the detour taken at the last observation (control.detour)
-        self._beat_at = -math.inf
-        self._blocked_since: float | None = None     # the guard has held me still since
-        self._aside: tuple[float, float, float] | None = None    # stepping aside: to (x, y) until t
-        self._asides = 0                     # steps aside since I last moved freely
+        self.step_aside = StepAside(cfg, self.out)      # when two robots block each other
         self._speeds = speed_tables(cfg)
         self._reset_epoch()
 
@@ -180,26 +133,13 @@ class PathRobot(Actor):
         return v
 
     def _reset_epoch(self) -> None:
-        self.estimator = PIEstimator(1.0, self.cfg.k_z)
-        self.last_est_t: float | None = None
+        self.completion = Completion(self.cfg.k_z)
         self.done = False
-        self.crossed = False
         self.settled_since: float | None = None
 
     @property
     def role(self) -> int:
         return self.roles[min(self.epoch, self.n_formations - 1)][self.id]
-
-    def peer_down(self, rid: int) -> None:
-        """Liveliness says robot ``rid`` is gone: stop waiting for it."""
-        if rid == self.id or rid in self.board.gone:
-            return
-        self.board.forget(rid)
-        self.peers.pop(rid, None)
-        if self.nbrs is not None:
-            self.nbrs = [j for j in self.nbrs if j != rid]
-            self._nbr_set = frozenset(self.nbrs)
-        self.report("peer_down", peer=rid)
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         if isinstance(msg, m.PathState):
@@ -212,16 +152,11 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ outputs
     def _broadcast(self, now: float) -> None:
-        x, y, th = self.pose if self.pose else (0.0, 0.0, 0.0)
-        self.seq += 1
+        header = self._header(now)
         s_hat, s_hat_dot = self._centre()
+        est = self.completion.estimator
         self.bus.publish(self._r2r_key, m.encode(m.PathState(
-            self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd, s_hat, s_hat_dot,
-            self.started, self.estimator.z, self.estimator.eta, self.board.lines())))
-
-    def _command(self, now: float, v: float, w: float) -> None:
-        self.v_cmd = v
-        self.bus.publish(self._cmd_key, m.encode(m.Command(self.id, now, v, w)))
+            *header, s_hat, s_hat_dot, self.started, est.z, est.eta, self.board.lines())))
 
     # ------------------------------------------------------------------ the reference
     def _centre(self) -> tuple[float, float]:
@@ -234,15 +169,10 @@ class PathRobot(Actor):
         return blend(self.from_off, self.to_off, now - self.started, self.cfg.transition)
 
     def _peers_live(self, now: float) -> list[PathPeer]:
-        nb = self._nbr_set
-        return [p for j, p in self.peers.items() if j in nb and now - p.heard <= self.cfg.peer_timeout]
+        return self.peers.live(self._nbr_set, now, self.cfg.peer_timeout)
 
     def _others(self, now: float) -> list[tuple[float, float]]:
-        out = []
-        for p in self._peers_live(now):
-            age = min(max(now - p.t, 0.0), MAX_AGE)
-            out.append((p.x + p.v * age * math.cos(p.th), p.y + p.v * age * math.sin(p.th)))
-        return out
+        return [where(p, now) for p in self._peers_live(now)]
 
     def _in_the_way(self, heard: list[tuple[float, float]]) -> list[tuple[float, float]]:
         """The robots to avoid: those heard (extrapolated), and those my proximity sensor
@@ -255,7 +185,7 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ inputs
     def _on_pose(self, p: m.Pose, now: float) -> None:
-        self.pose = (p.x, p.y, p.theta)
+        self.pose = pose = (p.x, p.y, p.theta)
         self.nearby = [(q[0], q[1]) for q in p.nearby if len(q) == 2]
         if self.t_start is None:
             self.t_start = p.t
@@ -263,13 +193,13 @@ class PathRobot(Actor):
             if self.nbrs is None:
                 self._command(now, 0.0, 0.0)
                 return
-            self._begin(now)
-        self._control(now)
+            self._begin(now, pose)
+        self._control(now, pose)
 
-    def _begin(self, now: float) -> None:
+    def _begin(self, now: float, pose: tuple[float, float, float]) -> None:
         """Start following: the virtual vehicle starts at my closest path point (of the
         path's first pass near me: ``Path.enter``), at rest."""
-        x, y, _ = self.pose  # type: ignore[misc]
+        x, y, _ = pose
         self.sigma, _ = self.path.enter((x, y))
         self.sigma_dot = 0.0
         self.phase = FOLLOW
@@ -281,7 +211,7 @@ class PathRobot(Actor):
         self.board.set_own(epoch=0, role=self.role, done=False)
         self.report("role", role=self.role, reason="path")
 
-    def _control(self, now: float) -> None:
+    def _control(self, now: float, pose: tuple[float, float, float]) -> None:
         """One step of eqs. 15-17 at an observation."""
         cfg = self.cfg
         dt = min(max(now - (self.t_ctrl if self.t_ctrl is not None else now), 0.0), MAX_DT)
@@ -296,7 +226,7 @@ class PathRobot(Actor):
                 self.report("path_end", s=self.sigma)
             self._command(now, 0.0, 0.0)
             return
-        x, y, th = self.pose  # type: ignore[misc]
+        x, y, th = pose
         f = self.path.frame(self.sigma)
         plan = self._planned(now)
         rep = self.repulsion
@@ -329,7 +259,7 @@ class PathRobot(Actor):
         live = self._peers_live(now)
         worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
         for p in live:
-            d = s_hat - (p.s + p.s_dot * min(max(now - p.t, 0.0), MAX_AGE))
+            d = s_hat - (p.s + p.s_dot * age(p, now))
             coord += d
             rate += s_hat_dot - p.s_dot
             worst = max(worst, abs(d))
@@ -345,70 +275,21 @@ class PathRobot(Actor):
         out = law(f, cfg.gains, self._team_speed(now), self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
-        w = max(-cfg.omega_max, min(cfg.omega_max, out.omega))
+        w = out.omega               # (within omega_max: _command)
         self.last_err = (math.hypot(out.err.xe, out.err.ye), abs(out.err.the), worst)
         if approach or not rep.idle or len(others) > len(heard):     # the core's last safety layer too
             wanted, v = v, control.guard(v, x, y, th, others, cfg.diameter, GUARD_TOUCH)
-            v, w = self._unblock(now, wanted, v, w, others)
+            v, w = self.step_aside.unblock(now, pose, wanted, v, w, others)
         else:
             # holding my place: the paper's law alone — but never into another robot (a
             # robot backing onto its reference point with one right behind it)
             v = control.guard(v, x, y, th, others, cfg.diameter, cone=False)
-            self._blocked_since = self._aside = None
-            self._asides = 0
+            self.step_aside.clear()
         self._command(now, v, w)
 
-    def _unblock(self, now: float, wanted: float, v: float, w: float,
-                 others: list[tuple[float, float]]) -> tuple[float, float]:
-        """Two robots each in the other's way (one to pass the other, which must back into
-        it) wait for each other for ever: after YIELD_AFTER held still by the guard, step
-        aside — two diameters to the left of the way to the nearest robot, so that two
-        robots stepping aside at once part; to the right when the left is taken or the
-        last step aside left me held still again — then go on."""
-        cfg = self.cfg
-        x, y, th = self.pose  # type: ignore[misc]
-        if self._aside is not None:
-            ax, ay, until = self._aside
-            if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
-                gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
-                va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
-                return (control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH),
-                        max(-cfg.omega_max, min(cfg.omega_max, wa)))
-            self._aside = None
-            self._blocked_since = now          # (a new wait before the next step aside)
-        if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:
-            self._blocked_since = None
-            self._asides = 0
-            return v, w
-        if self._blocked_since is None:
-            self._blocked_since = now
-            return v, w
-        if now - self._blocked_since < YIELD_AFTER:
-            return v, w
-        ox, oy = min(others, key=lambda o: math.hypot(o[0] - x, o[1] - y))
-        d = max(math.hypot(ox - x, oy - y), 1e-9)
-        ux, uy = (ox - x) / d, (oy - y) / d
-        # left first; the other side after a step aside that left me held still again
-        # (or when the left is taken): a body or a wall of robots there
-        sides = [(x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux),
-                 (x + 2.0 * cfg.diameter * uy, y - 2.0 * cfg.diameter * ux)]
-        if self._asides % 2:
-            sides.reverse()
-        free = [q for q in sides if all(math.hypot(q[0] - a, q[1] - b) >= 1.5 * cfg.diameter for a, b in others)]
-        ax, ay = (free or sides)[0]
-        self._asides += 1
-        self._aside = (ax, ay, now + YIELD_FOR)
-        self.report("step_aside", x=ax, y=ay)
-        return v, w
-
     def _on_state(self, s: m.PathState, now: float) -> None:
-        p = self.peers.get(s.sender)
-        if p is not None and s.seq <= p.seq:
-            self.counts["stale"] = self.counts.get("stale", 0) + 1
+        if not self._hear(s, heard_path(s, now)):
             return
-        self.peers[s.sender] = PathPeer(s.x, s.y, s.theta, s.v, s.s, s.s_dot, min(s.t, now), now, s.epoch,
-                                        s.z, s.eta, s.seq)
-        self.board.merge(s.board)
         if self.phase == WAIT:
             return
         if s.epoch > self.epoch:
@@ -419,15 +300,12 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
-        self.board.tick(now)
-        if now - self._beat_at >= 1.0:      # I am still here (a silent robot stops counting)
-            self._beat_at = now
-            self.board.heartbeat()
+        self._beat(now)
         if self.phase == WAIT:
             return
         if self.phase == FOLLOW:
             self._check_done(now)
-        self._estimate(now)
+        self._estimate(now, self.done, [p for p in self._peers_live(now) if p.epoch == self.epoch])
         if self.phase == FOLLOW:
             self._maybe_switch(now)
         self._broadcast(now)
@@ -444,25 +322,12 @@ class PathRobot(Actor):
         if self.settled_since is None:
             self.settled_since = now
         # held for `hold`, and for the last STEADY of the formation's interval so far: the
-        # stretch DESIGN.md judges as the steady state is one the team held (a long
+        # stretch docs/design.md judges as the steady state is one the team held (a long
         # interval — a robot that came back from far behind — outgrows the hold)
         if now - self.settled_since >= max(cfg.hold, STEADY * (now - self.started)):
             self.done = True
             self.board.set_own(done=True)
             self.report("done", role=self.role, d=dist, heading=heading, coordination=coord)
-
-    def _estimate(self, now: float) -> None:
-        """Eq. 11 over the neighbours on my formation (as in agents/robot.py)."""
-        if self.last_est_t is None:
-            self.last_est_t = now
-            return
-        dt = now - self.last_est_t
-        self.last_est_t = now
-        peers = [p for p in self._peers_live(now) if p.epoch == self.epoch]
-        z = self.estimator.step(dt, 0.0 if self.done else 1.0, [p.z for p in peers], [p.eta for p in peers])
-        if not self.crossed and z < self.cfg.threshold:
-            self.crossed = True
-            self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
 
     def _maybe_switch(self, now: float) -> None:
         cfg = self.cfg
@@ -471,23 +336,16 @@ class PathRobot(Actor):
             if now >= due:
                 self._switch(self.epoch + 1, now, by="schedule", at=due)
             return
-        if self.estimator.z >= cfg.threshold:
-            return
-        # every robot I still count is done — and I count a majority: a robot that died
-        # stops counting after stale_after, and of two sides of a partition only one goes on
-        if cfg.confirm and not (self.board.all_done(self.epoch) and self.board.quorum()):
-            return
-        self._switch(self.epoch + 1, now, by="estimate", at=now)
+        super()._maybe_switch(now)      # eq. 11 and the board (agents/team.py, Completion.due)
 
-    def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
-        self.report("switch", **{"from": self.epoch, "to": to, "by": by, "via": via, "z": self.estimator.z})
+    def _finish(self, now: float) -> None:
+        # the last formation is complete: the team goes on following the path in it
+        self.epoch = self.n_formations
+        self.phase = FINISHED
+        self.board.set_own(epoch=self.epoch, done=True)
+
+    def _next_formation(self, to: int, now: float, at: float | None) -> None:
         plan = self._planned(now)
-        if to >= self.n_formations:
-            # the last formation is complete: the team goes on following the path in it
-            self.epoch = self.n_formations
-            self.phase = FINISHED
-            self.board.set_own(epoch=self.epoch, done=True)
-            return
         self.epoch = to
         self._reset_epoch()
         self.started = now if at is None else max(min(at, now), now - self.cfg.transition)

@@ -9,7 +9,7 @@ moved sideways by its lateral offset l_i (left positive),
 so the virtual vehicle runs on the offset curve, parametrised by the reference path's
 own arc length.  The robot's along-path offset a_i enters through coordination: the team
 agrees on the formation centre s^_i = sigma_i - a_i, i.e. the desired spacing of eq. 17
-is s_dij = a_i - a_j, exactly the coordination error of DESIGN.md ("Path following").
+is s_dij = a_i - a_j, exactly the coordination error of docs/design.md ("Path following").
 
 Error state (eq. 12), in the robot frame: (x_e, y_e) = R(-theta) (R_i - p),
 theta_e = psi(sigma_i) - theta.  With g = 1 - kappa l (the offset curve's speed per unit
@@ -53,6 +53,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from formation.agents.control import wrap
 from formation.scenarios.path import Frame
 
 THETA_A = math.pi / 4      # the paper's theta_a
@@ -98,10 +99,6 @@ class Law(NamedTuple):
     err: Errors
     delta: float                # delta' = delta - beta, the heading the error is steered to, rad
     u: float                    # U, the reference point's desired speed, m/s
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def delta(ye: float, v_d: float, theta_a: float = THETA_A) -> float:
