@@ -121,3 +121,13 @@ def test_a_viz_command_without_the_extra_says_what_to_install(monkeypatch, capsy
         assert main([cmd, str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "pip install 'formation[viz]'" in err[0], (cmd, err)
+
+
+def test_a_study_without_the_extra_writes_its_results_and_skips_its_figure(monkeypatch, capsys, tmp_path) -> None:
+    from formation.tools.view.figures import draw, stress_figure
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    assert draw(stress_figure, [], tmp_path / "stress.png") is None
+    assert not (tmp_path / "stress.png").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "stress.png" in err[0] and "formation[viz]" in err[0]

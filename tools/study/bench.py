@@ -54,6 +54,7 @@ import numpy as np
 
 from formation.scenarios.shipped import shipped
 from formation.tools.study.scale import scale_scenario
+from formation.tools.view.figures import bench_figure, draw
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"method": "power"},
@@ -259,38 +260,6 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot(rows: list[dict[str, Any]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ok = [r for r in rows if "error" not in r]
-    variants = [v for v in VARIANTS if any(r["variant"] == v for r in ok)]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
-    panels = [("wall", "wall time per sim second, s", True), ("cost_ratio", "cost / optimum", False),
-              ("time_ratio", "completion time / lower bound", False), ("agree_time", "time to agree, s", False)]
-    for ax, (key, label, per_sim) in zip(axes.flat, panels):
-        for v in variants:
-            pts = [(r["n"], r[key] / r["sim"] if per_sim else r[key]) for r in ok
-                   if r["variant"] == v and r.get(key) is not None and r["sim"] > 0]
-            if pts:
-                xs, ys = zip(*sorted(pts))
-                ax.plot(xs, ys, "o-", label=v)
-        ax.set_xscale("log")
-        if per_sim:
-            ax.set_yscale("log")
-        ax.set_xlabel("robots N")
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes.flat[0].legend()
-    fig.suptitle("formation bench (in-memory, one run per size and variant)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
-
-
 def machine() -> dict[str, Any]:
     cpu = platform.processor() or platform.machine()
     try:
@@ -344,7 +313,7 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
         "exponents_wall_per_sim_s": {v: f[1] for v, f in fits.items()},
     }
     (out / "results.json").write_text(json.dumps(report, indent=1))
-    plot(rows, out / "bench.png")
+    draw(bench_figure, rows, list(VARIANTS), out / "bench.png")
     return report
 
 

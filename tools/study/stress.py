@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from formation.scenarios.load import ScenarioError, from_dict, load
+from formation.tools.view.figures import draw, stress_figure
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -164,28 +165,6 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
-    for r in rows:
-        a1.scatter(r["loss"] * 100, r["completion_rate"] * 100)
-        a1.annotate(r["scenario"], (r["loss"] * 100, r["completion_rate"] * 100), fontsize=7)
-        if r["finish_ratio_median"] is not None:
-            a2.scatter(r["loss"] * 100, r["finish_ratio_median"])
-            a2.annotate(r["scenario"], (r["loss"] * 100, r["finish_ratio_median"]), fontsize=7)
-    a1.set(xlabel="message loss (%)", ylabel="runs completing every formation (%)", ylim=(-5, 105))
-    a2.set(xlabel="message loss (%)", ylabel="finish time / fault-free finish time (median)")
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = None,
            log=print) -> dict[str, Any]:
     files = scenario_files(paths)
@@ -218,5 +197,5 @@ def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = Non
               "scenarios": rows, "runs": results}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
-    plot(rows, out / "stress.png")
+    draw(stress_figure, rows, out / "stress.png")
     return report
