@@ -75,16 +75,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _record(out: Path, formats: list[str], cmd: str) -> None:
     """--record: the recordings asked for, made from the run's trace once it is written."""
     if "mcap" in formats:
-        from formation.tools.cli.views import needs_viz
+        from formation.tools.cli.views import needs_viz, trace_errors
 
         with needs_viz(f"formation {cmd} --record mcap"):
             from formation.tools.view.export import export_mcap
-        from formation.tools.view.tracefile import TraceError
-
-        try:
+        with trace_errors(f"formation {cmd}: --record mcap"):
             export_mcap(out, out / "run.mcap")
-        except TraceError as exc:
-            raise UsageError(f"formation {cmd}: --record mcap: {exc}") from None
 
 
 def _add_record_flag(p: argparse.ArgumentParser) -> None:

@@ -24,6 +24,17 @@ def needs_viz(what: str) -> Iterator[None]:
                          "pip install 'formation[viz]'") from None
 
 
+@contextlib.contextmanager
+def trace_errors(what: str) -> Iterator[None]:
+    """A run folder whose trace cannot be read, as one line."""
+    from formation.tools.view.tracefile import TraceError
+
+    try:
+        yield
+    except TraceError as exc:
+        raise UsageError(f"{what}: {exc}") from None
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     folder = Path(args.run)
     if not (folder / "trace.jsonl").is_file() or not (folder / "summary.json").is_file():
@@ -39,7 +50,6 @@ def cmd_animate(args: argparse.Namespace) -> int:
     folder = run_dir("animate", args.run)
     with needs_viz("formation animate"):
         from formation.tools.view.animate import SUFFIXES, animate, video_support
-    from formation.tools.view.tracefile import TraceError
 
     out = Path(args.out) if args.out else folder / "run.gif"
     if out.suffix.lower() not in SUFFIXES:
@@ -51,10 +61,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
         raise UsageError(f"formation animate: --fps must be in (0, 60], got {args.fps:g}")
     if not 0 < args.speed <= 1000:
         raise UsageError(f"formation animate: --speed must be in (0, 1000], got {args.speed:g}")
-    try:
+    with trace_errors("formation animate"):
         r = animate(folder, out, fps=args.fps, speed=args.speed, progress=not args.quiet)
-    except TraceError as exc:
-        raise UsageError(f"formation animate: {exc}") from None
     print(f"wrote {r.path}: {r.frames} frames at {args.fps:g} fps, {r.size / 1e6:.2f} MB, in {r.seconds:.1f} s")
     return 0
 
@@ -63,13 +71,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     folder = run_dir("export", args.run)
     with needs_viz("formation export"):
         from formation.tools.view.export import export_mcap
-    from formation.tools.view.tracefile import TraceError
-
     out = Path(args.mcap) if args.mcap else folder / "run.mcap"
-    try:
+    with trace_errors("formation export"):
         r = export_mcap(folder, out)
-    except TraceError as exc:
-        raise UsageError(f"formation export: {exc}") from None
     print(f"wrote {r.path}: {sum(r.messages.values())} messages on {sum(1 for v in r.messages.values() if v)} "
           f"channels, {r.size / 1e6:.2f} MB")
     return 0

@@ -24,9 +24,7 @@ are counted in results.json beside its result.
 
 The same case number gives the same scenario and the same run, byte for byte: a failure
 is reproduced by its number alone (``--cases N``); its scenario is in
-OUT/caseN/scenario.json (for scenarios.load.from_dict) beside the run's trace.  The
-campaign that found the fifth session's fixes was cases 1000-1399 and, with faults,
-5000-5049 and 6000-6064.
+OUT/caseN/scenario.json (for scenarios.load.from_dict) beside the run's trace.
 """
 
 from __future__ import annotations
