@@ -141,7 +141,9 @@ class Actor:
             if self._ticker is not None:
                 self._ticker.cancel()
             if self.filter_range:      # one process per robot: tell the world our counters
-                self.report("stats", **self.bus.counters.as_dict())
+                c = self.bus.counters
+                air_b, air_n = c.air.get(self.id, (0, 0))
+                self.report("stats", **c.as_dict(), air_bytes=air_b, air_msgs=air_n, air_max=c.air_max)
             for s in self._subs:
                 s.close()
             self.inbox.close()

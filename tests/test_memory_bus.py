@@ -306,3 +306,23 @@ def test_local_link_to_a_handling_inbox_is_handled_from_a_timer_in_order() -> No
 
     vtime.run(main())
     assert handled == [bytes([n]) for n in range(20)] and read == []
+
+
+async def test_airtime_counts_one_transmission_per_broadcast() -> None:
+    """summary.json's ``radio``: a broadcast is one transmission whoever hears it, and local
+    links (world <-> robot) are no airtime."""
+    from formation.transport.bus import radio_summary
+
+    bus = MemoryBus(network=NetworkModel(loss=0.5), seed=3)
+    inboxes = [Inbox() for _ in range(4)]
+    for i, box in enumerate(inboxes):
+        bus.subscribe(R2R, box, owner=i)
+    bus.publish(r2r(0), b"x" * 100)
+    bus.publish(r2r(0), b"y" * 40)
+    bus.publish(r2r(2), b"z" * 10)
+    bus.publish(key(TEAM, "pose", 1), b"p" * 500)
+    assert bus.counters.air == {0: [140, 2], 2: [10, 1]}
+    assert bus.counters.air_max == 100
+    radio = radio_summary(bus.counters.air, bus.counters.air_max, robots=4, sim_time=2.0)
+    assert radio == {"bytes_per_robot_s": 18.8, "bytes_per_robot_s_max": 70.0,
+                     "messages_per_robot_s": 0.38, "max_message_bytes": 100}

@@ -103,6 +103,11 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
     assert s["transport"] == "zenoh" and s["completed"] and s["collisions"] == 0
     assert s["stats_from"] == [0, 1, 2, 3]          # every robot process reported its counters
     assert s["messages"]["delivered"] > 0 and s["messages"]["rejected"] == 0
+    # airtime, counted by every robot process as it transmitted: each robot broadcasts at
+    # its protocol's rates (10-20 Hz), a few hundred bytes at most for four robots
+    radio = s["radio"]
+    assert 5 < radio["messages_per_robot_s"] < 40 and 0 < radio["max_message_bytes"] < 1200
+    assert radio["bytes_per_robot_s"] <= radio["bytes_per_robot_s_max"]
     # --record mcap: the world's trace, every frame of it, as MCAP (tools/view/export.py)
     frames = sum(1 for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line)
     with open(out / "run.mcap", "rb") as f:

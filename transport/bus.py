@@ -64,14 +64,40 @@ class Counters:
     dropped: int = 0       # r2r payloads lost: out of range, injected loss
     rejected: int = 0      # payloads a receiver refused (any link)
     reasons: dict[str, int] = field(default_factory=dict)
+    # airtime: what each robot put on its r2r key, one count per transmission (a broadcast
+    # is one transmission however many hear it) — robot -> [bytes, messages]
+    air: dict[int, list[int]] = field(default_factory=dict)
+    air_max: int = 0       # the largest single r2r payload, bytes
 
     def reject(self, reason: str) -> None:
         self.rejected += 1
         self.reasons[reason] = self.reasons.get(reason, 0) + 1
 
+    def transmit(self, sender: int, size: int) -> None:
+        a = self.air.get(sender)
+        if a is None:
+            a = self.air[sender] = [0, 0]
+        a[0] += size
+        a[1] += 1
+        if size > self.air_max:
+            self.air_max = size
+
     def as_dict(self) -> dict[str, int]:
         return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped,
                 "rejected": self.rejected}
+
+
+def radio_summary(air: dict[int, list[int]], air_max: int, robots: int, sim_time: float) -> dict[str, float]:
+    """summary.json's ``radio`` (docs/design.md): airtime per robot per sim second, the mean
+    over the team's ``robots`` (a robot that sent nothing counts as 0) and the busiest."""
+    t = sim_time if sim_time > 0 else float("inf")
+    total_b = sum(a[0] for a in air.values())
+    total_m = sum(a[1] for a in air.values())
+    busiest = max((a[0] for a in air.values()), default=0)
+    return {"bytes_per_robot_s": round(total_b / (max(robots, 1) * t), 1),
+            "bytes_per_robot_s_max": round(busiest / t, 1),
+            "messages_per_robot_s": round(total_m / (max(robots, 1) * t), 2),
+            "max_message_bytes": air_max}
 
 
 class Inbox:

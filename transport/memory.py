@@ -144,6 +144,8 @@ class MemoryBus:
             return
         sender = route.sender
         net, rng, c = self.network, self.rng, self.counters
+        if sender is not None:
+            c.transmit(sender, len(payload))
         in_range = self._in_range if sender is not None else None
         if self._receivers is not None and sender is not None:
             heard = self._receivers(sender)

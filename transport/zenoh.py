@@ -153,6 +153,9 @@ class ZenohBus:
             pub = self._pubs[k] = self.session.declare_publisher(k)
         if is_r2r(k):
             self.counters.sent += 1
+            sender = robot_of(k)
+            if sender is not None:
+                self.counters.transmit(sender, len(payload))
         pub.put(payload)
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:

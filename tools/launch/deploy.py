@@ -140,13 +140,16 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         # as the in-memory bus counts them: one "sent" per intended receiver (every other
         # robot of the team), delivered/dropped/rejected as the receivers counted them
         msgs = {"sent": 0, "delivered": 0, "dropped": 0, "rejected": bus.counters.rejected}
-        publications = 0
-        for st in world.stats.values():
+        publications = air_max = 0
+        air: dict[int, list[int]] = {}
+        for rid, st in world.stats.items():
             publications += st.get("sent", 0)
+            air[rid] = [st.get("air_bytes", 0), st.get("air_msgs", 0)]
+            air_max = max(air_max, st.get("air_max", 0))
             for k2 in ("delivered", "dropped", "rejected"):
                 msgs[k2] += st.get(k2, 0)
         msgs["sent"] = publications * (n - 1)
-        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons)
+        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max)
         summary["speed"] = speed
         summary["publications"] = publications
         summary["stats_from"] = sorted(world.stats)

@@ -21,6 +21,7 @@ from formation.scenarios.load import build_path, starts
 from formation.scenarios.schema import Formation, Scenario
 from formation.transport import vtime
 from formation.transport.auth import load_team_key, secure
+from formation.transport.bus import radio_summary
 from formation.transport.memory import MemoryBus, NetworkModel
 from formation.world.trace import write_summary
 from formation.world.world import World
@@ -174,8 +175,10 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
 
 
 def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: float,
-                  messages: dict[str, int], reasons: dict[str, int]) -> dict[str, Any]:
-    """summary.json (docs/design.md, "Running"), the same for every transport."""
+                  messages: dict[str, int], reasons: dict[str, int],
+                  air: dict[int, list[int]], air_max: int) -> dict[str, Any]:
+    """summary.json (docs/design.md, "Running"), the same for every transport; ``air``:
+    robot -> [bytes, messages] it transmitted on its radio key (transport/bus.py)."""
     return {
         "scenario": sc.name, "seed": seed, "transport": transport, "completed": world.completed,
         "sim_time": round(world.sim_time, 6), "wall_time": round(wall, 3),
@@ -184,6 +187,7 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
         "collisions": world.contacts,
         "messages": messages,
         "rejected_reasons": dict(sorted(reasons.items())),
+        "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time),
         "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
         "faults": world.events.get("fault", 0),
         **world.summary(),
@@ -207,7 +211,8 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
         # our bug: stay loud, but do not lose the run's output
         if out is not None and "world" in holder:
             s = build_summary(sc, seed, "memory", holder["world"], time.perf_counter() - wall0,
-                              holder["bus"].counters.as_dict(), holder["bus"].counters.reasons)
+                              holder["bus"].counters.as_dict(), holder["bus"].counters.reasons,
+                              holder["bus"].counters.air, holder["bus"].counters.air_max)
             s["completed"] = False
             s["error"] = f"{type(exc).__name__}: {exc}"
             write_summary(out / "summary.json", s)
@@ -215,7 +220,8 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
     wall = time.perf_counter() - wall0
     world: World = res["world"]
     bus: MemoryBus = res["bus"]
-    summary = build_summary(sc, seed, "memory", world, wall, bus.counters.as_dict(), bus.counters.reasons)
+    c = bus.counters
+    summary = build_summary(sc, seed, "memory", world, wall, c.as_dict(), c.reasons, c.air, c.air_max)
     prog.show(f"{sc.name} seed {seed}: {'completed' if world.completed else 'NOT completed'} "
               f"at t = {world.sim_time:.1f} s in {wall:.1f} s wall", final=True)
     if out is not None:

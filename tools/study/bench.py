@@ -168,6 +168,7 @@ def run_one(n: int, variant: str, seed: int, out: Path, duration: float | None =
             "formations_done": sum(f["completed_at"] is not None for f in s["formations"]),
             "formations_total": len(s["formations"]), "peak_mb": round(_peak_mb(), 1),
             "msgs_per_robot_s": round(s["messages"]["delivered"] / (n * sim), 1) if sim > 0 else 0.0,
+            "radio": s["radio"],
             "collisions": int(s["collisions"]), "min_separation": s["min_separation"],
             "formations": res["formations"]}
 
@@ -230,6 +231,9 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         fs = r["formations"]
         row = {k: r[k] for k in ("n", "variant", "wall", "sim", "ratio", "completed", "formations_done",
                                  "formations_total", "peak_mb", "msgs_per_robot_s", "collisions", "min_separation")}
+        radio = r.get("radio") or {}
+        row["air_b_s"] = radio.get("bytes_per_robot_s")
+        row["air_max_b"] = radio.get("max_message_bytes")
         for key in ("agree_time", "agree_broadcasts", "centroid_error", "axis_error_deg", "cost_ratio",
                     "time_ratio", "travel_ratio"):
             row[key] = _mean(fs, key)
@@ -243,7 +247,7 @@ def _f(v: Any, fmt: str) -> str:
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'N':>4} {'variant':<8} {'done':>5} {'wall s':>7} {'sim s':>7} {'x real':>7} {'MB':>6} "
-            f"{'msg/r/s':>7} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
+            f"{'msg/r/s':>7} {'air B/r/s':>9} {'max B':>6} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
             f"{'cost x':>6} {'time x':>6} {'trav x':>6} {'contacts':>8}")
     lines = [head]
     for r in rows:
@@ -254,7 +258,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"{r['n']:>4} {r['variant']:<8} {r['formations_done']}/{r['formations_total']:<3} {r['wall']:>7.1f} "
             f"{r['sim']:>7.1f} {_f(r['ratio'], '7.1f')} {r['peak_mb']:>6.0f} {r['msgs_per_robot_s']:>7.0f} "
-            f"{_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
+            f"{_f(r.get('air_b_s'), '9.0f')} {_f(r.get('air_max_b'), '6.0f')} {_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
             f"{_f(r['axis_error_deg'], '6.2f')} {_f(r['cost_ratio'], '6.2f')} {_f(r['time_ratio'], '6.1f')} "
             f"{_f(r['travel_ratio'], '6.1f')} {r['collisions']:>8}")
     return "\n".join(lines)
