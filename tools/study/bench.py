@@ -258,7 +258,8 @@ def table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"{r['n']:>4} {r['variant']:<8} {r['formations_done']}/{r['formations_total']:<3} {r['wall']:>7.1f} "
             f"{r['sim']:>7.1f} {_f(r['ratio'], '7.1f')} {r['peak_mb']:>6.0f} {r['msgs_per_robot_s']:>7.0f} "
-            f"{_f(r.get('air_b_s'), '9.0f')} {_f(r.get('air_max_b'), '6.0f')} {_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
+            f"{_f(r.get('air_b_s'), '9.0f')} {_f(r.get('air_max_b'), '6.0f')} "
+            f"{_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
             f"{_f(r['axis_error_deg'], '6.2f')} {_f(r['cost_ratio'], '6.2f')} {_f(r['time_ratio'], '6.1f')} "
             f"{_f(r['travel_ratio'], '6.1f')} {r['collisions']:>8}")
     return "\n".join(lines)
