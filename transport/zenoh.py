@@ -14,14 +14,19 @@ Key expressions (one team prefix, see transport/bus.py for the payloads):
 Zenoh calls back on its own threads.  A callback only appends the payload bytes to a
 deque and, if no wake-up is pending, schedules one with ``call_soon_threadsafe``; the
 event loop then moves the whole batch into the inboxes, where the actors decode it.
-Nothing blocks in a callback and nothing re-enters Zenoh from one.  Every declared
-subscriber, token and the session are undeclared/closed in ``close()`` (a callback
-subscriber left declared keeps the process from exiting).
+Nothing blocks in a callback and nothing re-enters Zenoh from one.  The data
+subscribers' callbacks run on the zenoh thread that received the sample
+(``indirect=False``): zenoh-python's default gives every callback subscriber a Python
+thread of its own, which a process subscribed to a hundred radio keys cannot afford
+(and declaring one then takes milliseconds).  Every declared subscriber, token and the
+session are undeclared/closed in ``close()`` (a callback subscriber left declared keeps
+the process from exiting).
 
 Radio range across processes: the in-memory bus drops out-of-range messages at send
-time; over Zenoh every robot hears whatever the network delivers, so the *receiving*
-robot drops radio messages from robots that are not its neighbours in the world's
-latest topology (``filters_range = True`` tells the robot to do so).
+time; over Zenoh a robot process subscribes only to the radio keys of its robots'
+current neighbours (transport/hosted.py), and the *receiving* robot still drops radio
+messages from robots that are not its neighbours in the world's latest topology
+(``filters_range = True`` tells the robot to do so).
 """
 
 from __future__ import annotations
@@ -126,7 +131,7 @@ class _Sub:
 
 
 class ZenohBus:
-    """Bus over one zenoh session (one per process: each callback subscriber is a thread)."""
+    """Bus over one zenoh session (one per process; its robots share it: transport/hosted.py)."""
 
     filters_range = True
 
@@ -160,7 +165,8 @@ class ZenohBus:
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
         bridge = _Bridge(self.loop, inbox, owner)
-        sub = _Sub(self, self.session.declare_subscriber(pattern, bridge.callback), bridge)
+        handler = zenoh.handlers.Callback(bridge.callback, indirect=False)     # no thread of its own
+        sub = _Sub(self, self.session.declare_subscriber(pattern, handler), bridge)
         self._subs.append(sub)
         return sub
 

@@ -48,13 +48,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         _distributed_only(sc, "run")
     if args.seed is not None and args.seed < 0:
         raise UsageError("formation run: --seed must be >= 0")
+    if args.procs is not None and args.transport != "zenoh":
+        raise UsageError("formation run: --procs is for --transport zenoh (agent processes)")
     out = out_dir("run", args.out)
     key = _team_key(args)
     if args.transport == "zenoh":
         from formation.tools.launch.deploy import spawn_run
+        from formation.tools.launch.ids import process_groups
 
         _check_speed(args.speed)
-        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file)
+        try:
+            groups = process_groups(sc, args.seed, args.procs)
+        except ValueError as exc:
+            raise UsageError(f"formation run: {exc}") from None
+        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file,
+                         groups=groups)
         summary_path = out / "summary.json"
         if not summary_path.is_file():
             raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
@@ -151,20 +159,48 @@ def cmd_world(args: argparse.Namespace) -> int:
 def cmd_agent(args: argparse.Namespace) -> int:
     from formation.scenarios.load import load
     from formation.tools.launch.deploy import agent_main
+    from formation.tools.launch.ids import parse_ids
 
     sc = load(args.scenario)
     _distributed_only(sc, "agent")
     _check_speed(args.speed)
-    return _deploy(agent_main, sc, args.id, _zenoh_options(args), args.speed, args.wait, _team_key(args))
+    if args.ids is not None:
+        try:
+            ids = parse_ids(args.ids, sc.robots.count, sc.name)
+        except ValueError as exc:
+            raise UsageError(f"formation agent: {exc}") from None
+    else:
+        ids = [args.id]
+    return _deploy(agent_main, sc, ids, _zenoh_options(args), args.speed, args.wait, _team_key(args))
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from formation.scenarios.shipped import describe, shipped
 
+    if args.bench is not None:
+        return _bench_scenario(args.bench, args.seed)
     found = shipped()
     width = max(map(len, found))
     for name, path in found.items():
         print(f"{name:<{width}}  {describe(path)}" + (f"  {path}" if args.paths else ""))
+    return 0
+
+
+def _bench_scenario(spec: str, seed: int) -> int:
+    """``formation scenarios --bench N:VARIANT``: the bench's generated scenario, as TOML."""
+    from formation.scenarios.load import from_dict
+    from formation.scenarios.write import dumps
+    from formation.tools.study.bench import VARIANTS, variant_scenario
+
+    n, _, variant = spec.partition(":")
+    if not n.isdigit() or int(n) < 2 or variant not in VARIANTS:
+        raise UsageError(f"formation scenarios: --bench {spec}: want N:VARIANT with N >= 2 and VARIANT one of "
+                         f"{', '.join(VARIANTS)}")
+    data = variant_scenario(int(n), variant, seed)
+    from_dict(data, f"<bench {spec}>")           # (it loads: the file will)
+    print(dumps(data, f"formation scenarios --bench {spec} --seed {seed}: tools/study/bench.py's "
+                      f"{variant} variant of tools/study/scale.py's {n}-robot mix (grid -> random -> ring)."),
+          end="")
     return 0
 
 
@@ -191,6 +227,8 @@ def register(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="no table on stdout")
     r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
     r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
+    r.add_argument("--procs", type=int, default=None, metavar="K",
+                   help="zenoh: spread the robots over K agent processes (default: one per robot)")
     _add_key_flag(r)
     _add_record_flag(r)
     r.set_defaults(func=cmd_run)
@@ -204,9 +242,12 @@ def register(sub) -> None:
     _add_key_flag(w)
     _add_record_flag(w)
     w.set_defaults(func=cmd_world)
-    a = sub.add_parser("agent", help="one robot of a multi-process run (zenoh)")
+    a = sub.add_parser("agent", help="one robot, or several, of a multi-process run (zenoh)")
     a.add_argument("scenario", type=scenario_arg, help=SCENARIO_HELP)
-    a.add_argument("--id", type=int, required=True, help="robot id, 0..count-1")
+    which = a.add_mutually_exclusive_group(required=True)
+    which.add_argument("--id", type=int, help="robot id, 0..count-1")
+    which.add_argument("--ids", metavar="IDS", help="robot ids hosted by this process, e.g. 0-24 or 0,3,5-7 "
+                                                    "(each its own actor; one zenoh session)")
     a.add_argument("--speed", type=float, default=1.0)
     a.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the world")
     _add_zenoh_flags(a)
@@ -214,4 +255,7 @@ def register(sub) -> None:
     a.set_defaults(func=cmd_agent)
     s = sub.add_parser("scenarios", help="list the shipped scenarios (run one by its name)")
     s.add_argument("--paths", action="store_true", help="also print where each file is")
+    s.add_argument("--bench", metavar="N:VARIANT", default=None,
+                   help="instead print a bench scenario as TOML (e.g. 100:paper; formation bench's sizes and variants)")
+    s.add_argument("--seed", type=int, default=1, help="with --bench: the scenario's seed (default 1)")
     s.set_defaults(func=cmd_scenarios)

@@ -1,8 +1,10 @@
-"""Multi-process runs over Zenoh: the world process, one agent process per robot, and the
-launcher behind ``formation run --transport zenoh``.
+"""Multi-process runs over Zenoh: the world process, the agent processes (each hosting one
+robot or several, on one session: transport/hosted.py), and the launcher behind
+``formation run --transport zenoh [--procs K]``.
 
     formation world SCENARIO --listen tcp/0.0.0.0:7447 --out DIR [--speed K]
     formation agent SCENARIO --id 3 --connect tcp/10.0.0.5:7447 [--speed K]
+    formation agent SCENARIO --ids 0-24 --connect tcp/10.0.0.5:7447 [--speed K]
 
 The robot and world code is the in-process code; only the bus (transport/zenoh.py) and
 the clock (transport/clock.py, wall time x K) differ.  The world waits, bounded, until
@@ -29,11 +31,13 @@ import numpy as np
 from formation.agents.actor import Actor
 from formation.scenarios.load import starts
 from formation.scenarios.schema import Scenario
+from formation.tools.launch.ids import ids_text
 from formation.tools.launch.run import build_summary, robot_factory
 from formation.transport import clock
 from formation.transport import messages as m
-from formation.transport.auth import mac_hint, secure
+from formation.transport.auth import TAG_LEN, mac_hint, secure
 from formation.transport.bus import Inbox, key, robot_of
+from formation.transport.hosted import Host
 from formation.transport.zenoh import ZenohBus, ZenohOptions
 from formation.world.trace import write_summary
 from formation.world.world import World
@@ -138,18 +142,24 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         stopper.cancel()
         wall = time.perf_counter() - wall0
         # as the in-memory bus counts them: one "sent" per intended receiver (every other
-        # robot of the team), delivered/dropped/rejected as the receivers counted them
+        # robot of the team), delivered and rejected as the receivers counted them, and
+        # dropped what was sent and not delivered (out of range: the network never carried
+        # it, transport/hosted.py; or lost); radio_filtered: what robot processes received
+        # and no robot of theirs was in range of
         msgs = {"sent": 0, "delivered": 0, "dropped": 0, "rejected": bus.counters.rejected}
-        publications = air_max = 0
+        publications = air_max = filtered = 0
         air: dict[int, list[int]] = {}
         for rid, st in world.stats.items():
             publications += st.get("sent", 0)
             air[rid] = [st.get("air_bytes", 0), st.get("air_msgs", 0)]
             air_max = max(air_max, st.get("air_max", 0))
-            for k2 in ("delivered", "dropped", "rejected"):
+            filtered += st.get("radio_filtered", 0)
+            for k2 in ("delivered", "rejected"):
                 msgs[k2] += st.get(k2, 0)
         msgs["sent"] = publications * (n - 1)
+        msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
         summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max)
+        summary["radio_filtered"] = filtered
         summary["speed"] = speed
         summary["publications"] = publications
         summary["stats_from"] = sorted(world.stats)
@@ -181,57 +191,79 @@ def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: fl
 
 
 # ---------------------------------------------------------------------------- agent
-async def _agent(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float,
+async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float, wait: float,
                  team_key: bytes | None = None) -> int:
     loop = asyncio.get_running_loop()
-    bus = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
+    net = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
+    host = Host(net, sc.team, ids, tag_bytes=TAG_LEN if team_key is not None else 0, loop=loop)
     # a restarted process is a new incarnation: its lines and broadcasts beat its old ones
     incarnation = time.time_ns() // 1_000_000 - 1_735_689_600_000       # ms since 2025-01-01
-    robot = robot_factory(sc)(rid, bus, incarnation=incarnation)    # Robot, or PathRobot for [path]
-    _signals(loop, robot.stop)
+    make = robot_factory(sc)                              # Robot, or PathRobot for [path]
+    robots = [make(rid, host.bus(rid), incarnation=incarnation) for rid in ids]
+    name = f"formation agent {ids_text(ids)}"
+
+    def stop() -> None:
+        for r in robots:
+            r.stop()
+
+    _signals(loop, stop)
+    tasks: list[asyncio.Task] = []
+    ann: asyncio.Task | None = None
     try:
-        bus.declare_token(key(sc.team, "alive", rid))
-        bus.watch(key(sc.team, "alive") + "/*", lambda k, up: _on_peer(robot, k, up))
-        hello_key = key(sc.team, "hello", rid)
+        for rid in ids:
+            net.declare_token(key(sc.team, "alive", rid))
+        net.watch(key(sc.team, "alive") + "/*", lambda k, up: _on_peer(robots, k, up))
+        hellos = [(key(sc.team, "hello", rid), rid) for rid in ids]
 
         async def announce() -> None:
             while True:
-                bus.publish(hello_key, m.encode(m.Hello(rid, loop.time(), speed, os.getpid())))
+                for k, rid in hellos:
+                    net.publish(k, m.encode(m.Hello(rid, loop.time(), speed, os.getpid())))
                 await asyncio.sleep(0.5 * speed)
 
         ann = asyncio.create_task(announce())
-        task = asyncio.create_task(robot.run())
-        print(f"formation agent {rid}: up, waiting for the world", file=sys.stderr, flush=True)
+        tasks = [asyncio.create_task(r.run(), name=f"robot{r.id}") for r in robots]
+        print(f"{name}: up, waiting for the world", file=sys.stderr, flush=True)
         t_end = time.perf_counter() + wait
-        while robot.pose is None and not task.done():
+        while any(r.pose is None for r in robots) and not any(t.done() for t in tasks):
             if time.perf_counter() > t_end:
-                robot.stop()
-                await task
-                raise DeployError(f"formation agent {rid}: no world within {wait:g} s "
+                raise DeployError(f"{name}: no world within {wait:g} s "
                                   f"(connect {opts.connect or 'none'}, listen {opts.listen or 'none'})"
-                                  f"{mac_hint(bus.counters)}")
+                                  f"{mac_hint(net.counters)}")
             await asyncio.sleep(0.1 * speed)
-        await task
-        ann.cancel()
-        await asyncio.gather(ann, return_exceptions=True)
+        # a robot's bug ends its process loudly: the others stop, the error is raised
+        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
+        for t in done:
+            if not t.cancelled() and t.exception() is not None:
+                raise t.exception()  # type: ignore[misc]
         return 0
     finally:
-        await bus.close()
+        stop()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        if ann is not None:
+            ann.cancel()
+            await asyncio.gather(ann, return_exceptions=True)
+        host.close()
+        await net.close()
 
 
-def _on_peer(robot: Actor, k: str, up: bool) -> None:
+def _on_peer(robots: list[Actor], k: str, up: bool) -> None:
     rid = robot_of(k)
-    if rid is None or rid == robot.id:
+    if rid is None:
         return
-    (robot.peer_up if up else robot.peer_down)(rid)
+    for robot in robots:
+        if rid != robot.id:
+            (robot.peer_up if up else robot.peer_down)(rid)
 
 
-def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float,
+def agent_main(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float, wait: float,
                team_key: bytes | None = None) -> int:
-    if not 0 <= rid < sc.robots.count:
-        raise DeployError(f"formation agent: --id {rid} is not a robot of {sc.name} (0..{sc.robots.count - 1})",
-                          code=2)
-    return clock.run(_agent(sc, rid, opts, speed, wait, team_key=team_key), speed=speed)
+    """One agent process hosting robots ``ids`` (``tools.launch.ids.parse_ids``)."""
+    bad = [i for i in ids if not 0 <= i < sc.robots.count]
+    if not ids or bad:
+        raise DeployError(f"formation agent: {'no robot ids' if not ids else f'robot {bad[0]}'} "
+                          f"is not a robot of {sc.name} (0..{sc.robots.count - 1})", code=2)
+    return clock.run(_agent(sc, ids, opts, speed, wait, team_key=team_key), speed=speed)
 
 
 # ---------------------------------------------------------------------------- launcher
@@ -264,13 +296,18 @@ def free_port() -> int:
 
 
 def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: float = 60.0,
-              extra_world: list[str] | None = None, quiet: bool = True, key_file: str | None = None) -> int:
-    """World + one process per robot on this host, over zenoh on loopback; returns the
-    world's exit code.  Every child is killed on the way out, whatever happens.
-    ``key_file`` is handed to every child (a key from the environment is inherited)."""
+              extra_world: list[str] | None = None, quiet: bool = True, key_file: str | None = None,
+              groups: list[list[int]] | None = None) -> int:
+    """World + agent processes on this host, over zenoh on loopback; returns the world's
+    exit code.  ``groups``: the robots of each agent process (``ids.process_groups``;
+    default one process per robot).  Every child is killed on the way out, whatever
+    happens.  ``key_file`` is handed to every child (a key from the environment is
+    inherited)."""
     from formation.scenarios.load import load
 
     sc = load(scenario)
+    if groups is None:
+        groups = [[i] for i in range(sc.robots.count)]
     port = free_port()
     hub = f"tcp/127.0.0.1:{port}"
     py = [sys.executable, "-m", "formation.tools.cli"]
@@ -285,8 +322,8 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
     world_log_path = out / "world.log"
     world_log = open(world_log_path, "w")
 
-    def agent(i: int) -> subprocess.Popen:
-        p = subprocess.Popen(py + ["agent", str(scenario), "--id", str(i), "--connect", hub,
+    def agent(group: list[int]) -> subprocess.Popen:
+        p = subprocess.Popen(py + ["agent", str(scenario), "--ids", ids_text(group), "--connect", hub,
                                    "--listen", "tcp/127.0.0.1:0"] + common,
                              env=env, stdout=logs, stderr=subprocess.STDOUT)
         children.append(p)
@@ -297,7 +334,8 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
                                  + seed_args + (extra_world or []), env=env, stdout=world_log,
                                  stderr=subprocess.STDOUT)
         children.append(world)
-        agents = [agent(i) for i in range(sc.robots.count)]
+        agents = [agent(g) for g in groups]
+        process_of = {i: j for j, g in enumerate(groups) for i in g}
         schedule = sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at)
         if schedule:
             # crashes kill a real process (SIGKILL), restarts start a new one; times are the
@@ -312,13 +350,13 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
                     if world.poll() is not None:
                         return world.wait()
                     time.sleep(0.02)
-                i = f.robot
-                assert i is not None
+                assert f.robot is not None
+                j = process_of[f.robot]             # (a process of its own: ids.spread)
                 if f.kind == "crash":
-                    agents[i].kill()
-                    agents[i].wait()
+                    agents[j].kill()
+                    agents[j].wait()
                 else:
-                    agents[i] = agent(i)
+                    agents[j] = agent(groups[j])
         return world.wait()
     finally:
         for c in children:
