@@ -295,6 +295,36 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+WORLD_GRACE = 15.0      # s a terminated world may take to collect the robots' counters and write its files
+
+
+def _end(procs: list[subprocess.Popen], grace: float) -> None:
+    """SIGTERM to each process still running, SIGKILL to those not gone ``grace`` s later."""
+    for c in procs:
+        if c.poll() is None:
+            c.terminate()
+    t_end = time.monotonic() + grace
+    for c in procs:
+        try:
+            c.wait(timeout=max(0.1, t_end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.kill()
+            c.wait()
+
+
+def _term_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt (as Ctrl-C does), so that the launcher still ends
+    its children; returns what puts the previous handler back."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:                  # not the main thread: leave signals alone
+        return lambda: None
+    return lambda: signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)
+
+
 def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: float = 60.0,
               extra_world: list[str] | None = None, quiet: bool = True, key_file: str | None = None,
               groups: list[list[int]] | None = None) -> int:
@@ -329,6 +359,7 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
         children.append(p)
         return p
 
+    restore_term = _term_as_interrupt()
     try:
         world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(out)] + common
                                  + seed_args + (extra_world or []), env=env, stdout=world_log,
@@ -359,16 +390,12 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
                     agents[j] = agent(groups[j])
         return world.wait()
     finally:
-        for c in children:
-            if c.poll() is None:
-                c.terminate()
-        t_end = time.monotonic() + 3.0
-        for c in children:
-            try:
-                c.wait(timeout=max(0.1, t_end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                c.kill()
-                c.wait()
+        # the world first: stopped, it tells the robots and waits for their counters, then
+        # writes summary.json; then whatever is left
+        if children and children[0].poll() is None:
+            _end(children[:1], WORLD_GRACE)
+        _end(children, 3.0)
+        restore_term()
         logs.close()
         world_log.close()
         if world_log_path.exists():           # keep one log of everything, world first
