@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 
 from formation.tools.cli.verify import text
 from formation.tools.launch.deploy import free_port
+from formation.tools.launch.ids import parse_ids
 from formation.tools.view.verify import verify
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,6 +118,29 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
     _verify(out)
 
 
+def test_six_robots_over_two_processes_complete_verify_and_report_each(tmp_path: Path) -> None:
+    """--procs 2: two agent processes of three robots each, one session each; every robot
+    still reports its own counters, and a process keeps almost all it receives."""
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", "paper_switching", "--out", str(out), "--transport", "zenoh", "--procs", "2",
+                               "--speed", "4", "--wait", "60"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    log = (out / "processes.log").read_text() if (out / "processes.log").exists() else ""
+    assert res.returncode == 0, res.stdout + res.stderr + log
+    agents = sorted(line.split(":")[0] for line in log.splitlines() if "up, waiting for the world" in line)
+    assert len(agents) == 2 and all(a.startswith("formation agent ") for a in agents), agents
+    hosted = sorted(i for a in agents for i in parse_ids(a.removeprefix("formation agent "), 6))
+    assert hosted == list(range(6))                 # three robots in each, every robot once
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0 and s["stats_from"] == list(range(6))
+    msgs = s["messages"]
+    assert msgs["sent"] == s["publications"] * 5 and msgs["dropped"] == msgs["sent"] - msgs["delivered"]
+    assert msgs["delivered"] > 0 and msgs["rejected"] == 0
+    assert 0 <= s["radio_filtered"] <= 0.1 * msgs["delivered"]
+    assert set(s["radio"]) == {"bytes_per_robot_s", "bytes_per_robot_s_max", "messages_per_robot_s",
+                               "max_message_bytes"} and s["radio"]["messages_per_robot_s"] > 5
+    _verify(out)
+
+
 def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
     out = tmp_path / "run"
     world = cluster.world(scenario, out, "--speed", "4", "--wait", "60")
@@ -182,6 +206,15 @@ def test_world_without_robots_gives_up_with_a_clear_line(tmp_path: Path, scenari
     assert json.loads((out / "summary.json").read_text())["completed"] is False
 
 
+def test_agent_of_several_robots_with_unreachable_world_gives_up(tmp_path: Path, scenario: Path,
+                                                                 cluster: Cluster) -> None:
+    agent = cluster.start("agents", ["agent", str(scenario), "--ids", "0,2-3", "--connect", cluster.hub,
+                                     "--listen", "tcp/127.0.0.1:0", "--wait", "2"])
+    assert agent.wait(timeout=60) == 1
+    log = cluster.log("agents")
+    assert "formation agent 0,2-3: no world within 2 s" in log and "Traceback" not in log
+
+
 def test_agent_with_unreachable_world_gives_up(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
     agent = cluster.agent(scenario, 1, "--wait", "2")
     assert agent.wait(timeout=60) == 1
@@ -201,6 +234,13 @@ def test_bad_process_flags_are_one_line(tmp_path: Path, scenario: Path,
     from formation.tools.cli.main import main
 
     for argv in (["agent", str(scenario), "--id", "9", "--connect", "tcp/127.0.0.1:1"],
+                 ["agent", str(scenario), "--ids", "0-4", "--connect", "tcp/127.0.0.1:1"],
+                 ["agent", str(scenario), "--ids", "", "--connect", "tcp/127.0.0.1:1"],
+                 ["agent", str(scenario), "--ids", "0,x", "--connect", "tcp/127.0.0.1:1"],
+                 ["agent", str(scenario), "--ids", "3-1", "--connect", "tcp/127.0.0.1:1"],
+                 ["agent", str(scenario), "--ids", "1", "--id", "1", "--connect", "tcp/127.0.0.1:1"],
+                 ["run", str(scenario), "--out", str(tmp_path / "o"), "--transport", "zenoh", "--procs", "5"],
+                 ["run", str(scenario), "--out", str(tmp_path / "o"), "--procs", "2"],
                  ["world", str(scenario), "--out", str(tmp_path / "o"), "--config", str(tmp_path / "none.json5")],
                  ["world", str(scenario), "--out", str(tmp_path / "o"), "--speed", "0"],
                  ["agent", str(scenario), "--id", "1", "--connect", "nonsense-endpoint", "--wait", "1"]):
