@@ -11,9 +11,10 @@ less per tick.
 
 Checks, in order: it decodes and validates (transport/messages.py), it is a kind the
 key may carry, and a radio message names the key's robot as its sender (not me), my
-team and an epoch that exists.  Over zenoh every robot hears what the network delivers:
-radio messages from robots the world's topology says are out of range are dropped
-(transport/zenoh.py).  A subclass handles what passes: ``_on_radio``, ``_on_pose``.
+team and an epoch that exists.  Over zenoh a robot's process subscribes to its
+neighbours' radio keys only (transport/hosted.py); a radio message from a robot that my
+latest neighbour list does not hold is dropped here.  A subclass handles what passes:
+``_on_radio``, ``_on_pose``.
 
 The team layer, the same for both robots: the board's clock and a heartbeat once a second
 (``_beat``); a neighbour's broadcast heard — stale ones counted and dropped, a robot known
@@ -140,7 +141,7 @@ class Actor:
         finally:
             if self._ticker is not None:
                 self._ticker.cancel()
-            if self.filter_range:      # one process per robot: tell the world our counters
+            if self.filter_range:      # over zenoh: tell the world my counters (transport/hosted.py)
                 c = self.bus.counters
                 air_b, air_n = c.air.get(self.id, (0, 0))
                 self.report("stats", **c.as_dict(), air_bytes=air_b, air_msgs=air_n, air_max=c.air_max)

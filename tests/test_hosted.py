@@ -114,6 +114,7 @@ def test_each_robot_counts_its_own_and_the_lowest_reports_the_process() -> None:
         assert c2.air == {2: [10 + TAG_LEN, 1]} and c7.air == {7: [20 + TAG_LEN, 1]} and c4.air == {}
         assert (c2.sent, c4.sent, c7.sent) == (1, 0, 1)
         assert c2.as_dict()["radio_filtered"] == 5 and c2.as_dict()["rejected"] == 1
+        assert c2.as_dict()["radio_declared"] == host.declared and c4.as_dict()["radio_declared"] == 0
         assert c4.as_dict()["radio_filtered"] == 0 and c7.as_dict()["rejected"] == 0
 
     vtime.run(main())

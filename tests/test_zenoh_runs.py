@@ -136,9 +136,24 @@ def test_six_robots_over_two_processes_complete_verify_and_report_each(tmp_path:
     assert msgs["sent"] == s["publications"] * 5 and msgs["dropped"] == msgs["sent"] - msgs["delivered"]
     assert msgs["delivered"] > 0 and msgs["rejected"] == 0
     assert 0 <= s["radio_filtered"] <= 0.1 * msgs["delivered"]
+    subs = s["radio_subscriptions"]                 # a few per robot: no churn
+    assert 0 < subs["declared"] <= 6 * 5 * 4 and subs["undeclared"] <= subs["declared"]
     assert set(s["radio"]) == {"bytes_per_robot_s", "bytes_per_robot_s_max", "messages_per_robot_s",
                                "max_message_bytes"} and s["radio"]["messages_per_robot_s"] > 5
     _verify(out)
+
+
+def test_speed_auto_is_chosen_said_and_kept_in_the_summary(tmp_path: Path, scenario: Path) -> None:
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", str(scenario), "--out", str(out), "--transport", "zenoh", "--procs", "2",
+                               "--speed", "auto", "--wait", "60"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    said = [line for line in res.stderr.splitlines() if line.startswith("formation run: --speed auto: ")]
+    assert len(said) == 1, res.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert said[0] == f"formation run: --speed auto: {s['speed']:g}: {s['speed_auto']}"
+    assert 0 < s["speed"] <= 1.0 and s["completed"] and s["stats_from"] == [0, 1, 2, 3]
 
 
 def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:

@@ -22,8 +22,9 @@ The robot's actor still checks every radio message against its own neighbour lis
 order, keep up to date: it drops only what it knows more about (a robot liveliness says
 is gone).  Each robot counts what it sent, transmitted (airtime, as on the wire: with a
 team key the tag too), delivered, dropped and rejected; the counts that belong to the
-process — ``filtered``, and the rejections of payloads before they reach any robot (a
-bad MAC) — are reported with the stats of the process's lowest robot id.
+process — ``filtered``, the subscriptions ``declared`` and ``undeclared``, and the
+rejections of payloads before they reach any robot (a bad MAC) — are reported with the
+stats of the process's lowest robot id.
 """
 
 from __future__ import annotations
@@ -46,10 +47,10 @@ class HostedCounters(Counters):
         d = super().as_dict()
         host = self.host
         if host is None:
-            d["radio_filtered"] = 0
+            d.update(radio_filtered=0, radio_declared=0, radio_undeclared=0)
             return d
         d["rejected"] += host.net.counters.rejected
-        d["radio_filtered"] = host.filtered
+        d.update(radio_filtered=host.filtered, radio_declared=host.declared, radio_undeclared=host.undeclared)
         return d
 
 

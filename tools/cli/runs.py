@@ -56,17 +56,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         from formation.tools.launch.deploy import spawn_run
         from formation.tools.launch.ids import process_groups
 
-        _check_speed(args.speed)
         try:
             groups = process_groups(sc, args.seed, args.procs)
         except ValueError as exc:
             raise UsageError(f"formation run: {exc}") from None
-        code = spawn_run(Path(args.scenario), out, args.seed, args.speed, wait=args.wait, key_file=args.key_file,
+        speed, why = _pace(args.speed, sc.robots.count, len(groups))
+        code = spawn_run(Path(args.scenario), out, args.seed, speed, wait=args.wait, key_file=args.key_file,
                          groups=groups)
         summary_path = out / "summary.json"
         if not summary_path.is_file():
             raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
         summary = json.loads(summary_path.read_text())
+        if why is not None:
+            from formation.world.trace import write_summary
+
+            summary["speed_auto"] = why
+            write_summary(summary_path, summary)
         if not args.quiet:
             print_table(summary)
         _record(out, args.record, "run")
@@ -94,6 +99,32 @@ def _record(out: Path, formats: list[str], cmd: str) -> None:
 def _add_record_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", action="append", choices=["mcap"], default=[],
                    help="also write DIR/run.mcap (Foxglove's schemas; see formation export)")
+
+
+def _speed_arg(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or auto, got {text!r}") from None
+
+
+def _pace(given: float | str, n: int, processes: int) -> tuple[float, str | None]:
+    """``run --transport zenoh --speed``: a number, or ``auto`` (tools/launch/pace.py) — the
+    speed and, for auto, why; a speed the machine cannot hold is warned about."""
+    from formation.tools.launch import pace
+
+    ncores = pace.cores()
+    if given == "auto":
+        speed, why = pace.auto_speed(n, processes, ncores)
+        print(f"formation run: --speed auto: {speed:g}: {why}", file=sys.stderr)
+        return speed, why
+    speed = float(given)
+    _check_speed(speed)
+    if (warning := pace.overload(n, processes, speed, ncores)) is not None:
+        print(f"formation run: warning: {warning}", file=sys.stderr)
+    return speed, None
 
 
 def _check_speed(speed: float) -> None:
@@ -225,7 +256,9 @@ def register(sub) -> None:
     r.add_argument("--seed", type=int, default=None, help="overrides the scenario's seed")
     r.add_argument("--transport", choices=["memory", "zenoh"], default="memory")
     r.add_argument("--quiet", action="store_true", help="no table on stdout")
-    r.add_argument("--speed", type=float, default=1.0, help="zenoh: run the wall clock K times faster")
+    r.add_argument("--speed", type=_speed_arg, default=1.0, metavar="K|auto",
+                   help="zenoh: run the wall clock K times faster; auto: as fast as this machine holds, "
+                        "at most real time (default 1)")
     r.add_argument("--wait", type=float, default=60.0, help="zenoh: seconds to wait for every process")
     r.add_argument("--procs", type=int, default=None, metavar="K",
                    help="zenoh: spread the robots over K agent processes (default: one per robot)")

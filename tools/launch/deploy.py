@@ -147,19 +147,22 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         # it, transport/hosted.py; or lost); radio_filtered: what robot processes received
         # and no robot of theirs was in range of
         msgs = {"sent": 0, "delivered": 0, "dropped": 0, "rejected": bus.counters.rejected}
-        publications = air_max = filtered = 0
+        publications = air_max = filtered = declared = undeclared = 0
         air: dict[int, list[int]] = {}
         for rid, st in world.stats.items():
             publications += st.get("sent", 0)
             air[rid] = [st.get("air_bytes", 0), st.get("air_msgs", 0)]
             air_max = max(air_max, st.get("air_max", 0))
             filtered += st.get("radio_filtered", 0)
+            declared += st.get("radio_declared", 0)
+            undeclared += st.get("radio_undeclared", 0)
             for k2 in ("delivered", "rejected"):
                 msgs[k2] += st.get(k2, 0)
         msgs["sent"] = publications * (n - 1)
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
         summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max)
         summary["radio_filtered"] = filtered
+        summary["radio_subscriptions"] = {"declared": declared, "undeclared": undeclared}
         summary["speed"] = speed
         summary["publications"] = publications
         summary["stats_from"] = sorted(world.stats)
