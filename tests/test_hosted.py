@@ -59,7 +59,7 @@ def test_subscriptions_follow_the_neighbours_with_a_hold() -> None:
     async def main() -> None:
         loop = asyncio.get_running_loop()
         net = RecordingNet()
-        host = Host(net, TEAM, [0, 1], hold=2.0, loop=loop)
+        host = Host(net, TEAM, [0, 1], hold=2.0, loop=loop, off_loop=False)
         boxes = {rid: Inbox() for rid in (0, 1)}
         for rid, box in boxes.items():
             host.bus(rid).subscribe(key(TEAM, "r2r") + "/*", box, owner=rid)
@@ -95,7 +95,7 @@ def test_subscriptions_follow_the_neighbours_with_a_hold() -> None:
         before = list(net.log)
         net.publish(key(TEAM, "nbrs", 1), _nbrs(1, [0, 2]))
         assert net.log == before
-        host.close()
+        await host.close()
         assert net.radio_keys() == set()
 
     vtime.run(main())
@@ -104,7 +104,7 @@ def test_subscriptions_follow_the_neighbours_with_a_hold() -> None:
 def test_each_robot_counts_its_own_and_the_lowest_reports_the_process() -> None:
     async def main() -> None:
         net = RecordingNet()
-        host = Host(net, TEAM, [4, 2, 7], tag_bytes=TAG_LEN, loop=asyncio.get_running_loop())
+        host = Host(net, TEAM, [4, 2, 7], tag_bytes=TAG_LEN, loop=asyncio.get_running_loop(), off_loop=False)
         host.bus(2).publish(key(TEAM, "r2r", 2), b"x" * 10)
         host.bus(7).publish(key(TEAM, "r2r", 7), b"y" * 20)
         host.bus(7).publish(key(TEAM, "cmd", 7), b"not radio")
@@ -158,7 +158,7 @@ async def test_a_process_receives_nothing_from_a_robot_out_of_range() -> None:
             pub2.undeclare()
             pub3.undeclare()
         finally:
-            host.close()
+            await host.close()
 
 
 def test_hosted_robots_are_actors_of_their_own() -> None:
@@ -169,7 +169,7 @@ def test_hosted_robots_are_actors_of_their_own() -> None:
     async def main() -> None:
         loop = asyncio.get_running_loop()
         net = RecordingNet()
-        host = Host(net, TEAM, [0, 1], loop=loop)
+        host = Host(net, TEAM, [0, 1], loop=loop, off_loop=False)
         robots = [Robot(i, cfg, host.bus(i)) for i in (0, 1)]
         assert robots[0].inbox is not robots[1].inbox and robots[0].filter_range
         tasks = [asyncio.create_task(r.run()) for r in robots]

@@ -14,8 +14,10 @@ that leaves the range of every hosted robot stays subscribed for ``hold`` sim se
 (hysteresis: a robot moving along the edge of the range does not make the process
 declare and undeclare on every topology update); what arrives from it meanwhile, and
 whatever was on the way when it left the range, reaches no robot and is counted in
-``filtered`` (summary.json's ``radio_filtered``).  Declarations run on the event loop —
-a topology update is handled there — never on a zenoh thread.
+``filtered`` (summary.json's ``radio_filtered``).  A topology update is handled on the
+event loop; the declarations and undeclarations it asks for run in order on a thread of
+their own (a zenoh callback subscriber takes milliseconds to declare), never on a zenoh
+callback thread, and ``close`` returns once every one has run.
 
 The robot's actor still checks every radio message against its own neighbour list
 (agents/actor.py, ``filter_range``), which the same ``Neighbours`` messages, in the same
@@ -30,7 +32,9 @@ stats of the process's lowest robot id.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Iterable
+import sys
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 
 from formation.transport import messages as m
 from formation.transport.bus import Bus, Counters, Inbox, Subscription, key
@@ -122,13 +126,58 @@ class _Listening:
         self.host.leave(self.rid)
 
 
+class _Slot:
+    """One sender's radio subscription: None until its declaration has run."""
+
+    __slots__ = ("sub",)
+
+    def __init__(self) -> None:
+        self.sub: Subscription | None = None
+
+
+class _Declarer:
+    """Declarations and undeclarations, in the order asked, on a thread of their own: a
+    zenoh callback subscriber takes milliseconds to declare (its thread must start), too
+    long for the event loop at every topology update.  Never a zenoh callback thread."""
+
+    def __init__(self) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="radio-declare")
+
+    def run(self, fn: Callable[[], None]) -> None:
+        self._pool.submit(_reported, fn)
+
+    async def close(self) -> None:
+        """Once everything asked has run."""
+        await asyncio.get_running_loop().run_in_executor(None, self._pool.shutdown)
+
+
+class _Inline:
+    """Declarations run at once (a bus whose subscribe is cheap: tests, in memory)."""
+
+    def run(self, fn: Callable[[], None]) -> None:
+        fn()
+
+    async def close(self) -> None:
+        return
+
+
+def _reported(fn: Callable[[], None]) -> None:
+    try:
+        fn()
+    except Exception as exc:          # a session closing under us: say so, do not die silently
+        print(f"formation: radio subscription: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
 class Host:
-    """The robots of one process on one session (``net``: a ZenohBus, possibly signed)."""
+    """The robots of one process on one session (``net``: a ZenohBus, possibly signed).
+    ``off_loop``: declare the radio subscriptions on a thread of their own (zenoh)."""
 
     def __init__(self, net: Bus, team: str, ids: Iterable[int], tag_bytes: int = 0,
-                 hold: float = HOLD, loop: asyncio.AbstractEventLoop | None = None) -> None:
+                 hold: float = HOLD, loop: asyncio.AbstractEventLoop | None = None,
+                 off_loop: bool = True) -> None:
         self.net, self.team, self.hold, self.tag_bytes = net, team, hold, tag_bytes
         self.loop = loop or asyncio.get_event_loop()
+        self._declarer: _Declarer | _Inline = _Declarer() if off_loop else _Inline()
         self.r2r_prefix = key(team, "r2r") + "/"
         ids = sorted(set(ids))
         self.buses = {rid: HostedBus(self, rid) for rid in ids}
@@ -138,7 +187,7 @@ class Host:
         self._nbrs: dict[int, frozenset[int]] = {}      # hosted robot -> its neighbours now
         self._hearers: dict[int, list[Inbox]] = {}      # sender -> inboxes it reaches now
         self._wanted: dict[int, int] = {}               # sender -> hosted robots in its range
-        self._subs: dict[int, Subscription] = {}        # sender -> the subscription of its key
+        self._subs: dict[int, _Slot] = {}               # sender -> the subscription of its key
         self._idle: dict[int, float] = {}               # sender -> when it left every range
         self._timer: asyncio.TimerHandle | None = None
         self.filtered = 0          # samples received that reached no hosted robot
@@ -188,8 +237,18 @@ class Host:
             self._wanted[s] = self._wanted.get(s, 0) + 1
             self._idle.pop(s, None)
             if s not in self._subs:
-                self._subs[s] = self.net.subscribe(self.r2r_prefix + str(s), _SenderTap(self, s))
+                self._subs[s] = slot = _Slot()
+                self._declarer.run(lambda s=s, slot=slot: self._declare(s, slot))
                 self.declared += 1
+
+    def _declare(self, s: int, slot: _Slot) -> None:          # by the declarer
+        slot.sub = self.net.subscribe(self.r2r_prefix + str(s), _SenderTap(self, s))
+
+    def _undeclare(self, slot: _Slot) -> None:
+        def close() -> None:                                    # after its declaration
+            if slot.sub is not None:
+                slot.sub.close()
+        self._declarer.run(close)
 
     def _expire(self) -> None:
         self._timer = None
@@ -197,7 +256,7 @@ class Host:
         for s, since in list(self._idle.items()):
             if now - since >= self.hold - 1e-9:
                 del self._idle[s]
-                self._subs.pop(s).close()
+                self._undeclare(self._subs.pop(s))
                 self.undeclared += 1
         if self._idle:
             self._timer = self.loop.call_at(min(self._idle.values()) + self.hold, self._expire)
@@ -214,12 +273,14 @@ class Host:
         for box in hearers:
             box.put(k, payload)
 
-    def close(self) -> None:
-        """Undeclare every radio subscription (the session is the caller's to close)."""
+    async def close(self) -> None:
+        """Undeclare every radio subscription, and return once that is done (the session is
+        the caller's to close, after this)."""
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
-        for sub in self._subs.values():
-            sub.close()
+        for slot in self._subs.values():
+            self._undeclare(slot)
         self._subs.clear()
         self._idle.clear()
+        await self._declarer.close()

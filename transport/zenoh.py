@@ -14,13 +14,15 @@ Key expressions (one team prefix, see transport/bus.py for the payloads):
 Zenoh calls back on its own threads.  A callback only appends the payload bytes to a
 deque and, if no wake-up is pending, schedules one with ``call_soon_threadsafe``; the
 event loop then moves the whole batch into the inboxes, where the actors decode it.
-Nothing blocks in a callback and nothing re-enters Zenoh from one.  The data
-subscribers' callbacks run on the zenoh thread that received the sample
-(``indirect=False``): zenoh-python's default gives every callback subscriber a Python
-thread of its own, which a process subscribed to a hundred radio keys cannot afford
-(and declaring one then takes milliseconds).  Every declared subscriber, token and the
-session are undeclared/closed in ``close()`` (a callback subscriber left declared keeps
-the process from exiting).
+Nothing blocks in a callback and nothing re-enters Zenoh from one.  Each callback
+subscriber has a Python thread of its own (zenoh-python's default): the zenoh thread
+that received a sample only queues it there, and goes on receiving while that thread
+waits for the GIL (a callback run on the zenoh thread itself, ``indirect=False``,
+stalled everything arriving behind it: the world fell seconds behind the clock at N = 25
+and one message's p99 latency grew from 0.5 to 2-4 ms).  Declaring such a subscriber
+takes milliseconds (its thread must start), so transport/hosted.py declares its many off
+the event loop.  Every declared subscriber, token and the session are undeclared/closed
+in ``close()`` (a callback subscriber left declared keeps the process from exiting).
 
 Radio range across processes: the in-memory bus drops out-of-range messages at send
 time; over Zenoh a robot process subscribes only to the radio keys of its robots'

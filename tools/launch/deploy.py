@@ -246,7 +246,7 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
         if ann is not None:
             ann.cancel()
             await asyncio.gather(ann, return_exceptions=True)
-        host.close()
+        await host.close()
         await net.close()
 
 
