@@ -17,12 +17,13 @@ event loop then moves the whole batch into the inboxes, where the actors decode 
 Nothing blocks in a callback and nothing re-enters Zenoh from one.  Each callback
 subscriber has a Python thread of its own (zenoh-python's default): the zenoh thread
 that received a sample only queues it there, and goes on receiving while that thread
-waits for the GIL (a callback run on the zenoh thread itself, ``indirect=False``,
-stalled everything arriving behind it: the world fell seconds behind the clock at N = 25
-and one message's p99 latency grew from 0.5 to 2-4 ms).  Declaring such a subscriber
-takes milliseconds (its thread must start), so transport/hosted.py declares its many off
-the event loop.  Every declared subscriber, token and the session are undeclared/closed
-in ``close()`` (a callback subscriber left declared keeps the process from exiting).
+waits for the GIL.  (Run on the zenoh thread itself, ``indirect=False``, a callback
+that waits for the GIL holds up everything arriving behind it; in two runs each way of
+25 robots in 4 processes here the world then fell up to 5-8 s behind the clock, against
+up to 1.3 s.)  Declaring such a subscriber takes milliseconds (its thread must start), so
+transport/hosted.py declares its many off the event loop.  Every declared subscriber,
+token and the session are undeclared/closed in ``close()`` (a callback subscriber left
+declared keeps the process from exiting).
 
 Radio range across processes: the in-memory bus drops out-of-range messages at send
 time; over Zenoh a robot process subscribes only to the radio keys of its robots'
@@ -167,8 +168,7 @@ class ZenohBus:
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
         bridge = _Bridge(self.loop, inbox, owner)
-        handler = zenoh.handlers.Callback(bridge.callback, indirect=False)     # no thread of its own
-        sub = _Sub(self, self.session.declare_subscriber(pattern, handler), bridge)
+        sub = _Sub(self, self.session.declare_subscriber(pattern, bridge.callback), bridge)
         self._subs.append(sub)
         return sub
 
