@@ -24,6 +24,15 @@ within omega_max, an unchanged one repeated only every ``command_refresh`` s
 due (``_maybe_switch``, ``_switch``: the subclass leaves its formation in ``_finish`` or
 ``_next_formation``).
 
+An old view of myself halts the robot (agents/freshness.py): a pose older than the
+config's ``pose_timeout`` — by its stamp over a bus between processes, by its arrival at
+every tick — or my own loop running that late (``_stalled``), after which the robot's
+logic is not run until I have listened to the team again.  While halted, every wheel
+command is v = 0, omega = 0.  Over a bus between processes, a robot I took for gone from
+its silence alone (a stalled process looks dead) that I hear again is back (``_back``);
+one whose process liveliness says is gone stays gone until its token returns
+(``liveliness``).
+
 A robot's parts (agents/roles.py, bodies.py, stepaside.py) have no bus: what they have to
 say goes into ``out``, which publishes each report or radio message as it is put in — in
 the order the parts say it, among the actor's own publications.
@@ -37,6 +46,7 @@ from collections.abc import Callable, Iterable
 
 from formation.agents.board import Board
 from formation.agents.config import TeamConfig
+from formation.agents.freshness import Freshness
 from formation.agents.memo import remember
 from formation.agents.team import Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
@@ -81,8 +91,8 @@ class _Publisher:
 
 class Actor:
     """The shell of a robot: subclasses set ``phase`` and ``epoch`` and implement
-    ``_on_radio``, ``_on_pose``, ``_tick``, ``_tick_rate``, ``_finish`` and
-    ``_next_formation``."""
+    ``_on_radio``, ``_on_pose``, ``_tick``, ``_tick_rate``, ``_broadcast``, ``_finish``
+    and ``_next_formation``."""
 
     KEEPS_THE_GONE = True       # peer_down keeps a gone robot's last broadcast (where its body lies)
     ESTIMATE_EVERY: float | None = None    # s between "estimate" reports of z_i (None: none)
@@ -124,12 +134,19 @@ class Actor:
         self._threshold, self._confirm = cfg.threshold, cfg.confirm
         self._estimate_report_at = -math.inf
         self.out: Outbox = _Publisher(self._send)
+        self.fresh = Freshness(cfg.pose_timeout, cfg.peer_timeout, self.out)
+        self._pose_timeout = cfg.pose_timeout
+        self._late_at = math.inf                   # my clock past which the due tick is late (a stall)
+        self._topology: frozenset[int] = frozenset()   # the world's latest word on who is in range
+        self._departed: set[int] = set()           # robots whose process liveliness says is gone
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         # spread the robots' ticks
-        self._ticker = loop.call_at(loop.time() + 0.001 * (self.id % 50), self._tick_step)
+        due = loop.time() + 0.001 * (self.id % 50)
+        self._late_at = due + self._pose_timeout
+        self._ticker = loop.call_at(due, self._tick_step)
         try:
             async for k, payload in self.inbox:
                 self._dispatch(k, payload)
@@ -158,6 +175,16 @@ class Actor:
             self.board.readmit(rid)
             self.report("peer_up", peer=rid)
 
+    def liveliness(self, rid: int, up: bool) -> None:
+        """The transport's word on robot ``rid``'s process (over Zenoh, its liveliness
+        token): up is a (new) process, down a process gone — not only silent."""
+        if up:
+            self._departed.discard(rid)
+            self.peer_up(rid)
+        else:
+            self._departed.add(rid)
+            self.peer_down(rid)
+
     def peer_down(self, rid: int) -> None:
         """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours).
         Its last broadcast stays in ``peers`` if KEEPS_THE_GONE: its body lies there."""
@@ -173,23 +200,48 @@ class Actor:
 
     def _tick_step(self) -> None:
         """One tick, and the timer for the next ``1 / _tick_rate()`` s on.  A robot's bug
-        in a tick ends it as one in a message does: the reader raises it."""
+        in a tick ends it as one in a message does: the reader raises it.  While I listen
+        after a stall of my own loop (agents/freshness.py), my line beats and my broadcast
+        goes out — the others, stalled with me on one machine, must hear me as I must hear
+        them — but my logic, on a view that old, decides nothing."""
+        late_at, self._late_at = self._late_at, math.inf
         if self.stopped or self.inbox.closed:
             return
         loop = asyncio.get_running_loop()
+        now = loop.time()
+        if now > late_at:
+            self._stalled(now, now - late_at + self._pose_timeout)
         try:
-            self._tick(loop.time())
+            if self.fresh.listening(now):
+                self._beat(now)
+                self._broadcast(now)
+            else:
+                if self.fresh.tick(now):
+                    self._command(now, 0.0, 0.0)
+                self._tick(now)
         except Exception as exc:
             self.inbox.failed = exc
             self.inbox.close()
             return
         if not self.stopped:
-            self._ticker = loop.call_at(loop.time() + 1.0 / self._tick_rate(), self._tick_step)
+            due = loop.time() + 1.0 / self._tick_rate()
+            self._late_at = due + self._pose_timeout
+            self._ticker = loop.call_at(due, self._tick_step)
+
+    def _stalled(self, now: float, late: float) -> None:
+        """My loop runs ``late`` s behind its due tick: stop, and listen before deciding."""
+        self._late_at = math.inf
+        if self.fresh.stalled(now, late):
+            self.board.tick(now)
+            self._command(now, 0.0, 0.0)
 
     def _tick(self, now: float) -> None:
         raise NotImplementedError
 
     def _tick_rate(self) -> float:
+        raise NotImplementedError
+
+    def _broadcast(self, now: float) -> None:
         raise NotImplementedError
 
     @staticmethod
@@ -212,6 +264,8 @@ class Actor:
             self._reject(exc.reason)
             return
         now = self._now()
+        if now > self._late_at:        # handled this late, the due tick has not run: my loop stalled
+            self._stalled(now, now - self._late_at + self._pose_timeout)
         # each key carries one kind of message: a "stop" or a pose on a radio key is forged
         if not isinstance(msg, kinds):
             self._reject("wrong-key")
@@ -227,25 +281,50 @@ class Actor:
                 self._reject("bad-epoch")
                 return
             if self.filter_range:
-                if msg.sender not in self._nbr_set:
+                if msg.sender not in self._nbr_set and not self._back(msg.sender):
                     self.bus.counters.dropped += 1
                     return
                 self.bus.counters.delivered += 1
+            if self.fresh.listening(now) and not isinstance(msg, (m.State, m.PathState)):
+                self._count("listening")     # a request my stale view cannot answer: as if lost
+                return
             self._on_radio(msg, now)
         elif isinstance(msg, m.Pose):
             if msg.robot != self.id:
                 self._reject("wrong-sender")
+                return
+            # its age by its stamp over a bus between processes (their clocks are synchronised:
+            # docs/design.md, "Time"); in one process a pose is handed over the instant it is taken
+            if not self.fresh.pose(now, now - msg.t if self.filter_range else 0.0):
+                self._command(now, 0.0, 0.0)
                 return
             self._on_pose(msg, now)
         elif isinstance(msg, m.Neighbours):
             if msg.robot != self.id:
                 self._reject("wrong-sender")
                 return
-            self.nbrs = sorted({i for i in msg.ids if i != self.id and i not in self.board.gone})
-            self._nbr_set = frozenset(self.nbrs)
+            self._topology = frozenset(msg.ids)
+            self._set_nbrs()
         elif isinstance(msg, m.Control) and msg.kind == "stop":
             self.stopped = True
             self.inbox.close()
+
+    def _set_nbrs(self) -> None:
+        """My radio neighbours: the world's topology, less me and the robots known gone."""
+        self.nbrs = sorted({i for i in self._topology if i != self.id and i not in self.board.gone})
+        self._nbr_set = frozenset(self.nbrs)
+
+    def _back(self, rid: int) -> bool:
+        """A radio message from robot ``rid``, in my range by the world's topology but not
+        among my neighbours (a bus between processes: I filter by range).  True when it is
+        a robot I took for gone from its silence alone — a process stopped, then continued,
+        is silent as a dead one is — and so is back; a robot whose process liveliness says
+        is gone stays gone until its token returns (``liveliness``)."""
+        if rid not in self.board.gone or rid in self._departed or rid not in self._topology:
+            return False
+        self.peer_up(rid)
+        self._set_nbrs()
+        return True
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         raise NotImplementedError
@@ -284,6 +363,8 @@ class Actor:
         return self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd
 
     def _command(self, now: float, v: float, w: float) -> None:
+        if self.fresh.halted:                 # an old view of myself: stand still
+            v = w = 0.0
         self.v_cmd = v
         w = max(-self._omega_max, min(self._omega_max, w))
         # the world holds the last command: repeat an unchanged one only to stay under

@@ -30,6 +30,8 @@ class TeamConfig:
     command_refresh: float = 0.2    # s: an unchanged command is repeated this often (world timeout 0.5 s)
     stale_after: float = 4.0        # s: a robot whose board line has not advanced for this long
                                     # (it beats once a second) is no longer waited for
+    pose_timeout: float = 0.2       # s: a pose this old, or my loop this late, halts me until fresh
+                                    # poses come in (agents/freshness.py; five pose periods at 25 Hz)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -82,6 +82,10 @@ def check(sc: Scenario, source: str) -> None:
                  ("control.length_scale", sc.control.length_scale), ("sequencing.tolerance", sc.sequencing.tolerance)):
         if not _finite(v) or v <= 0:
             _fail(source, k, f"expected a positive number, got {v}")
+    pt = sc.protocol.pose_timeout
+    if pt is not None and (not _finite(pt) or pt < 2.0 / sc.sensing.rate):
+        _fail(source, "protocol.pose_timeout", f"expected at least two pose periods (2 / sensing.rate = "
+                                               f"{2.0 / sc.sensing.rate:g} s), got {pt}")
     if r.omega_max is not None and (not _finite(r.omega_max) or r.omega_max <= 0):
         _fail(source, "robots.omega_max", f"expected a positive number, got {r.omega_max}")
     for k, v in (("network.delay", sc.network.delay), ("network.jitter", sc.network.jitter),

@@ -71,10 +71,15 @@ class Control(_Strict, kw_only=True):
     length_scale: float = 1.0         # m: eq. 10 uses tanh(e / length_scale); 1 m is the paper's
 
 
+POSE_PERIODS = 5.0     # pose periods: the default pose_timeout (0.2 s at 25 Hz; see Scenario.pose_timeout)
+
+
 class Protocol(_Strict, kw_only=True):
     rate: float = 10.0                # Hz of State broadcasts while moving
     agree_rate: float = 20.0          # Hz of State broadcasts (consensus steps) while agreeing
     command_timeout: float = 0.5      # s: the world stops a robot it has not heard from
+    pose_timeout: float | None = None  # s: a robot stops while its latest pose is older than this, or its
+                                       # own loop runs this late; default POSE_PERIODS pose periods
 
 
 class Formation(_Strict, kw_only=True):
@@ -141,3 +146,13 @@ class Scenario(_Strict, kw_only=True):
         if self.robots.omega_max is not None:
             return self.robots.omega_max
         return self.control.k_c * math.pi + self.robots.v_max / 2.0
+
+    @property
+    def pose_timeout(self) -> float:
+        """s: how old a robot's view of itself may get before it stops (agents/freshness.py),
+        and twice the lag at which the world reports that it falls behind (world/overload.py).
+        Default POSE_PERIODS pose periods: at 25 Hz, 0.2 s, in which a robot at v_max = 0.2 m/s
+        drives 4 cm (a third of its diameter) on an old pose."""
+        if self.protocol.pose_timeout is not None:
+            return self.protocol.pose_timeout
+        return POSE_PERIODS / self.sensing.rate

@@ -9,13 +9,16 @@ publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbou
 counts contacts (closest approach over each interval, not only at its ends), and records
 trace.jsonl.  It learns what the robots decide only from their reports, and judges
 completion from them (docs/design.md: ``completed_at`` is when the first robot switched away
-from a formation).
+from a formation).  On a wall clock it measures how late each step wakes against its due
+time, and says when it falls behind (world/overload.py): a trace event, summary.json's
+``overload``, and one line through ``warn``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +29,7 @@ from formation.scenarios.schema import Scenario
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 from formation.world import dynamics, radio
+from formation.world.overload import Overload
 from formation.world.pathmetrics import PathLog
 from formation.world.trace import TraceWriter
 
@@ -43,7 +47,8 @@ CONTACT_CHECK = 0.05     # s: the poses and contacts are brought up to date at l
 class World:
     def __init__(self, sc: Scenario, bus: Bus, rng: np.random.Generator, starts: np.ndarray,
                  out: Path | None, dt: float = 0.01, frame_rate: float = 10.0,
-                 topology_rate: float = 10.0, linger: float = 0.5) -> None:
+                 topology_rate: float = 10.0, linger: float = 0.5,
+                 warn: Callable[[str], None] | None = None) -> None:
         self.sc, self.bus, self.rng = sc, bus, rng
         self.n = sc.robots.count
         self.poses = np.array(starts, dtype=float)
@@ -96,6 +101,9 @@ class World:
         self.stats: dict[int, dict[str, int]] = {}     # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
+        # falling behind the clock (wall-clock runs): warned about once, on the first episode
+        self.overload = Overload(0.5 * sc.pose_timeout)
+        self.warn = warn
 
 
     def _update_partition(self, t: float) -> None:
@@ -179,6 +187,7 @@ class World:
                 k_next = self._next_wake(k, k_duration)
                 await asyncio.sleep(max(0.0, t0 + k_next * self.dt - loop.time()))
                 k = k_next
+                self._keep_up(loop.time(), t0 + k * self.dt)
                 if self.partitions:
                     self._update_partition(loop.time() - t0)
                 self._advance(loop.time())
@@ -189,6 +198,8 @@ class World:
         finally:
             self.ended = True
             self.sim_time = min(k * self.dt, self.sc.duration)
+            if (event := self.overload.end(self.sim_time)) is not None:
+                self._event(None, event[0], **event[1])
             self.bus.publish(key(self.team, "control"), m.encode(m.Control("stop", loop.time())))
             if self.expect_stats and not reader.done():
                 # each robot process answers the stop with its counters; wait a moment
@@ -209,6 +220,21 @@ class World:
             if self.pathlog is not None:
                 self.pathlog.frame(self.sim_time, self.poses)
             self.finished.set()
+
+    def _keep_up(self, now: float, due: float) -> None:
+        """A wake-up at ``now`` for the step due at ``due``: is the world falling behind
+        (world/overload.py)?  On the virtual clock, never."""
+        event = self.overload.observe(due - self.t0, now - due)
+        if event is not None:
+            self._event(None, event[0], **event[1])
+            if event[0] == "overload" and self.overload.episodes == 1 and self.warn is not None:
+                self.warn(self.overload.advice(now - due, getattr(self._loop, "speed", 1.0)))
+
+    def overload_summary(self) -> dict[str, Any]:
+        """summary.json's ``overload``: the world's lag, and how often robots stopped for
+        an old view of themselves (agents/freshness.py: ``stale_pose``, ``late_loop``)."""
+        e = self.events
+        return {**self.overload.summary(), "robot_halts": e.get("stale_pose", 0) + e.get("late_loop", 0)}
 
     def stop(self) -> None:
         """End the run at the next step (a signal, a fault the run cannot survive)."""

@@ -127,7 +127,8 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         bus.publish(key(sc.team, "control"), m.encode(m.Control("start", loop.time())))
         ss = np.random.SeedSequence(seed)
         world_ss, _ = ss.spawn(2)
-        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out)
+        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out,
+                      warn=lambda line: log(line, file=sys.stderr))
         world.expect_stats = True
         stopper = asyncio.create_task(interrupted.wait())
         runner = asyncio.create_task(world.run())
@@ -223,7 +224,7 @@ def _on_peer(robot: Actor, k: str, up: bool) -> None:
     rid = robot_of(k)
     if rid is None or rid == robot.id:
         return
-    (robot.peer_up if up else robot.peer_down)(rid)
+    robot.liveliness(rid, up)
 
 
 def agent_main(sc: Scenario, rid: int, opts: ZenohOptions, speed: float, wait: float,

@@ -40,7 +40,8 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
         team=sc.team, formations=tuple((f.name, points(f)) for f in sc.formations),
         diameter=sc.robots.diameter, v_max=sc.robots.v_max, omega_max=sc.omega_max,
         tolerance=sc.sequencing.tolerance, threshold=sc.sequencing.threshold,
-        k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm, rate=sc.protocol.rate)
+        k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm, rate=sc.protocol.rate,
+        pose_timeout=sc.pose_timeout)
     if p is None:
         pl = sc.placement
         return RobotConfig(
@@ -190,6 +191,7 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
         "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time),
         "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
         "faults": world.events.get("fault", 0),
+        "overload": world.overload_summary(),
         **world.summary(),
     }
 
