@@ -363,7 +363,7 @@ class Actor:
         return self.id, self.team, self.epoch, self.seq, now, x, y, th, self.v_cmd
 
     def _command(self, now: float, v: float, w: float) -> None:
-        if self.fresh.halted:                 # an old view of myself: stand still
+        if self.fresh.halted_since is not None:       # an old view of myself: stand still
             v = w = 0.0
         self.v_cmd = v
         w = max(-self._omega_max, min(self._omega_max, w))

@@ -27,7 +27,8 @@ class TeamConfig:
     confirm: bool = True            # switch also needs word that every known robot is done
     rate: float = 10.0              # Hz of broadcasts (while moving)
     peer_timeout: float = 1.0       # s: a neighbour not heard for this long is not counted
-    command_refresh: float = 0.2    # s: an unchanged command is repeated this often (world timeout 0.5 s)
+    command_refresh: float = 0.2    # s: an unchanged command is repeated this often (at most 0.4 of the
+                                    # world's command timeout: tools/launch/run.py, agent_config)
     stale_after: float = 4.0        # s: a robot whose board line has not advanced for this long
                                     # (it beats once a second) is no longer waited for
     pose_timeout: float = 0.2       # s: a pose this old, or my loop this late, halts me until fresh

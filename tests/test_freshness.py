@@ -65,6 +65,21 @@ def test_pose_timeout_is_five_pose_periods_unless_set() -> None:
         from_dict({**SMALL, "protocol": {"pose_timeout": 0.05}})
 
 
+def test_the_robots_timeouts_agree_with_the_worlds() -> None:
+    """The world stops a robot it has not heard from for command_timeout; a robot holding
+    still repeats its command well inside it, and stops itself on an old pose before it."""
+    from formation.tools.launch.run import agent_config
+
+    for timeout in (0.5, 0.3, 2.0):
+        sc = from_dict({**SMALL, "protocol": {"command_timeout": timeout}})
+        cfg = agent_config(sc)
+        assert cfg.command_refresh <= 0.4 * timeout and cfg.command_refresh <= 0.2
+        assert cfg.pose_timeout == sc.pose_timeout
+    sc = from_dict(SMALL)
+    assert agent_config(sc).command_refresh == 0.2
+    assert sc.pose_timeout + 1.0 / sc.protocol.rate < sc.protocol.command_timeout
+
+
 # ---------------------------------------------------------------------------- in-process runs
 
 

@@ -1,16 +1,22 @@
 """The world's lazy integration: commands held and timed out exactly, contacts found
-between two checks, radio range judged at the present (world/world.py, world/radio.py)."""
+between two checks, radio range judged at the present (world/world.py, world/radio.py);
+how far it falls behind its clock (world/overload.py)."""
 
 from __future__ import annotations
 
+import asyncio
+import json
 import math
 
 import numpy as np
+import pytest
 
 from formation.scenarios.load import from_dict
 from formation.transport import messages as m
+from formation.transport import vtime
 from formation.transport.memory import MemoryBus
 from formation.world import dynamics, radio
+from formation.world.overload import Overload
 from formation.world.world import World
 
 
@@ -114,3 +120,49 @@ def test_a_robot_that_died_done_on_its_point_still_holds_it_when_the_formation_c
     w.fault(1, "robot_down")
     _report(w, 2, "switch", **{"from": 0, "to": 1, "by": "estimate"})
     assert w.formations[0].assignment == [0, None, 2]
+
+
+def test_overload_episodes_begin_past_the_threshold_and_end_within_half_of_it() -> None:
+    o = Overload(0.1)
+    assert o.observe(1.0, 0.0) is None and o.observe(1.1, 0.1) is None      # at the threshold: not yet
+    assert o.observe(1.2, 0.15) == ("overload", {"lag": 0.15})
+    assert o.observe(1.3, 0.3) is None and o.observe(1.4, 0.07) is None    # still over half of it
+    assert o.observe(1.5, 0.04) == ("overload_end", {"max_lag": 0.3, "behind": pytest.approx(0.3)})
+    assert o.observe(2.0, 0.2) == ("overload", {"lag": 0.2})
+    assert o.end(2.5) == ("overload_end", {"max_lag": 0.2, "behind": 0.5}) and o.end(2.6) is None
+    assert o.summary() == {"lag_threshold_s": 0.1, "max_lag_s": 0.3, "time_behind_s": pytest.approx(0.8),
+                           "events": 2}
+
+
+def test_a_world_that_falls_behind_its_clock_says_so_once(tmp_path) -> None:
+    """Two stalls of the world's loop (on the virtual clock: the clock moves on while
+    nothing runs, as for a process stopped and continued): two episodes in the trace and
+    the summary, one line for the operator."""
+    sc = from_dict({"name": "w", "duration": 4.0, "robots": {"count": 1, "start": [[0.0, 0.0, 0.0]]},
+                    "formations": [{"name": "f", "points": [[0.0, 0.0]]}]})
+    lines: list[str] = []
+
+    async def main() -> World:
+        w = World(sc, MemoryBus(), np.random.default_rng(0), np.array([[0.0, 0.0, 0.0]]), tmp_path,
+                  warn=lines.append)
+        loop = asyncio.get_running_loop()
+
+        async def stall() -> None:
+            await asyncio.sleep(1.0)
+            loop._now += 0.5                      # type: ignore[attr-defined]  # transport/vtime.py's clock
+            await asyncio.sleep(1.0)
+            loop._now += 0.3                      # type: ignore[attr-defined]
+
+        staller = asyncio.create_task(stall())
+        await w.run()
+        await staller
+        w.close_trace()
+        return w
+
+    w = vtime.run(main())
+    assert len(lines) == 1 and "falling behind the clock" in lines[0] and "lower --speed" in lines[0]
+    events = [json.loads(r) for r in (tmp_path / "trace.jsonl").read_text().splitlines() if '"event"' in r]
+    assert [e["kind"] for e in events] == ["overload", "overload_end"] * 2
+    assert [e["robot"] for e in events] == [None] * 4
+    o = w.overload.summary()
+    assert o["events"] == 2 and 0.49 < o["max_lag_s"] <= 0.5 and o["lag_threshold_s"] == 0.1

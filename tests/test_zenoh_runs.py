@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -241,3 +242,79 @@ robot = 3
         roles = [r for r in f["assignment"] if r is not None]
         assert len(roles) == len(set(roles))
     assert s["completed"]
+
+
+def _events(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "trace.jsonl").read_text().splitlines() if '"event"' in line]
+
+
+def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_path: Path,
+                                                                          cluster: Cluster) -> None:
+    """Robot 3's process is stopped (SIGSTOP) for 3 s of wall time — 12 s of the run's clock
+    at --speed 4, three times the board's stale window — while the robots drive to the
+    triangle, then continued (SIGCONT).  Stopped, it sends nothing: the world stops its
+    robot (command timeout) and the others keep clear of its body (proximity sensing; after
+    4 s of silence they take it for dead, its body where it was last heard).  Continued
+    with a view 12 s old, it finds its loop ran late, stands still and listens before its
+    logic decides again (agents/freshness.py): it takes nobody for dead, and whoever took
+    it for dead takes it back on hearing it.  Nobody touches anybody, no role is held
+    twice, and the run completes."""
+    sc = tmp_path / "small.toml"
+    sc.write_text(SMALL.format(duration=300.0))         # room for a slow, loaded machine
+    out = tmp_path / "run"
+    world = cluster.world(sc, out, "--speed", "4", "--wait", "60")
+    agents = [cluster.agent(sc, i, "--speed", "4", "--wait", "60") for i in range(4)]
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    time.sleep(1.5)
+    agents[3].send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(3.0)
+    finally:
+        agents[3].send_signal(signal.SIGCONT)
+    assert world.wait(timeout=240) == 0, cluster.log("world")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0, s
+    assert s["faults"] == 0                           # a stopped process is not a dead one (its token stays)
+    events = _events(out)
+    # continued, it knew it had been away: a loop late by more than the stale window
+    stall = max((e for e in events if e["robot"] == 3 and e["kind"] == "late_loop"), key=lambda e: e["late"])
+    assert stall["late"] > 4.0, stall
+    back = stall["t"]
+    # its robot stood where the world stopped it while its process was stopped
+    frames = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line]
+    held = [f["poses"][3][:2] for f in frames if back - stall["late"] + 0.6 < f["t"] < back - 0.05]
+    assert held and all(p == held[0] for p in held)
+    # ... and the others kept clear of it
+    nearest = min(math.dist(f["poses"][3][:2], f["poses"][j][:2]) for f in frames for j in range(3)
+                  if back - stall["late"] <= f["t"] <= back)
+    assert nearest > 0.12, nearest                    # a diameter
+    # with its stale view it took nobody for dead; who took it for dead took it back
+    assert not [e for e in events if e["robot"] == 3 and e["kind"] == "peer_down"]
+    downs = {e["robot"] for e in events if e["kind"] == "peer_down" and e["peer"] == 3}
+    ups = {e["robot"] for e in events if e["kind"] == "peer_up" and e["peer"] == 3 and e["t"] >= back}
+    assert downs <= ups, (downs, ups)
+    assert any(e["robot"] == 3 and e["kind"] == "resumed" and e["t"] > back for e in events)
+    _verify(out)                                      # every role held once, every formation complete
+
+
+def test_a_world_too_slow_for_its_speed_says_so_once(tmp_path: Path, cluster: Cluster) -> None:
+    """At --speed 400 a millisecond of wall time is 0.4 s of the run's clock: the world
+    cannot wake on time.  It records the lag (trace, summary.json) and says what to do,
+    once, on stderr."""
+    out = tmp_path / "run"
+    sc = tmp_path / "short.toml"
+    sc.write_text(SMALL.format(duration=40.0))
+    world = cluster.world(sc, out, "--speed", "400", "--wait", "60")
+    for i in range(4):
+        cluster.agent(sc, i, "--speed", "400", "--wait", "60")
+    assert world.wait(timeout=120) in (0, 1), cluster.log("world")
+    lines = [line for line in cluster.log("world").splitlines() if "falling behind the clock" in line]
+    assert len(lines) == 1 and "lower --speed, or spread the robots over more processes or machines" in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    o = s["overload"]
+    assert o["events"] >= 1 and o["max_lag_s"] > o["lag_threshold_s"] == 0.1 and o["time_behind_s"] > 0
+    kinds = [e["kind"] for e in _events(out) if e["robot"] is None and e["kind"].startswith("overload")]
+    assert kinds and kinds[0] == "overload" and kinds.count("overload") == o["events"]

@@ -230,12 +230,6 @@ class World:
             if event[0] == "overload" and self.overload.episodes == 1 and self.warn is not None:
                 self.warn(self.overload.advice(now - due, getattr(self._loop, "speed", 1.0)))
 
-    def overload_summary(self) -> dict[str, Any]:
-        """summary.json's ``overload``: the world's lag, and how often robots stopped for
-        an old view of themselves (agents/freshness.py: ``stale_pose``, ``late_loop``)."""
-        e = self.events
-        return {**self.overload.summary(), "robot_halts": e.get("stale_pose", 0) + e.get("late_loop", 0)}
-
     def stop(self) -> None:
         """End the run at the next step (a signal, a fault the run cannot survive)."""
         self._stopping = True

@@ -44,10 +44,13 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
         pose_timeout=sc.pose_timeout)
     if p is None:
         pl = sc.placement
+        # an unchanged command is repeated well inside the world's command timeout (0.2 s of 0.5)
+        refresh = min(RobotConfig.command_refresh, 0.4 * sc.protocol.command_timeout)
         return RobotConfig(
-            **team, method=pl.method, max_iterations=pl.max_iterations, candidates=pl.candidates, rule=pl.rule,
-            view=pl.view, angle_tolerance=pl.angle_tolerance, k_c=sc.control.k_c,
-            length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate, proximity=sc.sensing.proximity)
+            **team, command_refresh=refresh, method=pl.method, max_iterations=pl.max_iterations,
+            candidates=pl.candidates, rule=pl.rule, view=pl.view, angle_tolerance=pl.angle_tolerance,
+            k_c=sc.control.k_c, length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate,
+            proximity=sc.sensing.proximity)
     return PathConfig(
         **team, path=build_path(p), speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6),
         transition=p.transition, hold=p.hold, schedule=tuple(p.schedule) if p.schedule is not None else None,
@@ -191,7 +194,9 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
         "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time),
         "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
         "faults": world.events.get("fault", 0),
-        "overload": world.overload_summary(),
+        # the world's lag, and how often a robot halted on an old view of itself (agents/freshness.py)
+        "overload": {**world.overload.summary(),
+                     "robot_halts": world.events.get("stale_pose", 0) + world.events.get("late_loop", 0)},
         **world.summary(),
     }
 
