@@ -122,6 +122,22 @@ def test_a_robot_that_died_done_on_its_point_still_holds_it_when_the_formation_c
     assert w.formations[0].assignment == [0, None, 2]
 
 
+def test_a_robot_gone_silent_holds_what_a_dead_one_would_when_the_formation_completes() -> None:
+    """Its process hangs (stopped, starved): the world stopped it after command_timeout and
+    the others take it for dead, so its last report may name a role another holds by now.
+    Done on its point, its body holds the point (unless a live robot holds it now)."""
+    w = _world([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    for i in range(4):
+        _report(w, i, "role", role=i)
+    _report(w, 0, "done", role=0)
+    _command(w, 0, 1.0, 0.0, 0.0)          # robots 0 and 1 go silent at 1 s, 2 and 3 talk on
+    _command(w, 1, 1.0, 0.0, 0.0)
+    for i in (2, 3):
+        _command(w, i, 1.8, 0.0, 0.0)
+    w._on_report(2.0, m.Report(3, 2.0, "switch", 0, {"from": 0, "to": 1, "by": "estimate"}))
+    assert w.formations[0].assignment == [0, None, 2, 3]
+
+
 def test_overload_episodes_begin_past_the_threshold_and_end_within_half_of_it() -> None:
     o = Overload(0.1)
     assert o.observe(1.0, 0.0) is None and o.observe(1.1, 0.1) is None      # at the threshold: not yet

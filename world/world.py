@@ -385,24 +385,28 @@ class World:
             rec = self.formations[k]
             if rec.completed_at is None:
                 rec.completed_at = now - self.t0
-                rec.assignment = self._assignment(k)
+                rec.assignment = self._assignment(k, now)
                 if self.completed and self._done_at is None:
                     self._done_at = now + self.linger
 
-    def _assignment(self, k: int) -> list[int | None]:
+    def _assignment(self, k: int, now: float) -> list[int | None]:
         """Robot -> role held as formation k completes: the live robots' roles, and the
         role of a robot that died done on its point — its body stands there, and the
         others count it as filling the point (agents/bodies.py, Bodies.roles) — unless a
         live robot holds that role now.  Any other dead robot holds none; in path
-        following none at all (the formation moves on, its body does not)."""
-        roles = self.roles[k]
-        out = [roles.get(i) if self.alive[i] else None for i in range(self.n)]
+        following none at all (the formation moves on, its body does not).  A robot
+        that has gone silent for ``command_timeout`` (its process hangs: the world has
+        stopped it) counts as a dead one — the others take it for dead, and its last
+        report may name a role another robot holds by now."""
+        roles, silent = self.roles[k], now - self.sc.protocol.command_timeout
+        up = [self.alive[i] and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
+        out = [roles.get(i) if up[i] else None for i in range(self.n)]
         if self.pathlog is not None:
             return out
         held = {r for r in out if r is not None}
         for i in sorted(self._done_now[k]):
             role = roles.get(i)
-            if not self.alive[i] and role is not None and role not in held:
+            if not up[i] and role is not None and role not in held:
                 out[i] = role
                 held.add(role)
         return out
