@@ -223,6 +223,8 @@ class Actor:
             self.inbox.failed = exc
             self.inbox.close()
             return
+        if loop.time() - now > self._pose_timeout:     # stopped in the midst of this tick
+            self._stalled(loop.time(), loop.time() - now)
         if not self.stopped:
             due = loop.time() + 1.0 / self._tick_rate()
             self._late_at = due + self._pose_timeout

@@ -9,8 +9,9 @@ it is old the robot is *halted*: its wheels get v = 0, omega = 0 (agents/actor.p
   clock is comparable with mine, or by the time since it arrived, checked at every tick.
   A fresh pose ends the halt.
 * **My own loop stalls** (an overloaded machine, a process stopped and continued): a tick
-  or a message is handled ``timeout`` or more past the tick that was due, so every pose,
-  broadcast and topology I hold is at least that old.  Then I also *listen* — drive
+  or a message is handled ``timeout`` or more past the tick that was due, or a tick
+  itself lasts that long (stopped in its midst), so every pose, broadcast and topology
+  I hold is at least that old.  Then I also *listen* — drive
   nowhere, and decide nothing — for as long as the stall lasted, up to ``listen`` (one
   peer timeout: every live neighbour broadcasts at 10-20 Hz and its board line beats
   once a second), so that my neighbour table and my board hold the present before my

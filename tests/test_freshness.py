@@ -12,11 +12,16 @@ from pathlib import Path
 
 import pytest
 
+from formation.agents.config import RobotConfig
 from formation.agents.freshness import Freshness
+from formation.agents.robot import Robot
 from formation.agents.team import Report
 from formation.scenarios.load import ScenarioError, from_dict
 from formation.tools.launch.run import run
-from formation.transport.bus import key
+from formation.transport import messages as m
+from formation.transport import vtime
+from formation.transport.bus import Inbox, key
+from formation.transport.memory import MemoryBus
 
 SMALL = {"name": "small", "seed": 1, "duration": 120.0,
          "robots": {"count": 4, "start": [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0], [0.7, 0.5, -1.0]]},
@@ -161,3 +166,45 @@ def test_a_frozen_process_listens_before_it_decides(tmp_path: Path) -> None:
     assert lag["events"] == 1 and lag["max_lag_s"] == pytest.approx(frozen_for, abs=0.05)
     assert lag["robot_halts"] == 4
     assert [e["kind"] for e in events if e["kind"].startswith("overload")] == ["overload", "overload_end"]
+
+
+def test_a_stop_in_the_midst_of_a_tick_is_a_stall_too() -> None:
+    """The process may be stopped anywhere — also inside a tick, after it read the clock
+    and before it set the next one: the tick's own length tells."""
+    cfg = RobotConfig(team="t", formations=(("pair", ((0.0, 0.0), (1.0, 0.0))),))
+    reports: list[tuple[float, str, dict]] = []
+
+    class StoppedInATick(Robot):
+        stopped_once = False
+
+        def _tick(self, now: float) -> None:
+            super()._tick(now)
+            if now > 2.0 and not self.stopped_once:
+                self.stopped_once = True
+                asyncio.get_running_loop()._now += 5.0        # type: ignore[attr-defined]
+
+    async def main() -> None:
+        bus = MemoryBus(seed=0)
+        robot = StoppedInATick(0, cfg, bus)
+        said = Inbox()
+        bus.subscribe(key("t", "report", 0), said)
+        loop = asyncio.get_running_loop()
+
+        async def world() -> None:       # poses at 25 Hz for 10 s; what the robot reports, kept
+            while loop.time() < 10.0:
+                bus.publish(key("t", "pose", 0), m.encode(m.Pose(0, loop.time(), 0.0, 0.0, 0.0)))
+                for _, payload in said.drain():
+                    r = m.decode(payload)
+                    if isinstance(r, m.Report) and r.kind in HALTS:
+                        reports.append((r.t, r.kind, dict(r.data)))
+                await asyncio.sleep(0.04)
+            robot.stop()
+        w = asyncio.create_task(world())
+        await robot.run()
+        await w
+
+    vtime.run(main())
+    assert [k for _, k, _ in reports] == ["late_loop", "resumed"], reports
+    (t, _, data), (_, _, after) = reports
+    assert 7.0 < t < 7.2 and data["late"] == pytest.approx(5.0, abs=1e-6)
+    assert after["after"] == pytest.approx(1.0, abs=0.05)     # listened one peer timeout, then the next pose

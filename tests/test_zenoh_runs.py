@@ -291,8 +291,10 @@ def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_p
     nearest = min(math.dist(f["poses"][3][:2], f["poses"][j][:2]) for f in frames for j in range(3)
                   if back - stall["late"] <= f["t"] <= back)
     assert nearest > 0.12, nearest                    # a diameter
-    # with its stale view it took nobody for dead; who took it for dead took it back
-    assert not [e for e in events if e["robot"] == 3 and e["kind"] == "peer_down"]
+    # with its stale view it took nobody for dead (until the run's end, when the processes
+    # leave); who took it for dead took it back
+    end = s["formations"][-1]["completed_at"]
+    assert not [e for e in events if e["robot"] == 3 and e["kind"] == "peer_down" and e["t"] < end]
     downs = {e["robot"] for e in events if e["kind"] == "peer_down" and e["peer"] == 3}
     ups = {e["robot"] for e in events if e["kind"] == "peer_up" and e["peer"] == 3 and e["t"] >= back}
     assert downs <= ups, (downs, ups)
