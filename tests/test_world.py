@@ -153,7 +153,7 @@ def test_overload_episodes_begin_past_the_threshold_and_end_within_half_of_it() 
 def test_a_world_that_falls_behind_its_clock_says_so_once(tmp_path) -> None:
     """Two stalls of the world's loop (on the virtual clock: the clock moves on while
     nothing runs, as for a process stopped and continued): two episodes in the trace and
-    the summary, one line for the operator."""
+    the summary, one line for the operator, and frames stamped when their poses are."""
     sc = from_dict({"name": "w", "duration": 4.0, "robots": {"count": 1, "start": [[0.0, 0.0, 0.0]]},
                     "formations": [{"name": "f", "points": [[0.0, 0.0]]}]})
     lines: list[str] = []
@@ -182,3 +182,6 @@ def test_a_world_that_falls_behind_its_clock_says_so_once(tmp_path) -> None:
     assert [e["robot"] for e in events] == [None] * 4
     o = w.overload.summary()
     assert o["events"] == 2 and 0.49 < o["max_lag_s"] <= 0.5 and o["lag_threshold_s"] == 0.1
+    # a frame is stamped with the time of its poses, which is later than the grid's when behind
+    ts = [json.loads(r)["t"] for r in (tmp_path / "trace.jsonl").read_text().splitlines() if '"frame"' in r]
+    assert ts == sorted(ts) and 1.0 not in ts and ts[ts.index(0.9) + 1] == 1.5 and ts[-1] == 4.0

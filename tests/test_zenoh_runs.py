@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -9,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -17,6 +19,8 @@ from mcap.reader import make_reader
 from formation.tools.cli.verify import text
 from formation.tools.launch.deploy import free_port
 from formation.tools.view.verify import verify
+from formation.transport import messages as m
+from formation.transport.zenoh import ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = [sys.executable, "-m", "formation.tools.cli"]
@@ -248,11 +252,38 @@ def _events(run: Path) -> list[dict]:
     return [json.loads(line) for line in (run / "trace.jsonl").read_text().splitlines() if '"event"' in line]
 
 
+@contextlib.contextmanager
+def _reports(hub: str, robot: int) -> Iterator[Callable[[str], m.Report]]:
+    """Listen to a robot's reports to the world, from a session of this process (joined
+    to the run's mesh through the world's endpoint); ``wait(kind)``: the first report of
+    that kind, within a bound.  Undeclared and closed on the way out (a subscriber left
+    declared keeps a process from exiting)."""
+    session = open_session(ZenohOptions(connect=[hub], listen=["tcp/127.0.0.1:0"]))
+    sub = session.declare_subscriber(f"formation/team/report/{robot}")
+
+    def wait(kind: str, bound: float = 120.0) -> m.Report:
+        t_end = time.monotonic() + bound
+        while time.monotonic() < t_end:
+            sample = sub.try_recv()
+            if sample is None:
+                time.sleep(0.005)
+                continue
+            msg = m.decode(sample.payload.to_bytes())
+            if isinstance(msg, m.Report) and msg.kind == kind:
+                return msg
+        raise AssertionError(f"robot {robot} did not report {kind!r} within {bound} s")
+    try:
+        yield wait
+    finally:
+        sub.undeclare()
+        session.close()
+
+
 def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_path: Path,
                                                                           cluster: Cluster) -> None:
-    """Robot 3's process is stopped (SIGSTOP) for 3 s of wall time — 12 s of the run's clock
-    at --speed 4, three times the board's stale window — while the robots drive to the
-    triangle, then continued (SIGCONT).  Stopped, it sends nothing: the world stops its
+    """Robot 3's process is stopped (SIGSTOP) as robot 3 takes its role in the triangle and
+    drives off, for 3 s of wall time — 12 s of the run's clock at --speed 4, three times the
+    board's stale window —, then continued (SIGCONT).  Stopped, it sends nothing: the world stops its
     robot (command timeout) and the others keep clear of its body (proximity sensing; after
     4 s of silence they take it for dead, its body where it was last heard).  Continued
     with a view 12 s old, it finds its loop ran late, stands still and listens before its
@@ -263,12 +294,9 @@ def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_p
     sc.write_text(SMALL.format(duration=300.0))         # room for a slow, loaded machine
     out = tmp_path / "run"
     world = cluster.world(sc, out, "--speed", "4", "--wait", "60")
-    agents = [cluster.agent(sc, i, "--speed", "4", "--wait", "60") for i in range(4)]
-    t_end = time.monotonic() + 60
-    while "starting the clock" not in cluster.log("world"):
-        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
-        time.sleep(0.1)
-    time.sleep(1.5)
+    with _reports(cluster.hub, 3) as wait:
+        agents = [cluster.agent(sc, i, "--speed", "4", "--wait", "60") for i in range(4)]
+        wait("role")
     agents[3].send_signal(signal.SIGSTOP)
     try:
         time.sleep(3.0)

@@ -178,12 +178,13 @@ class World:
                     self.stopped_early = True
                     break
                 if k % self.frame_every == 0:
-                    self._advance(loop.time())
+                    t = loop.time()      # when the poses are: the step's due time, later if behind it
+                    self._advance(t)
                     self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
                     if self.trace is not None:
-                        self.trace.frame(now - t0, self.poses.tolist())
+                        self.trace.frame(t - t0, self.poses.tolist())
                     if self.pathlog is not None:
-                        self.pathlog.frame(now - t0, self.poses)
+                        self.pathlog.frame(t - t0, self.poses)
                 k_next = self._next_wake(k, k_duration)
                 await asyncio.sleep(max(0.0, t0 + k_next * self.dt - loop.time()))
                 k = k_next
@@ -215,10 +216,11 @@ class World:
             for s in self._subs:
                 s.close()
             self.inbox.close()
+            t_end = max(self.sim_time, self._t - t0)      # (later than the grid's if the world fell behind)
             if self.trace is not None:
-                self.trace.frame(self.sim_time, self.poses.tolist())
+                self.trace.frame(t_end, self.poses.tolist())
             if self.pathlog is not None:
-                self.pathlog.frame(self.sim_time, self.poses)
+                self.pathlog.frame(t_end, self.poses)
             self.finished.set()
 
     def _keep_up(self, now: float, due: float) -> None:
