@@ -15,10 +15,11 @@ it is old the robot is *halted*: its wheels get v = 0, omega = 0 (agents/actor.p
   nowhere, and decide nothing — for as long as the stall lasted, up to ``listen`` (one
   peer timeout: every live neighbour broadcasts at 10-20 Hz and its board line beats
   once a second), so that my neighbour table and my board hold the present before my
-  robot's logic reads them again.  Without it, a robot continued after a 12 s stop found
-  every neighbour silent for longer than the board's stale window, took them all for
-  dead, and went on as a team of one (the strict majority of the only robot it still
-  knew).  The first fresh pose after the listening ends the halt.
+  robot's logic reads them again.  Deciding at once, a robot continued after a 12 s stop
+  finds every neighbour silent for longer than the board's stale window, takes them all
+  for dead, and goes on as a team of one (the strict majority of the only robot it still
+  knows) — over Zenoh, seen to complete a formation with a role held twice.  The first
+  fresh pose after the listening ends the halt.
 
 The default ``timeout`` is five pose periods, 0.2 s at 25 Hz (scenarios/schema.py,
 ``Scenario.pose_timeout``): a robot at 0.2 m/s covers 4 cm — a third of its diameter —
