@@ -118,7 +118,7 @@ class Actor:
         self.pose: tuple[float, float, float] | None = None
         self.nbrs: list[int] | None = None
         self._nbr_set: frozenset[int] = frozenset()
-        self.seq = incarnation << 24          # a restarted robot's broadcasts beat its old ones
+        self.seq = self._first_seq = incarnation << 24    # a restarted robot's broadcasts beat its old ones
         self.epoch = 0
         self.stopped = False
         self.counts: dict[str, int] = {}
@@ -214,7 +214,8 @@ class Actor:
         try:
             if self.fresh.listening(now):
                 self._beat(now)
-                self._broadcast(now)
+                if self.seq != self._first_seq:     # (one that has not broadcast yet stays silent)
+                    self._broadcast(now)
             else:
                 if self.fresh.tick(now):
                     self._command(now, 0.0, 0.0)

@@ -34,7 +34,7 @@ from formation.tools.view.tracefile import Scene, Timeline, read_trace
 
 FRAME = "world"
 HEIGHT = 0.04            # m: a robot's disc, drawn as a flat cylinder
-WARN = {"fault", "contact", "peer_down", "undone"}
+WARN = {"fault", "contact", "peer_down", "undone", "overload", "stale_pose", "late_loop"}
 TOPICS: dict[str, tuple[str, Any]] = {     # topic -> (schema name, schema)
     "/tf": ("foxglove.FrameTransforms", fs.frame_transforms),
     "/robots": ("foxglove.SceneUpdate", fs.scene_update),
