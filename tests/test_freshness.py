@@ -208,3 +208,38 @@ def test_a_stop_in_the_midst_of_a_tick_is_a_stall_too() -> None:
     (t, _, data), (_, _, after) = reports
     assert 7.0 < t < 7.2 and data["late"] == pytest.approx(5.0, abs=1e-6)
     assert after["after"] == pytest.approx(1.0, abs=0.05)     # listened one peer timeout, then the next pose
+
+
+def test_over_a_bus_between_processes_a_pose_too_old_by_its_stamp_is_dropped() -> None:
+    """Over Zenoh the world's clock and the robot's are comparable (docs/design.md, "Time"):
+    a pose that arrives older than pose_timeout — a backlog drained after a stall, a slow
+    link — is not steered on: the robot halts, and the next fresh pose resumes it."""
+    from formation.transport.vtime import VirtualClockLoop
+
+    class BetweenProcesses(MemoryBus):
+        filters_range = True              # as transport/zenoh.py's bus: one process per robot
+
+    cfg = RobotConfig(team="t", formations=(("pair", ((0.0, 0.0), (1.0, 0.0))),))
+    bus = BetweenProcesses()
+    said = Inbox()
+    bus.subscribe(key("t", "report", 0), said)
+    robot = Robot(0, cfg, bus)
+    loop = VirtualClockLoop(10.0)
+
+    async def go() -> None:
+        pose = key("t", "pose", 0)
+        robot._dispatch(pose, m.encode(m.Pose(0, 9.95, 0.1, 0.0, 0.0)))      # 0.05 s old: fresh
+        assert robot.pose == (0.1, 0.0, 0.0) and not robot.fresh.halted
+        robot._dispatch(pose, m.encode(m.Pose(0, 9.5, 0.5, 0.0, 0.0)))       # 0.5 s old: dropped
+        assert robot.pose == (0.1, 0.0, 0.0) and robot.fresh.halted
+        robot._dispatch(pose, m.encode(m.Pose(0, 10.0, 0.2, 0.0, 0.0)))
+        assert robot.pose == (0.2, 0.0, 0.0) and not robot.fresh.halted
+
+    try:
+        loop.run_until_complete(go())
+    finally:
+        for s in robot._subs:
+            s.close()
+        loop.close()
+    kinds = [(r.kind, r.data) for _, p in said.drain() if isinstance(r := m.decode(p), m.Report)]
+    assert kinds == [("stale_pose", {"age": 0.5}), ("resumed", {"after": 0.0})]
