@@ -15,10 +15,11 @@ team and an epoch that exists.  Over zenoh every robot hears what the network de
 radio messages from robots the world's topology says are out of range are dropped
 (transport/zenoh.py).  A subclass handles what passes: ``_on_radio``, ``_on_pose``.
 
-The team layer, the same for both robots: the board's clock and a heartbeat once a second
-(``_beat``); a neighbour's broadcast heard — stale ones counted and dropped, a robot known
-gone that is heard again taken back, its board lines merged (``_hear``); a robot gone
-(``peer_down``); the header of my broadcast (``_header``); wheel commands, the turn rate
+The team layer, the same for both robots: the board's clock, its pulse, and the checks due
+once a second (``_beat``); a neighbour's broadcast heard — stale ones counted and dropped, a
+robot known gone that is heard again taken back, its board lines and pulse merged
+(``_hear``); a robot gone (``peer_down``); the header of my broadcast (``_header``) and the
+broadcast itself within one datagram, ``MAX_MESSAGE`` bytes (``_broadcast_state``); wheel commands, the turn rate
 within omega_max, an unchanged one repeated only every ``command_refresh`` s
 (``_command``); eq. 11's step with its reports (``_estimate``); and the switch when it is
 due (``_maybe_switch``, ``_switch``: the subclass leaves its formation in ``_finish`` or
@@ -67,6 +68,14 @@ def _decode_radio(payload: bytes) -> m.Message:
     if msg is None:                 # (the oldest goes first: its deliveries are over)
         msg = remember(_DECODED, payload, m.decode(payload), _CACHE_MAX)
     return msg
+
+
+HEADER_BYTES = 80      # an upper bound of an encoded Header (its tag and fields), the team's name aside
+
+
+def _pulse_bytes(p: m.Pulse) -> int:
+    """An upper bound of an encoded pulse."""
+    return 12 + 6 * len(p.digests) + sum(8 + len(b) for _, b in p.sets)
 
 
 class _Publisher:
@@ -255,13 +264,13 @@ class Actor:
 
     # ------------------------------------------------------------------ the team layer
     def _beat(self, now: float) -> bool:
-        """The board's clock moves on; once a second my line beats (I am still here: a
-        silent robot stops counting).  True when it beat."""
+        """The board's clock moves on (a new period of its pulse marks me live, and robots
+        not live lately stop counting: agents/board.py).  True once a second: the robot's
+        checks of its neighbours and its majority are due."""
         self.board.tick(now)
         if now - self._beat_at < 1.0:
             return False
         self._beat_at = now
-        self.board.heartbeat()
         return True
 
     def _hear(self, s: m.State | m.PathState, peer: Peer) -> bool:
@@ -275,7 +284,26 @@ class Actor:
             self.peer_up(s.sender)
         self.peers.put(s.sender, peer)
         self.board.merge(s.board)
+        if s.pulse is not None:
+            self.board.merge_pulse(s.sender, s.pulse)
         return True
+
+    def _broadcast_state(self, build: Callable[[list[m.Entry], m.Pulse], m.State | m.PathState],
+                         fixed: int) -> None:
+        """Publish my periodic broadcast, ``build(lines, pulse)``, within one datagram:
+        ``fixed`` bytes (an upper bound) for the rest of it, the board's gossip in the room
+        left.  Should the bound be short after all, lines go back to the board's news."""
+        board = self.board
+        pulse = board.pulse()
+        room = m.MAX_MESSAGE - fixed - len(self.team) - _pulse_bytes(pulse)
+        lines = board.gossip(room)
+        payload = m.encode(build(lines, pulse))
+        while len(payload) > m.MAX_MESSAGE and len(lines) > 1:
+            keep = len(lines) // 2
+            board.requeue(lines[keep:])
+            lines = lines[:keep]
+            payload = m.encode(build(lines, pulse))
+        self.bus.publish(self._r2r_key, payload)
 
     def _header(self, now: float) -> tuple[int, str, int, int, float, float, float, float, float]:
         """The fields every broadcast opens with (transport/messages.py), the next ``seq``."""

@@ -43,6 +43,30 @@ CHOOSE = 4096               # the candidates round's number: past any power iter
 Sums = dict[int, tuple[list[float], float]]        # receiver -> running sums (values, weight)
 
 
+def pack(out: Sums) -> m.Mass | None:
+    """The running sums ``out`` as one broadcast carries them: the sums most links share
+    (every link used since the round began: the same additions in the same order, so the
+    same floats), the receivers, and the links with sums of their own."""
+    if not out:
+        return None
+    groups: dict[tuple[float, ...], list[int]] = {}
+    for j, (v, w) in out.items():
+        groups.setdefault((*v, w), []).append(j)
+    common = max(groups.items(), key=lambda kv: (len(kv[1]), -min(kv[1])))[0]
+    off = [m.Sums(j, v, w) for j, (v, w) in out.items() if (*v, w) != common]
+    return m.Mass(list(common[:-1]), common[-1], sorted(out), off)
+
+
+def unpack(mass: m.Mass, me: int) -> tuple[list[float], float] | None:
+    """My running sums in a neighbour's ``mass`` (None: I am not one of its receivers)."""
+    for sm in mass.off:
+        if sm.to == me:
+            return sm.values, sm.weight
+    if me in mass.to:
+        return mass.values, mass.weight
+    return None
+
+
 class Placed(NamedTuple):
     """An agreed placement (centroid, axis) and what the trace says of it."""
 
@@ -75,18 +99,18 @@ class Agreement:
         self.last_step: float | None = None
 
     # ------------------------------------------------------------------ inputs
-    def hear(self, sender: int, rnd: int, sums: list[m.Sums]) -> None:
+    def hear(self, sender: int, rnd: int, mass: m.Mass | None) -> None:
         """A neighbour's running sums of its round ``rnd``: mine now, or the next round's
         (kept until I start it)."""
+        mine = unpack(mass, self.me) if mass is not None else None
+        if mine is None:
+            return
         cons = self.cons
-        for sm in sums:
-            if sm.to != self.me:
-                continue
-            if rnd == self.round and cons is not None:
-                if cons.receive(sender, sm.values, sm.weight):
-                    self.heard_round.add(sender)
-            elif rnd == self.round + 1 or (rnd == self.round and cons is None):
-                self.stash[sender] = (sm.values, sm.weight)
+        if rnd == self.round and cons is not None:
+            if cons.receive(sender, *mine):
+                self.heard_round.add(sender)
+        elif rnd == self.round + 1 or (rnd == self.round and cons is None):
+            self.stash[sender] = mine
 
     def end(self) -> None:
         """The placement is known: nothing more to send or keep."""

@@ -1,8 +1,9 @@
 """The team board: what a robot knows of every robot it has heard of, passed hop by hop.
 
-Each robot writes only its own line (``transport.messages.Entry``) and bumps its version;
-lines travel in every broadcast and a higher version replaces a lower one, so the board
-converges to the truth over any connected graph despite loss, delay and reordering.
+Each robot writes only its own line (``transport.messages.Entry``) and bumps its version
+when the line changes; lines travel in broadcasts and a higher version replaces a lower
+one, so the board converges to the truth over any connected graph despite loss, delay
+and reordering.
 
 It answers the questions that need the whole team and no central node:
 
@@ -12,23 +13,34 @@ It answers the questions that need the whole team and no central node:
 * has every robot finished formation k?  (the confirmation a switch needs besides eq. 11);
 * which roles are taken?  (I^t of Algorithm 1, and the available set I^a).
 
-Why "every robot known" means every robot: a robot declares a round settled only once
-it has heard all its radio neighbours in that round, and its line travels with the
-board of the robot that relayed it, which already held those neighbours' lines; so by
-the time the settled line of every known robot has arrived, every robot of a connected
-team is known.
+Who the team is — the pulse.  Time is cut into periods of ``PULSE`` seconds of the robots'
+clocks (one clock: the virtual one in process, the epoch-aligned wall clock over Zenoh).
+In each period every robot sets its own bit in that period's set; sets merge by OR and
+travel hop by hop.  A robot is *live* while its bit is in one of the last ``K`` periods'
+sets (K = stale_after / PULSE - 1): a crashed robot, or one cut off by a partition,
+stops counting after about ``stale_after``, whoever is heard directly.  Each broadcast
+carries a 32-bit digest of every period's set it keeps, and the sets themselves only
+where a neighbour's last digest differs from mine (anti-entropy with digests): once the
+neighbourhood agrees on a period, nobody sends it again.  A set is N/8 bytes, so the
+pulse costs a few bytes per robot per period, not a line per robot per second.
 
-What goes in a broadcast (``gossip``): a board of up to ``GOSSIP_FULL`` counted lines goes
-whole, as above.  A larger one would make every message O(N) and the team's traffic
-O(N²) per tick, so it carries my line, the lines that advanced since my last broadcast
-(news still travels one hop per broadcast), the lines first heard in the last
-``GOSSIP_NEW_FOR`` seconds, and a rotating slice of the rest (anti-entropy: a line a
-neighbour missed, or a new neighbour, is made up within one rotation).  Every line still
-reaches everyone despite loss: the rotation repeats every counted line, and every
-robot's heartbeat (once a second) is news that floods the team.  A robot new to me goes
-out with everything I pass on while it is new, so in the argument above its line still
-travels with the settled lines I relay; what a lost message fails to bring, the next
-heartbeat's flood brings within a second — far sooner than a consensus round settles.
+Why "every robot counted" means every robot: every robot of a connected team sets its
+bit each period, and a bit crosses one hop per broadcast until every digest agrees; so
+within the team's diameter in broadcasts every live robot is a member on every board.
+A member whose line has not arrived yet answers "no" to every question (``_unlined``),
+and a member's line is the newest I know: every change of a line is news, passed on
+in the next broadcast (one hop per broadcast, in order, none skipped), and what a lost
+message fails to bring the rotation (below) brings.  So "every robot settled", "every
+robot done" are asked of every live robot and answered from its own latest word.
+
+What goes in a broadcast (``gossip``), within ``room`` bytes: my line; the lines that
+changed since my last broadcast (news, oldest first; what does not fit waits for the
+next); the lines first heard in the last ``GOSSIP_NEW_FOR`` seconds (a robot new to me
+is likely new to my neighbours); and a rotating slice of the rest (a line a neighbour
+missed, or a new neighbour, is made up within one rotation).  When robots I had
+stopped counting come back (a partition heals), every line I count is news once: the
+other side missed all of it.  No line is re-sent because time passed: a team that
+agrees is quiet, and its airtime per robot does not grow with its size.
 
 The questions are asked every tick, so the board keeps a census of the lines it counts
 (by epoch, round, flags, claims) and answers from it without a pass over the lines.
@@ -36,13 +48,18 @@ The questions are asked every tick, so the board keeps a census of the lines it 
 
 from __future__ import annotations
 
-import msgspec
+import math
 
-from formation.transport.messages import Entry
+from formation.transport.messages import Entry, Pulse
 
-GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole in a broadcast
+PULSE = 1.0                # s: a period of the pulse (each robot marks itself live once a period)
+GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole, room permitting
 GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
 GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
+DIGEST = 4294967291        # the largest prime under 2^32: a period's digest is its set modulo it
+NEIGHBOUR_FOR = 1.5        # s: a neighbour's digests older than this are forgotten
+LINE_BYTES = 20            # upper bounds of an encoded line (robot ids < 65536, versions < 2^32)
+START_LINE_BYTES = 40      # ... with a start (team view)
 
 _Round = tuple[int, int, bool, bool]        # (epoch, round, stable, more)
 
@@ -55,26 +72,37 @@ def _bump(census: dict, k: object, by: int) -> None:
         del census[k]
 
 
+def _bits(x: int):
+    """The robot ids of a set."""
+    while x:
+        low = x & -x
+        yield low.bit_length() - 1
+        x ^= low
+
+
+def line_bytes(e: Entry) -> int:
+    return LINE_BYTES if e.start is None else START_LINE_BYTES
+
+
 class Board:
-    __slots__ = ("me", "entries", "_version", "changed", "gone", "seen", "clock", "stale_after", "ever",
-                 "_stale", "_counted_since", "_rounds", "_done", "_epochs", "_claims", "_others",
-                 "_news", "_new", "_ring", "_in_ring", "_cursor")
+    __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
+                 "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
+                 "_news", "_new", "_ring", "_in_ring", "_cursor",
+                 "_k", "_period", "_sets", "_last", "_by_period", "_unlined", "_nbr", "_healed_at")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
         # a restarted robot starts a new incarnation: its versions beat every old line
         self._version = incarnation << 24
         self.gone: set[int] = set()
-        self.seen: dict[int, float] = {}          # robot -> my clock when its line last advanced
         self.clock = 0.0
-        self.stale_after = stale_after            # s without a newer line: no longer counted
+        self._k: int | None = None                # periods a robot counts without a pulse
+        self.stale_after = stale_after            # s without a pulse: no longer counted
         self.entries: dict[int, Entry] = {}
         self.ever: set[int] = {me}                # every robot heard of and not known dead
         self.changed = True
-        # which lines count: robots with a line not advanced within stale_after are in
-        # _stale; the others (but me) are in _counted_since, oldest advance first
+        # which lines count: robots with a line but no pulse in the last K periods
         self._stale: set[int] = set()
-        self._counted_since: dict[int, float] = {}
         # census of the counted lines (mine included), for the questions
         self._rounds: dict[_Round, int] = {}               # (epoch, round, stable, more) -> lines
         self._done: dict[tuple[int, bool], int] = {}       # (epoch, done) -> lines
@@ -88,9 +116,26 @@ class Board:
         self._ring: list[int] = []
         self._in_ring: set[int] = set()
         self._cursor = 0
+        # the pulse
+        self._period = math.floor(self.clock / PULSE)
+        self._sets: dict[int, int] = {self._period: 1 << me}   # period -> set of robots live in it
+        self._last: dict[int, int] = {}                    # robot -> latest period it was live in
+        self._by_period: dict[int, set[int]] = {}          # period -> robots whose latest it is
+        self._unlined: set[int] = set()                    # live robots whose line I lack
+        self._nbr: dict[int, tuple[float, int, list[int]]] = {}   # sender -> (heard, period, digests)
+        self._healed_at = -math.inf
         own = Entry(me, self._version, 0, 0, False, False, -1, False)
         self.entries[me] = own
         self._count(own, 1)
+
+    @property
+    def stale_after(self) -> float | None:
+        return self._stale_after
+
+    @stale_after.setter
+    def stale_after(self, s: float | None) -> None:
+        self._stale_after = s
+        self._k = max(1, math.ceil(s / PULSE) - 1) if s is not None else None
 
     # -- the census --
     def _count(self, e: Entry, by: int) -> None:
@@ -108,7 +153,7 @@ class Board:
 
     @staticmethod
     def _same(a: Entry, b: Entry) -> bool:
-        """Same content (the version aside): a heartbeat changes no answer."""
+        """Same content (the version aside)."""
         return a.epoch == b.epoch and a.round == b.round and a.stable == b.stable and a.more == b.more \
             and a.role == b.role and a.done == b.done
 
@@ -143,29 +188,118 @@ class Board:
         self._news[self.me] = None
         self.changed = True
 
-    def heartbeat(self) -> None:
-        """Advance my line's version without changing it: I am still here."""
-        self._version += 1
-        e = self.own
-        self.entries[self.me] = msgspec.structs.replace(e, version=self._version)
-        self._news[self.me] = None
-        self.changed = True
-
+    # -- the pulse --
     def tick(self, now: float) -> None:
-        """My clock moved on: lines not advanced within ``stale_after`` stop counting."""
+        """My clock moved on: in a new period I mark myself live, and robots not live in
+        the last K periods stop counting."""
         self.clock = now
-        if self.stale_after is None:
+        p = math.floor(now / PULSE)
+        if p <= self._period:
             return
-        cutoff = now - self.stale_after
-        since = self._counted_since
-        while since:
-            r = next(iter(since))
-            if since[r] >= cutoff:
-                break
-            del since[r]
+        self._period = p
+        sets = self._sets
+        sets[p] = sets.get(p, 0) | (1 << self.me)
+        lo = p - (self._k if self._k is not None else 1) - 1
+        for q in [q for q in sets if q < lo]:
+            del sets[q]
+        if self._k is None:
+            return
+        cut = p - self._k
+        for q in sorted(q for q in self._by_period if q < cut):
+            for r in self._by_period.pop(q):
+                self._lapse(r)
+
+    def _lapse(self, r: int) -> None:
+        """Robot ``r`` was not live in the last K periods: its line stops counting."""
+        del self._last[r]
+        self._unlined.discard(r)
+        if r in self.entries and r not in self._stale:
             self._stale.add(r)
             self._count(self.entries[r], -1)
+            self.changed = True
 
+    def _live_in(self, r: int, q: int) -> None:
+        """Robot ``r`` (not me, not gone) was live in period ``q``."""
+        last = self._last.get(r)
+        if last is not None and last >= q:
+            return
+        if self._k is not None and q < self._period - self._k:
+            return                              # too old to count
+        if last is not None:
+            self._by_period[last].discard(r)
+        self._last[r] = q
+        self._by_period.setdefault(q, set()).add(r)
+        if last is not None:
+            return
+        # live again, or for the first time
+        if r in self._stale:
+            self._stale.discard(r)
+            self._count(self.entries[r], 1)
+            self._heal()
+        elif r not in self.entries:
+            self._unlined.add(r)
+        self.ever.add(r)
+        self.changed = True
+
+    def _heal(self) -> None:
+        """Robots I had stopped counting are back (a partition healed): they missed what
+        my side said meanwhile, so every line I count is news once (at most once per
+        stale window)."""
+        if self.clock - self._healed_at < (self.stale_after or 0.0):
+            return
+        self._healed_at = self.clock
+        for r in self.entries:
+            if r not in self._stale:
+                self._news[r] = None
+
+    def digests(self) -> list[int]:
+        """Digests of my sets, newest period first (``Pulse.digests``)."""
+        p, sets = self._period, self._sets
+        n = (self._k if self._k is not None else 1) + 2
+        return [sets.get(p - i, 0) % DIGEST for i in range(n)]
+
+    def pulse(self) -> Pulse:
+        """The pulse my broadcast carries: my digests, and the sets a neighbour heard
+        lately lacks (its digest of that period differs from mine)."""
+        p, sets = self._period, self._sets
+        mine = self.digests()
+        cutoff = self.clock - NEIGHBOUR_FOR
+        differ: set[int] = set()
+        for j, (heard, q0, theirs) in list(self._nbr.items()):
+            if heard < cutoff:
+                del self._nbr[j]
+                continue
+            for i, d in enumerate(mine):
+                q = p - i
+                k = q0 - q
+                if (theirs[k] if 0 <= k < len(theirs) else 0) != d:
+                    differ.add(q)
+        out = [(q, sets[q].to_bytes((sets[q].bit_length() + 7) // 8, "little"))
+               for q in sorted(differ, reverse=True) if sets.get(q)]
+        return Pulse(p, mine, out)
+
+    def merge_pulse(self, sender: int, pulse: Pulse) -> None:
+        """A neighbour's pulse: its sets merged into mine, its digests kept (to know what
+        it lacks)."""
+        if sender in self.gone:
+            return
+        self._nbr[sender] = (self.clock, pulse.period, pulse.digests)
+        p, sets, me, gone = self._period, self._sets, self.me, self.gone
+        lo = p - (self._k if self._k is not None else 1) - 1
+        for q, raw in pulse.sets:
+            if not lo <= q <= p + 1:
+                continue
+            cur = sets.get(q, 0)
+            new = int.from_bytes(raw, "little") & ~cur
+            if not new:
+                continue
+            sets[q] = cur | new
+            for r in _bits(new):
+                if r != me and r not in gone:
+                    self._live_in(r, min(q, p))
+        self._live_in(sender, p)
+
+    # -- lines --
     def merge(self, lines: list[Entry]) -> None:
         entries, me = self.entries, self.me
         for e in lines:
@@ -179,16 +313,20 @@ class Board:
             if cur is None:
                 self.ever.add(r)
                 self._new[r] = self.clock
+                self._unlined.discard(r)
                 if r not in self._in_ring:
                     self._in_ring.add(r)
                     self._ring.append(r)
             elif not counted:
                 self._stale.discard(r)     # heard of again: counted again
             self._replace(cur, e, counted)
-            self.seen[r] = self.clock
-            since = self._counted_since
-            since.pop(r, None)             # re-insert: the newest advance goes last
-            since[r] = self.clock
+            # a line that advanced is word from its robot: live in this period
+            last = self._last.get(r)
+            if last is None or last < self._period:
+                if last is not None:
+                    self._by_period[last].discard(r)
+                self._last[r] = self._period
+                self._by_period.setdefault(self._period, set()).add(r)
             self._news[r] = None
             self.changed = True
 
@@ -204,7 +342,11 @@ class Board:
                 else:
                     self._count(e, -1)
                 _bump(self._others, (e.epoch, e.round), -1)
-            self._counted_since.pop(robot, None)
+            last = self._last.pop(robot, None)
+            if last is not None:
+                self._by_period[last].discard(robot)
+            self._unlined.discard(robot)
+            self._nbr.pop(robot, None)
             self._news.pop(robot, None)
             self._new.pop(robot, None)
             self.changed = True
@@ -217,12 +359,26 @@ class Board:
         """My line and every line still counted (stale ones die out)."""
         return list(self.live())
 
-    def gossip(self) -> list[Entry]:
-        """What I pass on in one broadcast (see the module's docstring)."""
-        news, self._news = self._news, {}
-        if len(self.entries) - len(self._stale) <= GOSSIP_FULL:
-            return self.lines()
+    def gossip(self, room: int = 1 << 30) -> list[Entry]:
+        """What I pass on in one broadcast, within ``room`` bytes (see the module's
+        docstring); news that does not fit stays news."""
         entries, stale, me = self.entries, self._stale, self.me
+        news = self._news
+        cost = line_bytes(entries[me])
+        pick = {me: None}
+        if len(entries) - len(stale) <= GOSSIP_FULL:
+            for r, e in entries.items():
+                if r != me and r not in stale:
+                    c = line_bytes(e)
+                    if cost + c > room:
+                        break
+                    cost += c
+                    pick[r] = None
+            for r in pick:
+                news.pop(r, None)
+            if len(pick) == len(entries) - len(stale):
+                news.clear()
+            return [entries[r] for r in pick]
         new = self._new
         cutoff = self.clock - GOSSIP_NEW_FOR
         while new:
@@ -230,10 +386,21 @@ class Board:
             if new[r] >= cutoff:
                 break
             del new[r]
-        pick = {me: None}
+        full = False
         for r in (*news, *new):
-            if r in entries and r not in stale:
-                pick[r] = None
+            if r in pick or r not in entries or r in stale:
+                continue
+            c = line_bytes(entries[r])
+            if cost + c > room:
+                full = True
+                break
+            cost += c
+            pick[r] = None
+        for r in pick:
+            news.pop(r, None)
+        if not full:
+            for r in [r for r in news if r not in entries or r in stale]:
+                del news[r]
         ring, n = self._ring, len(self._ring)
         i, taken = self._cursor, 0
         for _ in range(n):
@@ -242,15 +409,25 @@ class Board:
             r = ring[i % n]
             i += 1
             if r not in pick and r in entries and r not in stale:
+                c = line_bytes(entries[r])
+                if cost + c > room:
+                    break
+                cost += c
                 pick[r] = None
                 taken += 1
         self._cursor = i % n if n else 0
         return [entries[r] for r in pick]
 
+    def requeue(self, lines: list[Entry]) -> None:
+        """Lines a broadcast had to leave out after all: news again, first in line."""
+        again = {e.robot: None for e in lines}
+        again.update(self._news)
+        self._news = again
+
     def live(self):
-        """Lines still counted: mine, and those that advanced within ``stale_after``
-        (robots stop counting a robot they have not heard of for a while: crashed, or cut
-        off by a partition — they cannot tell which)."""
+        """Lines still counted: mine, and those of robots live in the pulse (robots stop
+        counting a robot they have not heard of for a while: crashed, or cut off by a
+        partition — they cannot tell which)."""
         stale = self._stale
         if not stale:
             yield from self.entries.values()
@@ -271,18 +448,20 @@ class Board:
     def quorum(self) -> bool:
         """Do I count a strict majority of the robots I have ever known as live?
 
-        A robot whose line goes stale may have crashed or may be cut off by a partition;
-        nobody can tell.  Deciding only with a majority means at most one side of a
-        partition goes on, so the sides cannot complete the same formation twice with
-        different roles; a single crash in a team of three or more keeps a majority."""
-        live = len(self.entries) - len(self._stale)
+        A robot that drops out of the pulse may have crashed or may be cut off by a
+        partition; nobody can tell.  Deciding only with a majority means at most one side
+        of a partition goes on, so the sides cannot complete the same formation twice
+        with different roles; a single crash in a team of three or more keeps a majority."""
+        live = len(self.entries) - len(self._stale) + len(self._unlined)
         return 2 * live > len(self.ever)
 
     def known(self) -> list[int]:
         return sorted(e.robot for e in self.live())
 
-    # -- questions (over the lines still counted) --
+    # -- questions (over the lines still counted; a live robot without a line says no) --
     def all_settled(self, epoch: int, rnd: int) -> bool:
+        if self._unlined:
+            return False
         for ep, r, stable, _ in self._rounds:
             if ep <= epoch and (ep < epoch or r < rnd or (r == rnd and not stable)):
                 return False
@@ -305,6 +484,8 @@ class Board:
         return 2 * want > total
 
     def all_done(self, epoch: int) -> bool:
+        if self._unlined:
+            return False
         return all(ep > epoch or (ep == epoch and done) for ep, done in self._done)
 
     def claims(self, epoch: int, stale_too: bool = False) -> dict[int, int]:

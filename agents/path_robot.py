@@ -40,7 +40,7 @@ import math
 from enum import Enum
 
 from formation.agents import control
-from formation.agents.actor import Actor
+from formation.agents.actor import HEADER_BYTES, Actor
 from formation.agents.config import PathConfig
 from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
@@ -155,8 +155,10 @@ class PathRobot(Actor):
         header = self._header(now)
         s_hat, s_hat_dot = self._centre()
         est = self.completion.estimator
-        self.bus.publish(self._r2r_key, m.encode(m.PathState(
-            *header, s_hat, s_hat_dot, self.started, est.z, est.eta, self.board.lines())))
+        started, z, eta = self.started, est.z, est.eta
+        self._broadcast_state(
+            lambda lines, pulse: m.PathState(*header, s_hat, s_hat_dot, started, z, eta, lines, pulse),
+            HEADER_BYTES + 50)
 
     # ------------------------------------------------------------------ the reference
     def _centre(self) -> tuple[float, float]:

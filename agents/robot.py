@@ -29,7 +29,8 @@ from collections.abc import Callable
 from enum import Enum
 
 from formation.agents import control, placement
-from formation.agents.actor import Actor
+from formation.agents.actor import HEADER_BYTES, Actor
+from formation.agents.agreement import pack
 from formation.agents.bodies import SILENT_AFTER, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.epoch import Epoch
@@ -50,6 +51,19 @@ class Phase(Enum):
 
 
 WAIT, AGREE, MOVE, FINISHED = Phase.WAIT, Phase.AGREE, Phase.MOVE, Phase.FINISHED
+OFF_ROOM = 500              # bytes of links' own running sums one broadcast carries at most
+
+
+def _sum_bytes(mass: m.Mass) -> int:
+    """An upper bound of one encoded ``Sums`` of ``mass``."""
+    return 14 + 9 * len(mass.values)
+
+
+def _mass_bytes(mass: m.Mass | None) -> int:
+    """An upper bound of an encoded ``Mass``."""
+    if mass is None:
+        return 0
+    return 16 + 9 * len(mass.values) + 3 * len(mass.to) + _sum_bytes(mass) * len(mass.off)
 
 
 class Robot(Actor):
@@ -69,6 +83,7 @@ class Robot(Actor):
         self.regroup = Regroup()
         self._turn: float | None = None      # the detour taken at the last frame (control.detour)
         self.agree_since = 0.0
+        self._off_at = 0                     # the rotation of links' own sums (``_mass``)
 
     @property
     def completion(self) -> Completion:
@@ -115,7 +130,7 @@ class Robot(Actor):
             return
         form = self._form()                       # (a new one after the switch)
         if self.phase == AGREE:
-            form.agreement.hear(s.sender, s.round, s.sums)
+            form.agreement.hear(s.sender, s.round, s.mass)
         pl = s.placement
         if len(pl) == 4 and 0 <= s.placement_origin and (form.origin < 0 or s.placement_origin < form.origin):
             if self.phase in (AGREE, MOVE):
@@ -281,10 +296,28 @@ class Robot(Actor):
         header = self._header(now)
         form = self.form
         if form is None:        # not agreeing yet: where I am, and the board
-            msg = m.State(*header, 0, [], [], -1, 1.0, 0.0, self.board.gossip())
-        else:
-            sums = [m.Sums(j, v, w) for j, (v, w) in form.agreement.out_sums.items()] if self.phase == AGREE else []
-            est = form.completion.estimator
-            msg = m.State(*header, form.agreement.round, sums, list(form.placement) if form.placement else [],
-                          form.origin, est.z, est.eta, self.board.gossip())
-        self.bus.publish(self._r2r_key, m.encode(msg))
+            self._broadcast_state(lambda lines, pulse: m.State(*header, 0, None, [], -1, 1.0, 0.0, lines, pulse),
+                                  HEADER_BYTES + 60)
+            return
+        mass = self._mass(form.agreement.out_sums) if self.phase == AGREE else None
+        est = form.completion.estimator
+        rnd, place, origin, z, eta = (form.agreement.round, list(form.placement) if form.placement else [],
+                                      form.origin, est.z, est.eta)
+        self._broadcast_state(lambda lines, pulse: m.State(*header, rnd, mass, place, origin, z, eta, lines, pulse),
+                              HEADER_BYTES + 60 + _mass_bytes(mass))
+
+    def _mass(self, out: dict[int, tuple[list[float], float]]) -> m.Mass | None:
+        """The running sums my broadcast carries (agents/agreement.py, ``pack``); should
+        the links with sums of their own be so many as to crowd out the board, ``OFF_ROOM``
+        bytes of them in rotation (a link left out is as a lost message is to ratio
+        consensus: made up by the next sum on it, agents/consensus.py)."""
+        mass = pack(out)
+        if mass is None or len(mass.off) * _sum_bytes(mass) <= OFF_ROOM:
+            return mass
+        off = mass.off
+        k = max(1, OFF_ROOM // _sum_bytes(mass))
+        i = self._off_at % len(off)
+        self._off_at = i + k
+        keep = (off[i:] + off[:i])[:k]
+        left = {sm.to for sm in off} - {sm.to for sm in keep}
+        return m.Mass(mass.values, mass.weight, [j for j in mass.to if j not in left], keep)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from formation.agents import placement
-from formation.agents.agreement import CHOOSE, Agreement, Placed
+from formation.agents.agreement import CHOOSE, Agreement, Placed, pack, unpack
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.transport import messages as m
@@ -37,9 +37,9 @@ def agree(robots: list[Agreement], links: dict[int, list[int]], ticks: int = 200
                 placed[a.me] = got
                 a.end()
         for a in robots:
-            sums = [m.Sums(j, v, w) for j, (v, w) in a.out_sums.items()]
+            mass = pack(a.out_sums)
             for j in links[a.me]:
-                robots[j].hear(a.me, a.round, sums)
+                robots[j].hear(a.me, a.round, mass)
                 robots[j].board.merge(a.board.lines())
         if len(placed) == len(robots):
             return placed
@@ -90,12 +90,12 @@ def test_without_a_majority_a_round_never_ends() -> None:
 
 def test_sums_that_come_before_their_round_wait_for_it() -> None:
     a = team(STARTS)[0]
-    a.hear(1, 0, [m.Sums(0, [2.0, 0.4], 0.5), m.Sums(3, [9.0, 9.0], 1.0)])   # (the second: for robot 3)
+    a.hear(1, 0, m.Mass([9.0, 9.0], 1.0, [0, 3], [m.Sums(0, [2.0, 0.4], 0.5)]))   # (the common sums: robot 3's)
     assert a.stash == {1: ([2.0, 0.4], 0.5)}
     a.tick([1, 3], {})                        # the round starts with the mass that came early
     assert a.stash == {} and a.cons is not None and a.cons.recv == {1: [2.0, 0.4, 0.5]}
-    a.hear(2, 1, [m.Sums(0, [1.0, 1.0], 0.5)])          # the next round's: kept
-    a.hear(2, 5, [m.Sums(0, [1.0, 1.0], 0.5)])          # nobody's round: dropped
+    a.hear(2, 1, m.Mass([1.0, 1.0], 0.5, [0], []))      # the next round's: kept
+    a.hear(2, 5, m.Mass([1.0, 1.0], 0.5, [0], []))      # nobody's round: dropped
     assert a.stash == {2: ([1.0, 1.0], 0.5)}
 
 
@@ -109,3 +109,16 @@ def test_gather_places_the_formation_from_every_start_on_the_board() -> None:
     assert got.placement[:2] == pytest.approx(tuple(np.mean(STARTS, axis=0)), abs=1e-12)
     assert got.report["rounds"] == 0
     assert a.team_view() == dict(enumerate(STARTS))
+
+
+def test_a_broadcast_carries_the_sums_its_links_share_once() -> None:
+    """Every link used since the round began carries the same running sums: they go once,
+    with the receivers; a link that joined late has its own; each receiver unpacks its own."""
+    common, late = ([1.5, -0.25], 0.75), ([0.5, 0.0], 0.25)
+    out = {1: common, 2: common, 4: late, 7: common}
+    mass = pack(out)
+    assert mass is not None and (mass.values, mass.weight) == ([1.5, -0.25], 0.75)
+    assert mass.to == [1, 2, 4, 7] and [sm.to for sm in mass.off] == [4]
+    assert {j: unpack(mass, j) for j in (1, 2, 4, 7)} == out
+    assert unpack(mass, 3) is None                 # not one of its receivers: no mass for me
+    assert pack({}) is None

@@ -57,7 +57,7 @@ def small(duration: float = 60.0) -> dict:
 
 
 def state(sender: int, team: str = TEAM, x: float = 0.0, seq: int = 1) -> bytes:
-    return m.encode(m.State(sender, team, 0, seq, 0.0, x, 0.0, 0.0, 0.0, 0, [], [], -1, 1.0, 0.0, []))
+    return m.encode(m.State(sender, team, 0, seq, 0.0, x, 0.0, 0.0, 0.0, 0, None, [], -1, 1.0, 0.0, []))
 
 
 def r2r(sender: int, team: str = TEAM) -> str:

@@ -7,7 +7,7 @@ import itertools
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation.agents.board import Board
+from formation.agents.board import GOSSIP_SLICE, Board
 from formation.transport.messages import Entry
 
 
@@ -163,3 +163,91 @@ def test_merge_order_does_not_matter(case, data) -> None:
         assert b.own == line(me, 0)
         assert {r: e for r, e in b.entries.items() if r != me} == latest
         assert b.known() == boards[0].known()
+
+
+# -- the pulse: who is live, in N/8 bytes a period --
+
+def exchange(boards: list[Board], links: list[tuple[int, int]], now: float, rounds: int = 1) -> None:
+    """``rounds`` of broadcasts at ``now``: every board hears its linked neighbours."""
+    for b in boards:
+        b.tick(now)
+    for _ in range(rounds):
+        sent = {b.me: (b.gossip(), b.pulse()) for b in boards}
+        for a, c in links:
+            for x, y in ((a, c), (c, a)):
+                lines, pulse = sent[x]
+                boards[y].merge(lines)
+                boards[y].merge_pulse(x, pulse)
+
+
+def chain(n: int, stale_after: float = 4.0) -> tuple[list[Board], list[tuple[int, int]]]:
+    return [Board(i, stale_after=stale_after) for i in range(n)], [(i, i + 1) for i in range(n - 1)]
+
+
+def test_the_pulse_makes_every_robot_of_a_chain_a_member_of_every_board() -> None:
+    boards, links = chain(6)
+    exchange(boards, links, 0.0, rounds=6)
+    for b in boards:
+        assert b.known() == list(range(6)) and b.quorum()
+
+
+def test_a_robot_silent_for_the_stale_window_stops_counting_and_counts_again_when_heard() -> None:
+    boards, links = chain(4)
+    exchange(boards, links, 0.0, rounds=4)
+    # robot 3 falls silent (crash or partition): its neighbours hear nothing of it
+    t = 0.0
+    while t < 5.0:
+        t += 0.1
+        exchange(boards[:3], links[:2], t)
+    assert boards[0].known() == [0, 1, 2] and boards[0].stale_robots() == {3}
+    assert boards[0].quorum()                      # 3 of the 4 ever known
+    assert not boards[0].all_done(0) or boards[0].all_done(0) == boards[1].all_done(0)
+    exchange(boards, links, t + 0.1, rounds=4)    # 3 is back
+    assert boards[0].known() == [0, 1, 2, 3] and not boards[0].stale_robots()
+
+
+def test_a_live_robot_whose_line_has_not_arrived_answers_no() -> None:
+    a, b = Board(0, stale_after=4.0), Board(1, stale_after=4.0)
+    a.set_own(done=True)
+    b.set_own(done=True)
+    assert a.all_done(0)
+    a.merge_pulse(1, b.pulse())                  # I know 1 is live, not yet what it says
+    assert a.stale_robots() == frozenset() and not a.all_done(0) and not a.all_settled(0, 0)
+    a.merge(b.gossip())
+    assert a.all_done(0)
+
+
+def test_neighbours_that_agree_on_the_pulse_send_no_sets() -> None:
+    boards, links = chain(5)
+    exchange(boards, links, 0.0, rounds=6)
+    sizes = [sum(len(raw) for _, raw in b.pulse().sets) for b in boards]
+    assert sizes == [0] * 5                        # digests alone: every neighbour has it all
+    exchange(boards, links, 1.0)                   # a new period: my own bit is news
+    assert all(b.pulse().sets for b in boards)
+
+
+def test_gossip_fits_its_room_and_what_does_not_fit_stays_news() -> None:
+    b = Board(0, stale_after=4.0)
+    b.merge([line(r, 1, role=r) for r in range(1, 60)])      # a big board: not sent whole
+    first = b.gossip(room=10 * 20)
+    assert len(first) == 10 and first[0].robot == 0
+    second = b.gossip(room=10 * 20)
+    assert {e.robot for e in second[1:]}.isdisjoint(e.robot for e in first[1:])
+    sent = {e.robot for e in first + second}
+    while len(sent) < 60:
+        batch = b.gossip(room=10 * 20)
+        assert batch
+        sent |= {e.robot for e in batch}
+    assert sent == set(range(60))
+
+
+def test_a_line_is_not_sent_again_because_time_passed() -> None:
+    """No heartbeat floods: a team that agrees is quiet."""
+    b = Board(0, stale_after=4.0)
+    b.merge([line(r, 1) for r in range(1, 60)])
+    for t in range(30):                            # drain the news and the new
+        b.tick(0.1 * t)
+        b.gossip()
+    b.tick(3.0)                                    # (all still live: heard within the window)
+    assert len(b.known()) == 60
+    assert len(b.gossip()) == 1 + GOSSIP_SLICE     # my line and the rotation's slice

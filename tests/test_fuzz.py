@@ -24,7 +24,7 @@ R2R = [key(TEAM, "r2r", i) for i in range(4)]
 
 def _state(sender: int, epoch: int, seq: int, **kw) -> m.State:
     base = dict(sender=sender, team=TEAM, epoch=epoch, seq=seq, t=1.0, x=0.4, y=0.1, theta=0.0, v=0.0, round=0,
-                sums=[], placement=[], placement_origin=-1, z=1.0, eta=0.0, board=[])
+                mass=None, placement=[], placement_origin=-1, z=1.0, eta=0.0, board=[])
     base.update(kw)
     return m.State(**base)
 

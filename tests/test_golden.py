@@ -21,7 +21,7 @@ GOLDEN = {
     ("paper_path_following", 1): "06787f5da3ff60e3fd1ff23787a91c3e7de29c37a665ddab8c5388c533c03cae",
     ("stress/loss30", 3): "5fee5168bdbad74274950daa7602a7a58a84562201ca69bd4925fd3344bbfe16",
     ("stress/crash_surplus", 2): "c513e2100ef1d3e8b3b2968642b25d7ed5c54eb35ecdda5117bc6cb01a855796",
-    ("stress/partition", 2): "83068594a249aac3ae0a0ed0f03116f3a0b2b0acc06c9371d5166cdcdac661e9",
+    ("stress/partition", 2): "1b0c1ccffce294b5085214056a5e9b83f77eec86c3147b12dd9a7bd443c99dd3",
 }
 BENCH_25_CHOICE = "296617a8dfb945dd4d2772125327f832dd39cb1b14f93502fd3327fd521185a9"
 

@@ -12,7 +12,7 @@ from formation.transport import messages as m
 
 def state(**over) -> m.State:
     fields = dict(sender=3, team="team", epoch=1, seq=17, t=12.5, x=0.4, y=-1.25, theta=0.3, v=0.15, round=2,
-                  sums=[m.Sums(to=1, values=[0.5, -0.25], weight=0.75), m.Sums(to=4, values=[], weight=1.0)],
+                  mass=m.Mass([0.5, -0.25], 0.75, [1, 4], [m.Sums(to=4, values=[0.25, 0.0], weight=0.5)]),
                   placement=[1.0, 2.0, 0.5, 1.0], placement_origin=0, z=0.6, eta=-0.1,
                   board=[m.Entry(3, 5, 1, 2, True, False, 4, False),
                          m.Entry(1, 2, 1, 2, False, True, -1, True)])
@@ -50,21 +50,23 @@ def test_round_trip(msg: m.Message) -> None:
 # the bytes of one State and one PathState as the wire carries them (MessagePack arrays, the
 # tag first): fixed, so that a change of the structs that changes the wire fails here
 STATE_BYTES = bytes.fromhex(
-    "dc0011a5737461746503a47465616d0111cb4029000000000000cb3fd999999999999acbbff4000000000000cb3fd333"
-    "3333333333cb3fc33333333333330291930192cb3fe0000000000000cbbfd0000000000000cb3fe800000000000094cb"
-    "3ff0000000000000cb4000000000000000cb3fe0000000000000cb3ff000000000000000cb3fe3333333333333cbbfb9"
-    "99999999999a929903050102c3c204c2c09901020102c2c3ffc39301cb3fe0000000000000cbbfe0000000000000")
+    "dc0012a5737461746503a47465616d0111cb4029000000000000cb3fd999999999999acbbff4000000000000cb3fd333"
+    "3333333333cb3fc3333333333333029492cb3fe0000000000000cbbfd0000000000000cb3fe800000000000092010590"
+    "94cb3ff0000000000000cb4000000000000000cb3fe0000000000000cb3ff000000000000000cb3fe3333333333333cb"
+    "bfb999999999999a929903050102c3c204c2c09901020102c2c3ffc39301cb3fe0000000000000cbbfe0000000000000"
+    "930c95070005000091920cc4010a")
 PATH_STATE_BYTES = bytes.fromhex(
-    "dc0010aa706174685f737461746502a47465616d0009cb400a000000000000cb3ff8000000000000cb3fe00000000000"
+    "dc0011aa706174685f737461746502a47465616d0009cb400a000000000000cb3ff8000000000000cb3fe00000000000"
     "00cbbfe8000000000000cb3fb999999999999acb4010000000000000cb3fb851eb851eb852cb3ff0000000000000cb3f"
-    "e999999999999acb3fa999999999999a919902070000c2c201c3c0")
+    "e999999999999acb3fa999999999999a919902070000c2c201c3c0c0")
 
 
 def test_the_broadcasts_wire_bytes_are_fixed() -> None:
-    s = m.State(3, "team", 1, 17, 12.5, 0.4, -1.25, 0.3, 0.15, 2, [m.Sums(1, [0.5, -0.25], 0.75)],
+    s = m.State(3, "team", 1, 17, 12.5, 0.4, -1.25, 0.3, 0.15, 2, m.Mass([0.5, -0.25], 0.75, [1, 5], []),
                 [1.0, 2.0, 0.5, 1.0], 0, 0.6, -0.1,
                 [m.Entry(3, 5, 1, 2, True, False, 4, False),
-                 m.Entry(1, 2, 1, 2, False, True, -1, True, start=(1, 0.5, -0.5))])
+                 m.Entry(1, 2, 1, 2, False, True, -1, True, start=(1, 0.5, -0.5))],
+                m.Pulse(12, [7, 0, 5, 0, 0], [(12, bytes([0b1010]))]))
     p = m.PathState(2, "team", 0, 9, 3.25, 1.5, 0.5, -0.75, 0.1, 4.0, 0.095, 1.0, 0.8, 0.05,
                     [m.Entry(2, 7, 0, 0, False, False, 1, True)])
     assert m.encode(s) == STATE_BYTES and m.encode(p) == PATH_STATE_BYTES
@@ -127,20 +129,31 @@ def test_undecodable_payloads_are_rejected(payload: bytes) -> None:
     lambda b: state(eta=b),
     lambda b: state(t=b),
     lambda b: state(placement=[0.0, b, 0.0, 1.0]),
-    lambda b: state(sums=[m.Sums(to=1, values=[1.0, b], weight=1.0)]),
-    lambda b: state(sums=[m.Sums(to=1, values=[1.0, 1.0], weight=b)]),
+    lambda b: state(mass=m.Mass([1.0, b], 1.0, [1], [])),
+    lambda b: state(mass=m.Mass([1.0, 1.0], 1.0, [1], [m.Sums(to=1, values=[1.0, 1.0], weight=b)])),
     lambda b: state(board=[m.Entry(3, 5, 1, 2, True, False, 4, False, start=(1, b, 0.0))]),
     lambda b: pose(x=b),
     lambda b: pose(y=b),
     lambda b: pose(theta=b),
     lambda b: pose(t=b),
-], ids=["state.x", "state.theta", "state.z", "state.eta", "state.t", "state.placement", "state.sums.values",
-        "state.sums.weight", "state.board.start", "pose.x", "pose.y", "pose.theta", "pose.t"])
+], ids=["state.x", "state.theta", "state.z", "state.eta", "state.t", "state.placement", "state.mass.values",
+        "state.mass.off", "state.board.start", "pose.x", "pose.y", "pose.theta", "pose.t"])
 def test_non_finite_numbers_are_rejected(build, bad: float) -> None:
     payload = m.encode(build(bad))        # the encoder writes them; the receiver must refuse them
     with pytest.raises(m.Rejected) as exc:
         m.decode(payload)
     assert exc.value.reason == "non-finite"
+
+
+def test_a_broadcast_with_lists_no_team_sends_is_rejected() -> None:
+    """A pulse's set, or the receivers of its sums, past a team of 8192 robots: refused
+    before anything of it is believed."""
+    huge = m.Pulse(3, [0] * 5, [(3, b"\xff" * (m.MAX_SET_BYTES + 1))])
+    for msg in (state(pulse=huge), state(mass=m.Mass([1.0, 1.0], 1.0, list(range(9000)), []))):
+        with pytest.raises(m.Rejected) as exc:
+            m.decode(m.encode(msg))
+        assert exc.value.reason == "oversized"
+    assert m.decode(m.encode(state(pulse=m.Pulse(3, [0] * 5, [(3, b"\xff" * 16)])))).pulse is not None
 
 
 def test_opposite_infinities_do_not_cancel() -> None:

@@ -43,7 +43,7 @@ def test_a_neighbour_is_carried_on_along_its_heading_for_at_most_max_age() -> No
 
 
 def test_a_broadcast_makes_its_peer() -> None:
-    s = m.State(3, "t", 1, 7, 12.0, 0.5, 0.25, 0.1, 0.05, 0, [], [], -1, 0.4, 0.1, [])
+    s = m.State(3, "t", 1, 7, 12.0, 0.5, 0.25, 0.1, 0.05, 0, None, [], -1, 0.4, 0.1, [])
     assert heard(s, 11.5) == Peer(0.5, 0.25, 0.1, 0.05, 11.5, 11.5, 1, 0.4, 0.1, 7)   # sent "later" than heard
     ps = m.PathState(2, "t", 0, 9, 3.0, 1.5, 0.5, -0.75, 0.1, 4.0, 0.095, 1.0, 0.8, 0.05, [])
     assert heard_path(ps, 3.5) == PathPeer(1.5, 0.5, -0.75, 0.1, 3.0, 3.5, 0, 0.8, 0.05, 9, 4.0, 0.095)

@@ -50,7 +50,7 @@ async def _open(stack: contextlib.AsyncExitStack, opts: ZenohOptions) -> ZenohBu
 
 
 def _state(sender: int, team: str, seq: int) -> bytes:
-    return m.encode(m.State(sender, team, 0, seq, 0.0, 0.0, 0.0, 0.0, 0.0, 0, [], [], -1, 1.0, 0.0, []))
+    return m.encode(m.State(sender, team, 0, seq, 0.0, 0.0, 0.0, 0.0, 0.0, 0, None, [], -1, 1.0, 0.0, []))
 
 
 def _pose(robot: int, team: str) -> bytes:

@@ -35,12 +35,35 @@ class Entry(msgspec.Struct, frozen=True, array_like=True):
                                                      # began agreeing on formation k
 
 
+class Pulse(msgspec.Struct, frozen=True, array_like=True):
+    """Who is live, period by period (agents/board.py, "the pulse"): a set of robot ids
+    per period of the robots' clocks, merged by OR hop by hop."""
+
+    period: int                    # the sender's current period
+    digests: list[int]             # digests[i]: the sender's set of period - i, modulo a prime
+    sets: list[tuple[int, bytes]]  # (period, set): bit r of the little-endian bytes is robot r;
+                                   # only the sets a neighbour of the sender lacks
+
+
 class Sums(msgspec.Struct, frozen=True, array_like=True):
     """Running sums of ratio consensus sent on the link to ``to`` (value vector, weight)."""
 
     to: int
     values: list[float]
     weight: float
+
+
+class Mass(msgspec.Struct, frozen=True, array_like=True):
+    """The running sums of ratio consensus in one broadcast (agents/agreement.py, ``pack``):
+    each receiver in ``to`` gets the sums (``values``, ``weight``), except those with a
+    sum of their own in ``off`` (a link that joined the round late, or was left out of
+    some steps).  Every link used since the round began carries the same sums, so a
+    broadcast costs a few bytes per neighbour, not a sum per neighbour."""
+
+    values: list[float]
+    weight: float
+    to: list[int]
+    off: list[Sums]
 
 
 class Header(msgspec.Struct, frozen=True, array_like=True):
@@ -61,12 +84,13 @@ class State(Header, frozen=True, tag="state", array_like=True):
     """A robot's periodic broadcast to its radio neighbours."""
 
     round: int                     # consensus instance the sums belong to (epoch, round)
-    sums: list[Sums]               # one per intended receiver
+    mass: Mass | None              # running sums to the intended receivers (None: none)
     placement: list[float]         # agreed [cx, cy, theta_f] once known, else []
     placement_origin: int          # lowest robot id whose placement this is, -1 = none
     z: float                       # eq. 11 estimate of the share not yet done
     eta: float                     # eq. 11 integrator state
-    board: list[Entry]             # what the sender knows of the team
+    board: list[Entry]             # what the sender knows of the team (a part of it)
+    pulse: Pulse | None = None     # who the sender knows to be live
 
 
 class Negotiate(msgspec.Struct, frozen=True, tag="negotiate", array_like=True):
@@ -177,7 +201,8 @@ class PathState(Header, frozen=True, tag="path_state", array_like=True):
     started: float                 # sender's clock when its current formation began (the switch), s
     z: float                       # eq. 11 estimate of the share not yet done
     eta: float                     # eq. 11 integrator state
-    board: list[Entry]             # what the sender knows of the team
+    board: list[Entry]             # what the sender knows of the team (a part of it)
+    pulse: Pulse | None = None     # who the sender knows to be live
 
 
 Message = State | Negotiate | Swap | Verdict | Pose | Neighbours | Command | Report | Hello | Control | PathState
@@ -214,10 +239,28 @@ def _ok(acc: float) -> bool:
     return acc - acc == 0.0
 
 
+MAX_MESSAGE = 1200        # bytes: a robot's radio message fits one datagram whole
+MAX_SET_BYTES = 1024      # a pulse's set: robot ids up to 8191
+
+
+def _pulse_ok(p: Pulse | None) -> bool:
+    return p is None or (len(p.digests) <= 16 and len(p.sets) <= 16
+                         and all(len(b) <= MAX_SET_BYTES for _, b in p.sets))
+
+
+def _fits(s: State | PathState) -> bool:
+    """A broadcast's lists within what a team of up to 8192 robots sends."""
+    if isinstance(s, State) and s.mass is not None and (len(s.mass.to) > 8192 or len(s.mass.off) > 8192):
+        return False
+    return _pulse_ok(s.pulse)
+
+
 def _finite_state(s: State) -> bool:
     acc = s.t + s.x + s.y + s.theta + s.v + s.z + s.eta + sum(s.placement)
-    for sm in s.sums:
-        acc += sum(sm.values) + sm.weight
+    if s.mass is not None:
+        acc += sum(s.mass.values) + s.mass.weight
+        for sm in s.mass.off:
+            acc += sum(sm.values) + sm.weight
     for e in s.board:
         if e.start is not None:
             acc += e.start[1] + e.start[2]
@@ -247,6 +290,8 @@ def decode(payload: bytes) -> Message:
         raise Rejected("undecodable", str(exc)) from None
     if not _FINITE[type(msg)](msg):
         raise Rejected("non-finite")
+    if isinstance(msg, (State, PathState)) and not _fits(msg):
+        raise Rejected("oversized")
     return msg
 
 
