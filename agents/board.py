@@ -20,8 +20,9 @@ travel hop by hop.  A robot is *live* while its bit is in one of the last ``K`` 
 sets (K = stale_after / PULSE - 1): a crashed robot, or one cut off by a partition,
 stops counting after about ``stale_after``, whoever is heard directly.  Each broadcast
 carries a 32-bit digest of every period's set it keeps, and the sets themselves only
-where a neighbour's last digest differs from mine (anti-entropy with digests): once the
-neighbourhood agrees on a period, nobody sends it again.  A set is N/8 bytes, so the
+when they changed since I last sent them, or where a neighbour's last digest differed
+from mine (anti-entropy with digests: a lost set is made up): once the neighbourhood
+agrees on a period, nobody sends it again.  A set is N/8 bytes, so the
 pulse costs a few bytes per robot per period, not a line per robot per second.
 
 Why "every robot counted" means every robot: every robot of a connected team sets its
@@ -57,7 +58,7 @@ GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole
 GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
 GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
 DIGEST = 4294967291        # the largest prime under 2^32: a period's digest is its set modulo it
-NEIGHBOUR_FOR = 1.5        # s: a neighbour's digests older than this are forgotten
+NEIGHBOUR_FOR = 1.5        # s: what a neighbour lacked, heard longer ago than this, is forgotten
 LINE_BYTES = 20            # upper bounds of an encoded line (robot ids < 65536, versions < 2^32)
 START_LINE_BYTES = 40      # ... with a start (team view)
 
@@ -88,7 +89,8 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_k", "_period", "_sets", "_last", "_by_period", "_unlined", "_nbr", "_healed_at")
+                 "_k", "_period", "_sets", "_last", "_by_period", "_unlined", "_lack", "_fresh", "_digests",
+                 "_healed_at")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -122,7 +124,9 @@ class Board:
         self._last: dict[int, int] = {}                    # robot -> latest period it was live in
         self._by_period: dict[int, set[int]] = {}          # period -> robots whose latest it is
         self._unlined: set[int] = set()                    # live robots whose line I lack
-        self._nbr: dict[int, tuple[float, int, list[int]]] = {}   # sender -> (heard, period, digests)
+        self._lack: dict[int, tuple[float, list[int]]] = {}   # neighbour -> (heard, periods it lacks)
+        self._fresh: set[int] = {self._period}             # periods whose set changed since I sent it
+        self._digests: list[int] | None = None             # mine, until a set changes
         self._healed_at = -math.inf
         own = Entry(me, self._version, 0, 0, False, False, -1, False)
         self.entries[me] = own
@@ -199,6 +203,8 @@ class Board:
         self._period = p
         sets = self._sets
         sets[p] = sets.get(p, 0) | (1 << self.me)
+        self._fresh.add(p)
+        self._digests = None
         lo = p - (self._k if self._k is not None else 1) - 1
         for q in [q for q in sets if q < lo]:
             del sets[q]
@@ -254,36 +260,36 @@ class Board:
 
     def digests(self) -> list[int]:
         """Digests of my sets, newest period first (``Pulse.digests``)."""
-        p, sets = self._period, self._sets
-        n = (self._k if self._k is not None else 1) + 2
-        return [sets.get(p - i, 0) % DIGEST for i in range(n)]
+        d = self._digests
+        if d is None:
+            p, sets = self._period, self._sets
+            n = (self._k if self._k is not None else 1) + 2
+            d = self._digests = [sets.get(p - i, 0) % DIGEST for i in range(n)]
+        return d
 
     def pulse(self) -> Pulse:
-        """The pulse my broadcast carries: my digests, and the sets a neighbour heard
-        lately lacks (its digest of that period differs from mine)."""
+        """The pulse my broadcast carries: my digests, and the sets that changed since I
+        last sent them or that a neighbour heard lately lacks (its digest of that period
+        differed from mine)."""
         p, sets = self._period, self._sets
-        mine = self.digests()
-        cutoff = self.clock - NEIGHBOUR_FOR
-        differ: set[int] = set()
-        for j, (heard, q0, theirs) in list(self._nbr.items()):
-            if heard < cutoff:
-                del self._nbr[j]
-                continue
-            for i, d in enumerate(mine):
-                q = p - i
-                k = q0 - q
-                if (theirs[k] if 0 <= k < len(theirs) else 0) != d:
-                    differ.add(q)
+        send = self._fresh
+        self._fresh = set()
+        if self._lack:
+            cutoff = self.clock - NEIGHBOUR_FOR
+            for j, (heard, qs) in list(self._lack.items()):
+                if heard < cutoff:
+                    del self._lack[j]
+                else:
+                    send.update(qs)
         out = [(q, sets[q].to_bytes((sets[q].bit_length() + 7) // 8, "little"))
-               for q in sorted(differ, reverse=True) if sets.get(q)]
-        return Pulse(p, mine, out)
+               for q in sorted(send, reverse=True) if sets.get(q)]
+        return Pulse(p, self.digests(), out)
 
     def merge_pulse(self, sender: int, pulse: Pulse) -> None:
-        """A neighbour's pulse: its sets merged into mine, its digests kept (to know what
-        it lacks)."""
+        """A neighbour's pulse: its sets merged into mine, and the periods of mine it
+        lacks (its digests against mine) noted for my next broadcast."""
         if sender in self.gone:
             return
-        self._nbr[sender] = (self.clock, pulse.period, pulse.digests)
         p, sets, me, gone = self._period, self._sets, self.me, self.gone
         lo = p - (self._k if self._k is not None else 1) - 1
         for q, raw in pulse.sets:
@@ -294,10 +300,19 @@ class Board:
             if not new:
                 continue
             sets[q] = cur | new
+            self._fresh.add(q)
+            self._digests = None
             for r in _bits(new):
                 if r != me and r not in gone:
                     self._live_in(r, min(q, p))
         self._live_in(sender, p)
+        theirs, q0 = pulse.digests, pulse.period
+        lack = [p - i for i, d in enumerate(self.digests())
+                if (theirs[k] if 0 <= (k := q0 - p + i) < len(theirs) else 0) != d]
+        if lack:
+            self._lack[sender] = (self.clock, lack)
+        else:
+            self._lack.pop(sender, None)
 
     # -- lines --
     def merge(self, lines: list[Entry]) -> None:
@@ -346,7 +361,7 @@ class Board:
             if last is not None:
                 self._by_period[last].discard(robot)
             self._unlined.discard(robot)
-            self._nbr.pop(robot, None)
+            self._lack.pop(robot, None)
             self._news.pop(robot, None)
             self._new.pop(robot, None)
             self.changed = True

@@ -1,7 +1,7 @@
 """One robot of a coordinated path-following team (Section V): an asyncio actor.
 
 The same actor shell and team layer as agents/robot.py (agents/actor.py, agents/team.py:
-the neighbour table, the heartbeat, eq. 11 and the switch) — an inbox reader in which
+the neighbour table, the board's pulse, eq. 11 and the switch) — an inbox reader in which
 every pose observation drives the controller at the camera rate, and a ticker that
 broadcasts at ``rate`` and runs the task sequencing — but the mind is different:
 

@@ -17,8 +17,8 @@ FINISHED (it holds its place).  What it holds for one formation is one object
 (agents/epoch.py), replaced at the switch.  Without a majority for a while it regroups
 (agents/regroup.py).  The parts have no bus and no clock: they take the time and data,
 and put what to send in the outbox the actor publishes.  The actor's shell — inbox
-reader, message checks, ticker at ``rate`` / ``agree_rate``, the team layer (heartbeat,
-peers, broadcasts' header, commands, eq. 11's reports, the switch) — is agents/actor.py.
+reader, message checks, ticker at ``rate`` / ``agree_rate``, the team layer (the board's
+pulse, peers, broadcasts within one datagram, commands, eq. 11's reports, the switch) — is agents/actor.py.
 """
 
 from __future__ import annotations

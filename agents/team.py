@@ -12,7 +12,7 @@
   board's word that every robot counted is done, with a majority (agents/board.py).
 * ``Report``: an event for the trace, as a part returns it for the actor to publish.
 
-The actor's side of the team layer — the heartbeat, hearing a broadcast, a robot gone,
+The actor's side of the team layer — the board's clock and pulse, hearing a broadcast, a robot gone,
 the broadcast's header, commands, the estimate's reports and the switch — is
 agents/actor.py.
 """
