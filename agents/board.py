@@ -19,7 +19,7 @@ In each period every robot sets its own bit in that period's set; sets merge by 
 travel hop by hop.  A robot is *live* while its bit is in one of the last ``K`` periods'
 sets (K = stale_after / PULSE - 1): a crashed robot, or one cut off by a partition,
 stops counting after about ``stale_after``, whoever is heard directly.  Each broadcast
-carries a 32-bit digest of every period's set it keeps, and the sets themselves only
+carries a 16-bit digest of every period's set it keeps, and the sets themselves only
 when they changed since I last sent them, or where a neighbour's last digest differed
 from mine (anti-entropy with digests: a lost set is made up): once the neighbourhood
 agrees on a period, nobody sends it again.  A set is N/8 bytes, so the
@@ -57,7 +57,10 @@ PULSE = 1.0                # s: a period of the pulse (each robot marks itself l
 GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole, room permitting
 GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
 GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
-DIGEST = 4294967291        # the largest prime under 2^32: a period's digest is its set modulo it
+DIGEST = 65521             # the largest prime under 2^16: a period's digest is its set modulo it
+                           # (a team of up to 16 robots sends its sets as they are).  Two sets
+                           # with one digest leave a neighbour short of a bit of that period
+                           # only: liveness needs one of the last K periods
 NEIGHBOUR_FOR = 1.5        # s: what a neighbour lacked, heard longer ago than this, is forgotten
 LINE_BYTES = 20            # upper bounds of an encoded line (robot ids < 65536, versions < 2^32)
 START_LINE_BYTES = 40      # ... with a start (team view)
