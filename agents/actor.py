@@ -210,9 +210,9 @@ class Actor:
     def _tick_step(self) -> None:
         """One tick, and the timer for the next ``1 / _tick_rate()`` s on.  A robot's bug
         in a tick ends it as one in a message does: the reader raises it.  While I listen
-        after a stall of my own loop (agents/freshness.py), my line beats and my broadcast
-        goes out — the others, stalled with me on one machine, must hear me as I must hear
-        them — but my logic, on a view that old, decides nothing."""
+        after a stall of my own loop (agents/freshness.py), the board's clock moves on and
+        my broadcast (my pulse in it) goes out — the others, stalled with me on one machine,
+        must hear me as I must hear them — but my logic, on a view that old, decides nothing."""
         late_at, self._late_at = self._late_at, math.inf
         if self.stopped or self.inbox.closed:
             return

@@ -13,8 +13,8 @@ it is old the robot is *halted*: its wheels get v = 0, omega = 0 (agents/actor.p
   itself lasts that long (stopped in its midst), so every pose, broadcast and topology
   I hold is at least that old.  Then I also *listen* — drive
   nowhere, and decide nothing — for as long as the stall lasted, up to ``listen`` (one
-  peer timeout: every live neighbour broadcasts at 10-20 Hz and its board line beats
-  once a second), so that my neighbour table and my board hold the present before my
+  peer timeout: every live neighbour broadcasts at 10-20 Hz and marks itself in the
+  board's pulse once a second), so that my neighbour table and my board hold the present before my
   robot's logic reads them again.  Deciding at once, a robot continued after a 12 s stop
   finds every neighbour silent for longer than the board's stale window, takes them all
   for dead, and goes on as a team of one (the strict majority of the only robot it still
