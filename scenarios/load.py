@@ -94,6 +94,12 @@ def check(sc: Scenario, source: str) -> None:
     for k, v in (("network.loss", sc.network.loss), ("network.duplicate", sc.network.duplicate)):
         if not _finite(v) or not 0 <= v < 1:
             _fail(source, k, f"expected a probability in [0, 1), got {v}")
+    if sc.network.frame_bytes < 1:
+        _fail(source, "network.frame_bytes", f"expected a whole number of bytes >= 1, got {sc.network.frame_bytes}")
+    if not _finite(sc.network.capacity) or sc.network.capacity < 0:
+        _fail(source, "network.capacity", f"expected bit/s >= 0 (0: unlimited), got {sc.network.capacity}")
+    if sc.network.queue < 0:
+        _fail(source, "network.queue", f"expected a number of messages >= 0, got {sc.network.queue}")
     if not _finite(sc.sequencing.threshold) or not 0 < sc.sequencing.threshold < 1:
         _fail(source, "sequencing.threshold", f"expected a number in (0, 1), got {sc.sequencing.threshold}")
     if sc.placement.max_iterations < 1:

@@ -34,8 +34,11 @@ class Radio(_Strict, kw_only=True):
 class Network(_Strict, kw_only=True):
     delay: float = 0.0                # s
     jitter: float = 0.0               # s
-    loss: float = 0.0                 # probability
+    loss: float = 0.0                 # probability that one frame is lost
     duplicate: float = 0.0            # probability
+    frame_bytes: int = 1500           # bytes a frame carries: f = ceil(bytes / frame_bytes) frames
+    capacity: float = 0.0             # bit/s of the channel shared within radio range; 0: unlimited
+    queue: int = 32                   # messages a robot's queue holds waiting for the channel
 
 
 class Sensing(_Strict, kw_only=True):

@@ -2,12 +2,20 @@
 
 Everything runs on one event loop.  A robot-to-robot payload published on
 ``formation/<team>/r2r/<sender>`` is, for each subscribed robot, checked against the radio
-range at send time (the ``in_range`` callable, given by the world from the true poses —
-never the sender's claims), then lost with probability ``loss``, delayed by
+range when it goes on the air (the ``in_range`` callable, given by the world from the true
+poses — never the sender's claims), then lost with probability 1 - (1 - loss)^f for a
+payload of f = ceil(bytes / frame_bytes) frames (``loss`` is the probability that one frame
+is lost; for one frame the draw is against ``loss`` itself), delayed by
 ``delay + jitter * N(0, 1)`` (clipped at 0; reordering follows from the spread) and
-duplicated with probability ``duplicate``.  Local links (world <-> robot) are reliable
-and immediate.  One ``random.Random`` seeded by the run drives every draw, so a run is
-reproducible byte for byte.
+duplicated with probability ``duplicate``: one draw of each per delivery.  Local links
+(world <-> robot) are reliable and immediate.  One ``random.Random`` seeded by the run
+drives every draw, so a run is reproducible byte for byte.
+
+With ``capacity`` (bit/s) the radio is a shared channel (transport/channel.py): a robot's
+message goes on the air when the medium around it is free, holds it for
+8 * bytes / capacity seconds, and is delivered at the end of that airtime plus the delay;
+what waits for the medium waits in the sender's queue of at most ``queue`` messages.
+Without (capacity 0) a message goes on the air as it is published, for no time.
 
 A broadcast should cost its neighbourhood, not the team: when ``in_range`` also has a
 ``receivers(sender)`` method — every robot in range of the sender now, in increasing
@@ -28,22 +36,40 @@ from __future__ import annotations
 
 import asyncio
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
 from formation.transport.bus import Counters, Inbox, is_r2r, matches, robot_of
+from formation.transport.channel import Channel
 
 
 @dataclass(frozen=True)
 class NetworkModel:
     delay: float = 0.0       # s, mean one-way delay
     jitter: float = 0.0      # s, std of the delay
-    loss: float = 0.0        # probability a delivery is lost
+    loss: float = 0.0        # probability one frame of a delivery is lost
     duplicate: float = 0.0   # probability a delivery happens twice
+    frame_bytes: int = 1500  # bytes a frame carries: a payload of f frames survives with (1 - loss)^f
+    capacity: float = 0.0    # bit/s of the channel shared within radio range; 0: unlimited
+    queue: int = 32          # messages a sender's queue holds waiting for the channel (capacity > 0)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.frame_bytes, int) and self.frame_bytes >= 1):
+            raise ValueError(f"frame_bytes: expected a whole number of bytes >= 1, got {self.frame_bytes!r}")
+        if not self.capacity >= 0 or self.capacity == float("inf"):
+            raise ValueError(f"capacity: expected bit/s >= 0 (0: unlimited), got {self.capacity!r}")
+        if not (isinstance(self.queue, int) and self.queue >= 0):
+            raise ValueError(f"queue: expected a number of messages >= 0, got {self.queue!r}")
 
     @property
     def ideal(self) -> bool:
-        return self.delay == 0 and self.jitter == 0 and self.loss == 0 and self.duplicate == 0
+        return (self.delay == 0 and self.jitter == 0 and self.loss == 0 and self.duplicate == 0
+                and self.capacity == 0)
+
+    def frame_loss(self, size: int) -> float:
+        """The probability that a payload of ``size`` bytes is lost: one of its frames is."""
+        f = max(1, -(-size // self.frame_bytes))
+        return self.loss if f == 1 else 1.0 - (1.0 - self.loss) ** f
 
 
 class _Sub:
@@ -98,6 +124,9 @@ class MemoryBus:
         self._route_cache: dict[str, _Route] = {}
         self._closed = False
         self._link_due: dict[tuple[int | None, int], float] = {}   # (sender, subscription) -> last deadline
+        net = self.network
+        self.channel = (Channel(net.capacity, net.queue, self._on_air, self._near) if net.capacity > 0
+                        else None)
 
     @property
     def in_range(self) -> Callable[[int, int], bool] | None:
@@ -118,6 +147,8 @@ class MemoryBus:
         if sub in self._subs:
             self._subs.remove(sub)
             self._route_cache.clear()
+            if self.channel is not None and sub.owner is not None:
+                self.channel.forget(sub.owner)      # a robot that leaves takes its queue with it
 
     def _route(self, k: str) -> _Route:
         route = self._route_cache.get(k)
@@ -143,6 +174,29 @@ class MemoryBus:
                 post(now, s.deliver, k, payload)      # now, from the bus's own timer
             return
         sender = route.sender
+        if sender is not None and self.channel is not None:
+            self.channel.offer(sender, k, payload)      # on the air when the medium is free
+            return
+        self._radiate(route, k, payload, 0.0)
+
+    def _on_air(self, k: str, payload: bytes, air: float) -> None:
+        """The channel put a message on the air for ``air`` seconds."""
+        if not self._closed:
+            self._radiate(self._route(k), k, payload, air)
+
+    def _near(self, sender: int, others: list[int]) -> Collection[int]:
+        """Which of ``others`` the sender hears now (for the channel's carrier sense)."""
+        if self._receivers is not None:
+            return self._receivers(sender)
+        fn = self._in_range
+        return others if fn is None else [j for j in others if fn(j, sender)]
+
+    def _radiate(self, route: _Route, k: str, payload: bytes, air: float) -> None:
+        """One transmission on a radio key, on the air for ``air`` seconds from now: to each
+        receiver in range now, the network model's draws, a delivery at the end of the
+        airtime plus the delay."""
+        subs: list[_Sub] = route.subs
+        sender = route.sender
         net, rng, c = self.network, self.rng, self.counters
         if sender is not None:
             c.transmit(sender, len(payload))
@@ -165,6 +219,8 @@ class MemoryBus:
             in_range = None
         ideal = net.ideal
         loss, duplicate, delay, jitter = net.loss, net.duplicate, net.delay, net.jitter
+        if loss:
+            loss = net.frame_loss(len(payload))
         sent = dropped = delivered = 0
         now = post = None
         try:
@@ -186,6 +242,8 @@ class MemoryBus:
                 copies = 2 if (duplicate and rng.random() < duplicate) else 1
                 for _ in range(copies):
                     d = delay + (jitter * rng.gauss(0.0, 1.0) if jitter else 0.0)
+                    if air:
+                        d = air + (d if d > 0.0 else 0.0)
                     delivered += 1
                     if d <= 0.0:
                         s.inbox.put(k, payload)
@@ -209,7 +267,20 @@ class MemoryBus:
             c.dropped += dropped
             c.delivered += delivered
 
+    def channel_summary(self) -> dict[str, float]:
+        """summary.json's ``channel`` (docs/design.md, "Running"): the channel's capacity and
+        queue, and what waiting for it did (all 0 for an unlimited channel)."""
+        net = self.network
+        if self.channel is not None:
+            figures = self.channel.summary()
+        else:
+            figures = {"transmissions": sum(a[1] for a in self.counters.air.values()), "deferred": 0,
+                       "queue_dropped": 0, "wait_mean": 0.0, "wait_max": 0.0, "queue_max": 0}
+        return {"capacity": net.capacity, "queue": net.queue, "frame_bytes": net.frame_bytes, **figures}
+
     async def close(self) -> None:
         self._closed = True
+        if self.channel is not None:
+            self.channel.close()
         self._subs.clear()
         self._route_cache.clear()

@@ -112,7 +112,8 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
     ss = np.random.SeedSequence(seed)
     world_ss, net_ss = ss.spawn(2)
     net = sc.network
-    bus = MemoryBus(NetworkModel(net.delay, net.jitter, net.loss, net.duplicate),
+    bus = MemoryBus(NetworkModel(net.delay, net.jitter, net.loss, net.duplicate, frame_bytes=net.frame_bytes,
+                                 capacity=net.capacity, queue=net.queue),
                     seed=int(net_ss.generate_state(1)[0]))
     bus = secure(bus, key)    # team key: every payload signed and checked (transport/auth.py)
     world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out)
@@ -176,9 +177,12 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
 
 def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: float,
                   messages: dict[str, int], reasons: dict[str, int],
-                  air: dict[int, list[int]], air_max: int) -> dict[str, Any]:
+                  air: dict[int, list[int]], air_max: int,
+                  channel: dict[str, float] | None = None) -> dict[str, Any]:
     """summary.json (docs/design.md, "Running"), the same for every transport; ``air``:
-    robot -> [bytes, messages] it transmitted on its radio key (transport/bus.py)."""
+    robot -> [bytes, messages] it transmitted on its radio key (transport/bus.py);
+    ``channel``: the in-memory bus's channel figures (MemoryBus.channel_summary), none over
+    a real network."""
     return {
         "scenario": sc.name, "seed": seed, "transport": transport, "completed": world.completed,
         "sim_time": round(world.sim_time, 6), "wall_time": round(wall, 3),
@@ -188,6 +192,7 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
         "messages": messages,
         "rejected_reasons": dict(sorted(reasons.items())),
         "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time),
+        **({"channel": channel} if channel is not None else {}),
         "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
         "faults": world.events.get("fault", 0),
         **world.summary(),
@@ -212,7 +217,8 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
         if out is not None and "world" in holder:
             s = build_summary(sc, seed, "memory", holder["world"], time.perf_counter() - wall0,
                               holder["bus"].counters.as_dict(), holder["bus"].counters.reasons,
-                              holder["bus"].counters.air, holder["bus"].counters.air_max)
+                              holder["bus"].counters.air, holder["bus"].counters.air_max,
+                              holder["bus"].channel_summary())
             s["completed"] = False
             s["error"] = f"{type(exc).__name__}: {exc}"
             write_summary(out / "summary.json", s)
@@ -221,7 +227,8 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
     world: World = res["world"]
     bus: MemoryBus = res["bus"]
     c = bus.counters
-    summary = build_summary(sc, seed, "memory", world, wall, c.as_dict(), c.reasons, c.air, c.air_max)
+    summary = build_summary(sc, seed, "memory", world, wall, c.as_dict(), c.reasons, c.air, c.air_max,
+                            bus.channel_summary())
     prog.show(f"{sc.name} seed {seed}: {'completed' if world.completed else 'NOT completed'} "
               f"at t = {world.sim_time:.1f} s in {wall:.1f} s wall", final=True)
     if out is not None:
