@@ -326,3 +326,236 @@ async def test_airtime_counts_one_transmission_per_broadcast() -> None:
     radio = radio_summary(bus.counters.air, bus.counters.air_max, robots=4, sim_time=2.0)
     assert radio == {"bytes_per_robot_s": 18.8, "bytes_per_robot_s_max": 70.0,
                      "messages_per_robot_s": 0.38, "max_message_bytes": 100}
+
+
+# -- loss per frame --
+
+def test_a_frame_count_is_the_payload_over_the_frame_size_rounded_up() -> None:
+    net = NetworkModel(loss=0.1, frame_bytes=100)
+    assert net.frame_loss(1) == net.frame_loss(100) == 0.1      # one frame: ``loss`` itself
+    assert net.frame_loss(0) == 0.1                              # an empty payload is a frame too
+    assert net.frame_loss(101) == pytest.approx(1 - 0.9 ** 2)
+    assert net.frame_loss(1000) == pytest.approx(1 - 0.9 ** 10)
+    assert NetworkModel(loss=0.1).frame_loss(1500) == 0.1 and NetworkModel(loss=0.1).frame_loss(1501) > 0.1
+
+
+def test_a_one_frame_message_is_drawn_against_loss_itself() -> None:
+    """One draw per delivery, compared with ``loss`` (not 1 - (1 - loss)): the seeded
+    generator's draws and the fates they give are those of a plain per-message loss."""
+    import random
+
+    got, _ = fates(3, NetworkModel(loss=0.3), n=2000)
+    rng = random.Random(3)
+    assert got == [i for i in range(2000) if not rng.random() < 0.3]
+
+
+@pytest.mark.parametrize("size, frames", [(50, 1), (400, 4), (1000, 10)])
+def test_a_big_message_is_lost_more_often_than_a_small_one(size: int, frames: int) -> None:
+    """At 10 % frame loss and 100-byte frames, a message of f frames is lost with
+    1 - 0.9^f: 10 %, 34 %, 65 %, each within four standard deviations over 4000 draws."""
+    n, p = 4000, 0.1
+    bus = MemoryBus(NetworkModel(loss=p, frame_bytes=100), seed=17)
+    inbox = Inbox()
+    bus.subscribe(R2R, inbox, owner=1)
+    for i in range(n):
+        bus.publish(r2r(0), i.to_bytes(4, "big") + bytes(size - 4))
+    lost = 1 - (1 - p) ** frames
+    tolerance = 4 * (lost * (1 - lost) / n) ** 0.5
+    assert bus.counters.dropped / n == pytest.approx(lost, abs=tolerance)
+    assert bus.counters.delivered == len(inbox) == n - bus.counters.dropped
+
+
+# -- a channel of finite capacity --
+
+class Radio:
+    """Who hears whom, as a plain ``in_range`` callable or, with ``receivers``, as the
+    world's radio model (world/radio.py) answers the bus."""
+
+    def __init__(self, n: int, links: set[tuple[int, int]]) -> None:
+        self.n = n
+        self.links = links | {(b, a) for a, b in links}
+
+    def __call__(self, a: int, b: int) -> bool:
+        return (a, b) in self.links
+
+    def with_receivers(self) -> RadioWithReceivers:
+        return RadioWithReceivers(self.n, self.links)
+
+
+class RadioWithReceivers(Radio):
+    def receivers(self, a: int) -> list[int]:
+        return [b for b in range(self.n) if (a, b) in self.links]
+
+
+def radio(kind: str, n: int, links: set[tuple[int, int]]) -> Radio:
+    r = Radio(n, links)
+    return r.with_receivers() if kind == "receivers" else r
+
+
+def deliveries(net: NetworkModel, in_range, sends: list[tuple[float, int, bytes]], seed: int = 0,
+               receivers: tuple[int, ...] = (2,), until: float = 60.0,
+               close_at: dict[int, float] | None = None) -> tuple[list[tuple[float, int, int, bytes]], MemoryBus]:
+    """Publish ``sends`` (time, sender, payload) on the virtual clock to robots subscribed as
+    the senders and ``receivers`` (each robot's subscription closed at ``close_at[robot]``);
+    every (time, receiver, sender, payload) delivered, in delivery order, and the bus."""
+    got: list[tuple[float, int, int, bytes]] = []
+
+    async def drain(box: HandlingInbox) -> None:
+        async for _ in box:                 # a parked reader: the bus's deliveries are handled
+            pass
+
+    async def main() -> MemoryBus:
+        loop = asyncio.get_running_loop()
+        bus = MemoryBus(net, seed=seed, in_range=in_range)
+        subs, readers = {}, []
+        for rid in sorted({s for _, s, _ in sends} | set(receivers)):
+            def take(k: str, p: bytes, rid: int = rid) -> None:
+                got.append((round(loop.time(), 9), rid, robot_of(k), p))
+            box = HandlingInbox(take)
+            subs[rid] = bus.subscribe(R2R, box, owner=rid)
+            readers.append(asyncio.create_task(drain(box)))
+        for rid, t in (close_at or {}).items():
+            loop.call_at(loop.time() + t, subs[rid].close)
+        t0 = loop.time()
+        for t, s, p in sorted(sends, key=lambda x: x[0]):
+            await asyncio.sleep(max(0.0, t0 + t - loop.time()))
+            bus.publish(r2r(s), p)
+        await asyncio.sleep(until)
+        for task in readers:
+            task.cancel()
+        return bus
+
+    bus = vtime.run(main())
+    return got, bus
+
+
+KB = bytes(1000)                     # 1000 bytes: 1 s on the air at 8000 bit/s
+
+
+@pytest.mark.parametrize("kind", ["in_range", "receivers"])
+def test_two_senders_in_range_of_each_other_take_turns(kind: str) -> None:
+    """0 and 1 hear each other: 1's message waits for 0's to leave the air, and each
+    arrives at the end of its airtime plus the delay."""
+    net = NetworkModel(capacity=8000.0, delay=0.1)
+    got, bus = deliveries(net, radio(kind, 3, {(0, 1), (0, 2), (1, 2)}), [(0.0, 0, KB), (0.0, 1, KB)])
+    at_2 = [(t, s) for t, r, s, _ in got if r == 2]
+    assert at_2 == [(pytest.approx(1.1), 0), (pytest.approx(2.1), 1)]
+    ch = bus.channel_summary()
+    assert (ch["transmissions"], ch["deferred"], ch["queue_dropped"]) == (2, 1, 0)
+    assert ch["wait_max"] == pytest.approx(1.0) and ch["wait_mean"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("kind", ["in_range", "receivers"])
+def test_two_senders_out_of_range_of_each_other_do_not_wait(kind: str) -> None:
+    """0 and 1 do not hear each other (both reach 2): both on the air at once."""
+    net = NetworkModel(capacity=8000.0)
+    got, bus = deliveries(net, radio(kind, 3, {(0, 2), (1, 2)}), [(0.0, 0, KB), (0.0, 1, KB)])
+    assert sorted((t, s) for t, r, s, _ in got) == [(pytest.approx(1.0), 0), (pytest.approx(1.0), 1)]
+    assert bus.channel_summary()["deferred"] == 0
+
+
+def test_a_sender_waits_for_a_transmission_it_hears_that_began_while_it_waited() -> None:
+    """A chain 0 - 1 - 2: 1 hears both, 0 and 2 do not hear each other.  0 and 2 transmit at
+    once; 1, with a message from t = 0.5, waits for both to end."""
+    net = NetworkModel(capacity=8000.0)
+    got, _ = deliveries(net, radio("receivers", 3, {(0, 1), (1, 2)}),
+                        [(0.0, 0, KB), (0.0, 2, bytes(1500)), (0.5, 1, KB)], receivers=(0, 1, 2))
+    from_1 = sorted(t for t, r, s, _ in got if s == 1)
+    assert from_1 == [pytest.approx(2.5), pytest.approx(2.5)]      # on the air 1.5 -> 2.5, heard by 0 and 2
+
+
+def test_one_sender_s_messages_go_out_one_after_another_in_order() -> None:
+    net = NetworkModel(capacity=8000.0)
+    got, _ = deliveries(net, None, [(0.0, 0, bytes([i]) * 500) for i in range(4)], receivers=(1,))
+    assert [(t, p[0]) for t, _, _, p in got] == [(pytest.approx(0.5 * (i + 1)), i) for i in range(4)]
+
+
+def test_a_full_queue_drops_and_counts() -> None:
+    """Queue of 2: the first of five goes on the air, two wait, two are dropped."""
+    net = NetworkModel(capacity=8000.0, queue=2)
+    got, bus = deliveries(net, None, [(0.0, 0, bytes([i]) * 1000) for i in range(5)], receivers=(1,))
+    assert [(t, p[0]) for t, _, _, p in got] == [(pytest.approx(1.0), 0), (pytest.approx(2.0), 1),
+                                                 (pytest.approx(3.0), 2)]
+    ch = bus.channel_summary()
+    assert ch == {"capacity": 8000.0, "queue": 2, "frame_bytes": 1500, "transmissions": 3, "deferred": 2,
+                  "queue_dropped": 2, "wait_mean": pytest.approx(1.0), "wait_max": pytest.approx(2.0),
+                  "queue_max": 2}
+    assert bus.counters.air == {0: [3000, 3]}          # what was dropped never went on the air
+
+
+def test_a_queue_of_none_drops_what_finds_the_medium_busy() -> None:
+    net = NetworkModel(capacity=8000.0, queue=0)
+    got, bus = deliveries(net, None, [(0.0, 0, KB), (0.5, 0, KB), (1.0, 0, KB)], receivers=(1,))
+    assert [t for t, *_ in got] == [pytest.approx(1.0), pytest.approx(2.0)]
+    assert bus.channel_summary()["queue_dropped"] == 1
+
+
+def test_a_robot_that_leaves_the_bus_takes_its_queue_with_it() -> None:
+    net = NetworkModel(capacity=8000.0)
+    got, _ = deliveries(net, None, [(0.0, 0, KB)] * 3, receivers=(1,), close_at={0: 0.5})
+    assert [t for t, *_ in got] == [pytest.approx(1.0)]
+
+
+def test_capacity_zero_keeps_the_timing_of_an_unlimited_channel() -> None:
+    """No channel: a message is on the air for no time — delivered at once without delay,
+    after the delay with one — and the summary's channel figures are zeros."""
+    net = NetworkModel(capacity=0.0, delay=0.25)
+    got, bus = deliveries(net, None, [(0.0, 0, KB), (0.0, 0, KB), (0.1, 1, KB)])
+    assert bus.channel is None
+    assert [(t, s) for t, r, s, _ in got if r == 2] == [(pytest.approx(0.25), 0), (pytest.approx(0.25), 0),
+                                                        (pytest.approx(0.35), 1)]
+    assert bus.channel_summary() == {"capacity": 0.0, "queue": 32, "frame_bytes": 1500, "transmissions": 3,
+                                     "deferred": 0, "queue_dropped": 0, "wait_mean": 0.0, "wait_max": 0.0,
+                                     "queue_max": 0}
+    box = Inbox()
+    plain = MemoryBus(NetworkModel(capacity=0.0))
+    plain.subscribe(R2R, box, owner=1)
+    plain.publish(r2r(0), b"now")
+    assert payloads(box) == [b"now"]                   # no delay, no capacity: in the inbox at once
+
+
+def test_a_channel_with_loss_jitter_and_duplicates_is_deterministic_per_seed() -> None:
+    net = NetworkModel(capacity=20_000.0, queue=4, delay=0.02, jitter=0.01, loss=0.2, duplicate=0.1,
+                       frame_bytes=200)
+    links = {(a, b) for a in range(5) for b in range(5) if a != b and abs(a - b) <= 2}
+    sends = [(0.013 * i, i % 5, bytes([i % 256]) * (50 + 37 * i % 400)) for i in range(300)]
+
+    def once(seed: int):
+        got, bus = deliveries(net, radio("receivers", 5, links), sends, seed=seed, receivers=tuple(range(5)))
+        return got, bus.channel_summary(), bus.counters.as_dict()
+
+    first = once(5)
+    assert first == once(5)
+    assert first[0] != once(6)[0]
+    ch = first[1]
+    assert ch["deferred"] > 0 and ch["queue_dropped"] > 0 and ch["transmissions"] + ch["queue_dropped"] == 300
+
+
+@pytest.mark.parametrize("field, value", [("frame_bytes", 0), ("frame_bytes", 1.5), ("capacity", -1.0),
+                                          ("capacity", float("nan")), ("queue", -1)])
+def test_a_network_model_refuses_nonsense(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        NetworkModel(**{field: value})
+
+
+def test_a_run_on_a_narrow_channel_is_reproducible_and_reports_its_channel(tmp_path) -> None:
+    """The paper's six robots on a 32 kbit/s channel: messages wait for the medium, the
+    summary says so, and a seed still gives the same trace byte for byte."""
+    import json
+    import tomllib
+
+    from formation.scenarios.load import from_dict
+    from formation.scenarios.shipped import shipped
+    from formation.tools.launch.run import run
+
+    data = tomllib.loads(shipped()["paper_switching"].read_text())
+    data["duration"] = 20.0
+    data["network"].update(capacity=32_000.0, queue=4, loss=0.1, frame_bytes=64)
+    traces = []
+    for i in range(2):
+        run(from_dict(data, "narrow"), seed=1, out=tmp_path / f"r{i}")
+        traces.append((tmp_path / f"r{i}" / "trace.jsonl").read_bytes())
+    assert traces[0] == traces[1]
+    ch = json.loads((tmp_path / "r0" / "summary.json").read_text())["channel"]
+    assert ch["capacity"] == 32_000.0 and ch["queue"] == 4 and ch["frame_bytes"] == 64
+    assert ch["deferred"] > 0 and ch["wait_max"] > 0 and ch["queue_max"] <= 4

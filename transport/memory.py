@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import random
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from formation.transport.bus import Counters, Inbox, is_r2r, matches, robot_of
@@ -184,12 +184,13 @@ class MemoryBus:
         if not self._closed:
             self._radiate(self._route(k), k, payload, air)
 
-    def _near(self, sender: int, others: list[int]) -> Collection[int]:
-        """Which of ``others`` the sender hears now (for the channel's carrier sense)."""
+    def _near(self, sender: int, candidates: Iterable[int]) -> Iterable[int]:
+        """The robots in range of the sender now, among ``candidates`` or more (for the
+        channel's carrier sense)."""
         if self._receivers is not None:
             return self._receivers(sender)
         fn = self._in_range
-        return others if fn is None else [j for j in others if fn(j, sender)]
+        return candidates if fn is None else [j for j in candidates if fn(j, sender)]
 
     def _radiate(self, route: _Route, k: str, payload: bytes, air: float) -> None:
         """One transmission on a radio key, on the air for ``air`` seconds from now: to each
@@ -220,7 +221,10 @@ class MemoryBus:
         ideal = net.ideal
         loss, duplicate, delay, jitter = net.loss, net.duplicate, net.delay, net.jitter
         if loss:
-            loss = net.frame_loss(len(payload))
+            f = -(-len(payload) // net.frame_bytes)
+            if f > 1:                           # one frame: ``loss`` itself (net.frame_loss)
+                loss = 1.0 - (1.0 - loss) ** f
+        dly = delay + air                       # delivered at the end of the airtime plus the delay
         sent = dropped = delivered = 0
         now = post = None
         try:
@@ -241,9 +245,12 @@ class MemoryBus:
                     continue
                 copies = 2 if (duplicate and rng.random() < duplicate) else 1
                 for _ in range(copies):
-                    d = delay + (jitter * rng.gauss(0.0, 1.0) if jitter else 0.0)
-                    if air:
-                        d = air + (d if d > 0.0 else 0.0)
+                    if jitter:
+                        d = dly + jitter * rng.gauss(0.0, 1.0)
+                        if d < air:             # the delay is clipped at 0
+                            d = air
+                    else:
+                        d = dly
                     delivered += 1
                     if d <= 0.0:
                         s.inbox.put(k, payload)
