@@ -69,6 +69,26 @@ def test_defaults_fill_in(tmp_path: Path) -> None:
     assert sc.omega_max == pytest.approx(math.pi + 0.1)
 
 
+def test_network_channel_keys_default_to_an_unlimited_channel(tmp_path: Path) -> None:
+    net = load_text(BASE, tmp_path).network
+    assert (net.frame_bytes, net.capacity, net.queue) == (1500, 0.0, 32)
+    net = load_text(BASE + "[network]\nloss = 0.1\nframe_bytes = 100\ncapacity = 250000\nqueue = 0\n",
+                    tmp_path).network
+    assert (net.loss, net.frame_bytes, net.capacity, net.queue) == (0.1, 100, 250000.0, 0)
+
+
+def test_the_channel_stress_scenario_is_what_its_generator_writes() -> None:
+    """scenarios/stress/channel100.toml is made by tools/study/scale.py (its opening comment
+    says how), byte for byte: 100 robots, 1 Mbit/s, 10 % frame loss."""
+    from formation.tools.study.scale import channel_file
+
+    path = SCENARIOS / "stress" / "channel100.toml"
+    assert path.read_text() == channel_file()
+    sc = load(path)
+    assert sc.robots.count == 100 and len(sc.formations) == 3
+    assert (sc.network.capacity, sc.network.loss, sc.network.frame_bytes, sc.network.queue) == (1e6, 0.1, 1500, 32)
+
+
 def test_an_integer_where_a_float_is_expected_is_fine(tmp_path: Path) -> None:
     assert load_text(BASE.replace("range = 1.2", "range = 2"), tmp_path).radio.range == 2.0
 
@@ -108,6 +128,15 @@ MALFORMED = {
     "one-candidate": (BASE + "[placement]\ncandidates = 1\n", "placement.candidates"),
     "negative-candidates": (BASE + "[placement]\ncandidates = -3\n", "placement.candidates"),
     "unknown-rule": (BASE + '[placement]\nrule = "auction"\n', "placement.rule"),
+    "zero-frame-bytes": (BASE + "[network]\nframe_bytes = 0\n", "network.frame_bytes"),
+    "negative-frame-bytes": (BASE + "[network]\nframe_bytes = -1500\n", "network.frame_bytes"),
+    "float-frame-bytes": (BASE + "[network]\nframe_bytes = 1500.5\n", "network.frame_bytes"),
+    "str-frame-bytes": (BASE + '[network]\nframe_bytes = "1500"\n', "network.frame_bytes"),
+    "negative-capacity": (BASE + "[network]\ncapacity = -1e6\n", "network.capacity"),
+    "inf-capacity": (BASE + "[network]\ncapacity = inf\n", "network.capacity"),
+    "str-capacity": (BASE + '[network]\ncapacity = "1 Mbit/s"\n', "network.capacity"),
+    "negative-queue": (BASE + "[network]\nqueue = -1\n", "network.queue"),
+    "float-queue": (BASE + "[network]\nqueue = 3.5\n", "network.queue"),
 }
 
 

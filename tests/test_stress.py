@@ -116,3 +116,20 @@ def test_a_done_robot_that_leaves_its_point_to_regroup_is_no_longer_done(tmp_pat
     for f in a["formations"]:
         assert f["max_error"] < 0.05 + 0.02, f               # tolerance, and what formation verify allows more
     assert [e for e in _events(out) if e["kind"] == "undone" and e.get("reason") == "regroup"]
+
+
+def test_a_folder_stands_for_its_small_team_scenarios(tmp_path: Path) -> None:
+    """scenarios/stress/ is the default matrix: its 100-robot channel scenario (minutes a
+    run) is left out of the folder and runs when its file is named."""
+    from formation.tools.study.stress import scenario_files
+
+    left: list[Path] = []
+    files = scenario_files([str(STRESS)], left)
+    assert left == [STRESS / "channel100.toml"]
+    assert STRESS / "loss30.toml" in files and len(files) == len(list(STRESS.glob("*.toml"))) - 1
+    assert scenario_files([str(STRESS / "channel100.toml")]) == [STRESS / "channel100.toml"]
+    big = tmp_path / "big"
+    big.mkdir()
+    (big / "channel100.toml").write_text((STRESS / "channel100.toml").read_text())
+    with pytest.raises(ValueError, match="name the file of a larger one"):
+        scenario_files([str(big)])

@@ -80,7 +80,8 @@ def _study(module: str):
 def register(sub) -> None:
     st = sub.add_parser("stress", help="run scenarios x seeds (and their fault-free twins), tabulate")
     st.add_argument("scenarios", nargs="+", type=scenario_arg,
-                    help="scenario files or folders of them, or shipped names (e.g. stress)")
+                    help="scenario files or folders of them (a folder: its scenarios of up to 30 robots), "
+                         "or shipped names (e.g. stress)")
     st.add_argument("--seeds", default="1-20", help="e.g. 1-20 or 1,4,9 (default 1-20)")
     st.add_argument("--out", required=True, help="folder for every run, results.json and stress.png")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core, at most 2)")

@@ -1,10 +1,12 @@
 """Generated scale scenarios for the benchmark (tools/study/bench.py): N robots spawned at a
 density that keeps the radio graph connected, and formations generated at that size —
-grid and concentric rings with M = N, seeded random point sets with M < N.
+grid and concentric rings with M = N, seeded random point sets with M < N.  ``to_toml``
+writes one as a scenario file (scenarios/stress/channel100.toml is ``channel_file()``).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -109,3 +111,78 @@ def scale_scenario(n: int, seed: int = 1, shape: str = "grid", duration: float |
     }
 
 
+
+
+def channel_scenario(n: int = 100, capacity: float = 1e6, loss: float = 0.1, queue: int = 32,
+                     seed: int = 1) -> dict[str, Any]:
+    """The bench's ``mix`` scenario of ``n`` robots (the paper's placement) on a radio
+    channel of ``capacity`` bit/s shared within radio range, at ``loss`` per frame of
+    1500 bytes, with a queue of ``queue`` messages per robot: scenarios/stress/channel100.toml."""
+    data = scale_scenario(n, seed, "mix")
+    data["name"] = f"channel{n}"
+    data["network"].update(loss=loss, frame_bytes=1500, capacity=capacity, queue=queue)
+    return data
+
+
+CHANNEL_FILE_NOTE = """\
+{n} robots on a {mbit:g} Mbit/s radio channel shared within radio range, at {pct:g} % frame loss.
+The bench's mix (grid -> random points -> rings; the paper's placement), 20 +- 5 ms delay.
+Made by tools/study/scale.py, not by hand:
+  python -c "from formation.tools.study.scale import channel_file; print(channel_file(), end='')"
+Too slow for the default stress matrix: formation stress runs it when named (docs/stress.md)."""
+
+
+def channel_file(n: int = 100, capacity: float = 1e6, loss: float = 0.1) -> str:
+    """``channel_scenario`` as the TOML file scenarios/stress/channel100.toml (with the
+    defaults), its opening comment saying how it was made."""
+    note = CHANNEL_FILE_NOTE.format(n=n, mbit=capacity / 1e6, pct=100 * loss)
+    return to_toml(channel_scenario(n, capacity, loss), note)
+
+
+# ---------------------------------------------------------------------- as a file
+def to_toml(data: dict[str, Any], comment: str = "") -> str:
+    """A scenario dict (as ``scale_scenario`` makes) as a TOML scenario file: top-level keys,
+    then its tables, then its arrays of tables (``[[formations]]``), each ``comment`` line
+    as a ``#`` line at the top.  Floats by their shortest repr, so the file loads back to
+    the same numbers."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            if not math.isfinite(v):
+                raise ValueError(f"to_toml: {v} has no TOML spelling in a scenario")
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)           # a TOML basic string: JSON's escapes are TOML's
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"to_toml: cannot write {type(v).__name__}")
+
+    def pairs(d: dict[str, Any]) -> list[str]:
+        out = []
+        for k, v in d.items():
+            if isinstance(v, list) and len(v) > 8 and all(isinstance(x, list) for x in v):
+                rows = [", ".join(value(x) for x in v[i:i + 4]) for i in range(0, len(v), 4)]
+                out.append(f"{k} = [\n" + ",\n".join(f"  {r}" for r in rows) + ",\n]")
+            else:
+                out.append(f"{k} = {value(v)}")
+        return out
+
+    lines = [f"# {c}".rstrip() for c in comment.splitlines()]
+    plain = {k: v for k, v in data.items() if not isinstance(v, dict) and not _tables(v)}
+    lines += pairs(plain)
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]", *pairs(v)]
+    for k, v in data.items():
+        if _tables(v):
+            for t in v:
+                lines += ["", f"[[{k}]]", *pairs(t)]
+    return "\n".join(lines) + "\n"
+
+
+def _tables(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)

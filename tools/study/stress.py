@@ -2,6 +2,10 @@
 
     formation stress scenarios/stress/ --seeds 1-20 --out runs/stress [--jobs 2]
 
+A folder stands for its scenarios of up to 30 robots (the default matrix takes minutes);
+a larger one — ``scenarios/stress/channel100.toml``, minutes a run — runs when its file
+is named.
+
 Each scenario runs for every seed, and once more per seed as its fault-free twin (no
 loss, delay, duplicates or faults; the same robots, shapes and sensing), so that "time
 to finish" can be given relative to the run the network did not disturb.  Runs go to a
@@ -48,17 +52,39 @@ def parse_seeds(text: str) -> list[int]:
     return sorted(set(out))
 
 
-def scenario_files(paths: list[str]) -> list[Path]:
+FOLDER_MAX_ROBOTS = 30     # a folder stands for its scenarios of up to this many robots
+
+
+def _robots(path: Path) -> int | None:
+    """The scenario file's robot count, or None when it cannot be read (load says why)."""
+    try:
+        n = tomllib.loads(path.read_text()).get("robots", {}).get("count")
+    except (OSError, tomllib.TOMLDecodeError, AttributeError):
+        return None
+    return n if isinstance(n, int) else None
+
+
+def scenario_files(paths: list[str], left_out: list[Path] | None = None) -> list[Path]:
+    """The scenario files the arguments name: a file as given; a folder, its ``*.toml`` of
+    up to ``FOLDER_MAX_ROBOTS`` robots — a larger team takes minutes a run, hours for the
+    matrix, and runs when its file is named (those left out are added to ``left_out``)."""
     files: list[Path] = []
+    left: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
-            files.extend(sorted(p.glob("*.toml")))
+            for f in sorted(p.glob("*.toml")):
+                n = _robots(f)
+                (left if n is not None and n > FOLDER_MAX_ROBOTS else files).append(f)
         elif p.is_file():
             files.append(p)
         else:
             raise ValueError(f"{p}: no such scenario file or folder")
+    if left_out is not None:
+        left_out.extend(left)
     if not files:
-        raise ValueError(f"no scenario files in {' '.join(paths)}")
+        more = (f" of up to {FOLDER_MAX_ROBOTS} robots (name the file of a larger one: "
+                f"{', '.join(str(f) for f in left)})") if left else ""
+        raise ValueError(f"no scenario files{more} in {' '.join(paths)}")
     return files
 
 
@@ -101,7 +127,8 @@ def _job(args: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
         "axis_error_deg": max((r["axis_error_deg"] for r in rows if "axis_error_deg" in r), default=None),
         "axis_error_deg_conditioned": max((r["axis_error_deg"] for r in rows
                                            if "axis_error_deg" in r and r["axis_conditioning"] < 0.5), default=None),
-        "messages": s["messages"], "faults": s.get("faults", 0), "wall": time.perf_counter() - t0,
+        "messages": s["messages"], "channel": s.get("channel"), "faults": s.get("faults", 0),
+        "wall": time.perf_counter() - t0,
         # path following: the worst of each steady-state maximum over the formations completed
         "steady_state": {k: max(r["steady_state"][k] for r in steady) for k in steady[0]["steady_state"]
                          if k.endswith("_max") or k.endswith("_max_deg")} if steady else None,
@@ -141,6 +168,7 @@ def summarise(name: str, runs: list[dict], base: dict[int, dict], loss: float) -
         "sent": _agg([r["messages"]["sent"] for r in ok], statistics.mean),
         "dropped": _agg([r["messages"]["dropped"] for r in ok], statistics.mean),
         "rejected": _agg([r["messages"]["rejected"] for r in ok], statistics.mean),
+        "queue_dropped": _agg([(r.get("channel") or {}).get("queue_dropped") for r in ok], statistics.mean),
         "centroid_error": _agg([r["centroid_error"] for r in ok], max),
         "axis_error_deg": _agg([r["axis_error_deg"] for r in ok], max),
         "axis_error_deg_conditioned": _agg([r["axis_error_deg_conditioned"] for r in ok], max),
@@ -167,7 +195,11 @@ def table(rows: list[dict]) -> str:
 
 def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = None,
            log=print) -> dict[str, Any]:
-    files = scenario_files(paths)
+    left: list[Path] = []
+    files = scenario_files(paths, left)
+    if left:
+        log(f"formation stress: left out {', '.join(f.stem for f in left)} (more than {FOLDER_MAX_ROBOTS} robots: "
+            f"minutes a run); name the file to run it", file=sys.stderr)
     specs = []
     for f in files:
         try:
