@@ -559,3 +559,23 @@ def test_a_run_on_a_narrow_channel_is_reproducible_and_reports_its_channel(tmp_p
     ch = json.loads((tmp_path / "r0" / "summary.json").read_text())["channel"]
     assert ch["capacity"] == 32_000.0 and ch["queue"] == 4 and ch["frame_bytes"] == 64
     assert ch["deferred"] > 0 and ch["wait_max"] > 0 and ch["queue_max"] <= 4
+
+
+def test_without_a_radio_model_everyone_hears_everyone_and_takes_turns() -> None:
+    """No ``in_range`` at all: one medium for the team, the robot ready first goes first."""
+    net = NetworkModel(capacity=8000.0)
+    got, bus = deliveries(net, None, [(0.0, 0, KB), (0.0, 1, KB), (0.2, 3, KB)], receivers=(2,))
+    assert [(t, s) for t, r, s, _ in got if r == 2] == [(pytest.approx(1.0), 0), (pytest.approx(2.0), 1),
+                                                        (pytest.approx(3.0), 3)]
+    assert bus.channel_summary()["wait_max"] == pytest.approx(1.8)
+
+
+def test_a_robot_between_two_busy_ones_gets_its_turn() -> None:
+    """A chain 0 - 1 - 2 with 0 and 2 sending back to back (they do not hear each other):
+    1, ready since t = 0.5, goes as soon as both are off the air, before their next."""
+    net = NetworkModel(capacity=8000.0)
+    sends = [(0.0, 0, KB)] * 5 + [(0.0, 2, KB)] * 5 + [(0.5, 1, KB)]
+    got, bus = deliveries(net, radio("receivers", 3, {(0, 1), (1, 2)}), sends, receivers=(0, 1, 2))
+    assert sorted(t for t, r, s, _ in got if s == 1) == [pytest.approx(2.0)] * 2
+    assert [t for t, r, s, _ in got if s == 0] == [pytest.approx(t) for t in (1.0, 3.0, 4.0, 5.0, 6.0)]
+    assert bus.channel_summary()["transmissions"] == 11

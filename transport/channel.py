@@ -33,7 +33,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import itertools
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 
 EPS = 1e-9      # s: the virtual clock's resolution (transport/vtime.py): an end this close is over
 
@@ -48,7 +48,7 @@ class Channel:
                  "wait_max", "queue_max")
 
     def __init__(self, capacity: float, queue: int, transmit: Callable[[str, bytes, float], None],
-                 near: Callable[[int, Iterable[int]], Iterable[int]]) -> None:
+                 near: Callable[[int, Iterable[int]], Collection[int]]) -> None:
         if not capacity > 0:
             raise ValueError(f"channel capacity: expected bit/s > 0, got {capacity}")
         if queue < 0:
@@ -143,18 +143,18 @@ class Channel:
                 del on_air[j]
         if not on_air and len(ready) <= (mine is not None):
             return end, None
-        first: int | None = None
-        best = mine
-        for j in self._near(sender, itertools.chain(on_air, ready)):
-            if j == sender:
-                continue
-            e = on_air.get(j)
-            if e is not None and e > end:
-                end = e
-            w = ready.get(j)
-            if w is not None and (best is None or w < best):
-                first, best = j, w
-        return end, first
+        heard = self._near(sender, itertools.chain(on_air, ready))
+        if on_air:
+            for j in on_air.keys() & heard:
+                e = on_air[j]
+                if e > end and j != sender:
+                    end = e
+        rivals = ready.keys() & heard
+        rivals.discard(sender)
+        if not rivals:
+            return end, None
+        first = min(rivals, key=ready.__getitem__)
+        return end, (first if mine is None or ready[first] < mine else None)
 
     def _hold(self, sender: int, now: float, end: float, first: int | None) -> None:
         """The ready sender waits: for the medium to free (a wake-up at ``end``), or, with the

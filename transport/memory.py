@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import random
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 
 from formation.transport.bus import Counters, Inbox, is_r2r, matches, robot_of
@@ -184,13 +184,13 @@ class MemoryBus:
         if not self._closed:
             self._radiate(self._route(k), k, payload, air)
 
-    def _near(self, sender: int, candidates: Iterable[int]) -> Iterable[int]:
+    def _near(self, sender: int, candidates: Iterable[int]) -> Collection[int]:
         """The robots in range of the sender now, among ``candidates`` or more (for the
         channel's carrier sense)."""
         if self._receivers is not None:
             return self._receivers(sender)
         fn = self._in_range
-        return candidates if fn is None else [j for j in candidates if fn(j, sender)]
+        return list(candidates) if fn is None else [j for j in candidates if fn(j, sender)]
 
     def _radiate(self, route: _Route, k: str, payload: bytes, air: float) -> None:
         """One transmission on a radio key, on the air for ``air`` seconds from now: to each
