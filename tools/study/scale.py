@@ -125,8 +125,8 @@ def channel_scenario(n: int = 100, capacity: float = 1e6, loss: float = 0.1, que
 
 
 CHANNEL_FILE_NOTE = """\
-{n} robots on a {mbit:g} Mbit/s radio channel shared within radio range, at {pct:g} % frame loss.
-The bench's mix (grid -> random points -> rings; the paper's placement), 20 +- 5 ms delay.
+The bench's mix on a {mbit:g} Mbit/s radio channel shared within radio range, at {pct:g} % frame loss.
+{n} robots, grid -> random points -> rings, the paper's placement, 20 +- 5 ms delay.
 Made by tools/study/scale.py, not by hand:
   python -c "from formation.tools.study.scale import channel_file; print(channel_file(), end='')"
 Too slow for the default stress matrix: formation stress runs it when named (docs/stress.md)."""
