@@ -9,13 +9,16 @@ publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbou
 counts contacts (closest approach over each interval, not only at its ends), and records
 trace.jsonl.  It learns what the robots decide only from their reports, and judges
 completion from them (docs/design.md: ``completed_at`` is when the first robot switched away
-from a formation).
+from a formation).  On a wall clock it measures how late each step wakes against its due
+time, and says when it falls behind (world/overload.py): a trace event, summary.json's
+``overload``, and one line through ``warn``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +29,7 @@ from formation.scenarios.schema import Scenario
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 from formation.world import dynamics, radio
+from formation.world.overload import Overload
 from formation.world.pathmetrics import PathLog
 from formation.world.trace import TraceWriter
 
@@ -43,7 +47,8 @@ CONTACT_CHECK = 0.05     # s: the poses and contacts are brought up to date at l
 class World:
     def __init__(self, sc: Scenario, bus: Bus, rng: np.random.Generator, starts: np.ndarray,
                  out: Path | None, dt: float = 0.01, frame_rate: float = 10.0,
-                 topology_rate: float = 10.0, linger: float = 0.5) -> None:
+                 topology_rate: float = 10.0, linger: float = 0.5,
+                 warn: Callable[[str], None] | None = None) -> None:
         self.sc, self.bus, self.rng = sc, bus, rng
         self.n = sc.robots.count
         self.poses = np.array(starts, dtype=float)
@@ -96,6 +101,9 @@ class World:
         self.stats: dict[int, dict[str, int]] = {}     # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
+        # falling behind the clock (wall-clock runs): warned about once, on the first episode
+        self.overload = Overload(0.5 * sc.pose_timeout)
+        self.warn = warn
 
 
     def _update_partition(self, t: float) -> None:
@@ -170,15 +178,17 @@ class World:
                     self.stopped_early = True
                     break
                 if k % self.frame_every == 0:
-                    self._advance(loop.time())
+                    t = loop.time()      # when the poses are: the step's due time, later if behind it
+                    self._advance(t)
                     self.min_separation = min(self.min_separation, radio.nearest_distance(self.poses[:, :2]))
                     if self.trace is not None:
-                        self.trace.frame(now - t0, self.poses.tolist())
+                        self.trace.frame(t - t0, self.poses.tolist())
                     if self.pathlog is not None:
-                        self.pathlog.frame(now - t0, self.poses)
+                        self.pathlog.frame(t - t0, self.poses)
                 k_next = self._next_wake(k, k_duration)
                 await asyncio.sleep(max(0.0, t0 + k_next * self.dt - loop.time()))
                 k = k_next
+                self._keep_up(loop.time(), t0 + k * self.dt)
                 if self.partitions:
                     self._update_partition(loop.time() - t0)
                 self._advance(loop.time())
@@ -189,6 +199,8 @@ class World:
         finally:
             self.ended = True
             self.sim_time = min(k * self.dt, self.sc.duration)
+            if (event := self.overload.end(self.sim_time)) is not None:
+                self._event(None, event[0], **event[1])
             self.bus.publish(key(self.team, "control"), m.encode(m.Control("stop", loop.time())))
             if self.expect_stats and not reader.done():
                 # each robot process answers the stop with its counters; wait a moment
@@ -204,11 +216,21 @@ class World:
             for s in self._subs:
                 s.close()
             self.inbox.close()
+            t_end = max(self.sim_time, self._t - t0)      # (later than the grid's if the world fell behind)
             if self.trace is not None:
-                self.trace.frame(self.sim_time, self.poses.tolist())
+                self.trace.frame(t_end, self.poses.tolist())
             if self.pathlog is not None:
-                self.pathlog.frame(self.sim_time, self.poses)
+                self.pathlog.frame(t_end, self.poses)
             self.finished.set()
+
+    def _keep_up(self, now: float, due: float) -> None:
+        """A wake-up at ``now`` for the step due at ``due``: is the world falling behind
+        (world/overload.py)?  On the virtual clock, never."""
+        event = self.overload.observe(due - self.t0, now - due)
+        if event is not None:
+            self._event(None, event[0], **event[1])
+            if event[0] == "overload" and self.overload.episodes == 1 and self.warn is not None:
+                self.warn(self.overload.advice(now - due, getattr(self._loop, "speed", 1.0)))
 
     def stop(self) -> None:
         """End the run at the next step (a signal, a fault the run cannot survive)."""
@@ -365,24 +387,28 @@ class World:
             rec = self.formations[k]
             if rec.completed_at is None:
                 rec.completed_at = now - self.t0
-                rec.assignment = self._assignment(k)
+                rec.assignment = self._assignment(k, now)
                 if self.completed and self._done_at is None:
                     self._done_at = now + self.linger
 
-    def _assignment(self, k: int) -> list[int | None]:
+    def _assignment(self, k: int, now: float) -> list[int | None]:
         """Robot -> role held as formation k completes: the live robots' roles, and the
         role of a robot that died done on its point — its body stands there, and the
         others count it as filling the point (agents/bodies.py, Bodies.roles) — unless a
         live robot holds that role now.  Any other dead robot holds none; in path
-        following none at all (the formation moves on, its body does not)."""
-        roles = self.roles[k]
-        out = [roles.get(i) if self.alive[i] else None for i in range(self.n)]
+        following none at all (the formation moves on, its body does not).  A robot
+        that has gone silent for ``command_timeout`` (its process hangs: the world has
+        stopped it) counts as a dead one — the others take it for dead, and its last
+        report may name a role another robot holds by now."""
+        roles, silent = self.roles[k], now - self.sc.protocol.command_timeout
+        up = [self.alive[i] and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
+        out = [roles.get(i) if up[i] else None for i in range(self.n)]
         if self.pathlog is not None:
             return out
         held = {r for r in out if r is not None}
         for i in sorted(self._done_now[k]):
             role = roles.get(i)
-            if not self.alive[i] and role is not None and role not in held:
+            if not up[i] and role is not None and role not in held:
                 out[i] = role
                 held.add(role)
         return out

@@ -131,7 +131,8 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         bus.publish(key(sc.team, "control"), m.encode(m.Control("start", loop.time())))
         ss = np.random.SeedSequence(seed)
         world_ss, _ = ss.spawn(2)
-        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out)
+        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out,
+                      warn=lambda line: log(line, file=sys.stderr))
         world.expect_stats = True
         stopper = asyncio.create_task(interrupted.wait())
         runner = asyncio.create_task(world.run())
@@ -256,7 +257,7 @@ def _on_peer(robots: list[Actor], k: str, up: bool) -> None:
         return
     for robot in robots:
         if rid != robot.id:
-            (robot.peer_up if up else robot.peer_down)(rid)
+            robot.liveliness(rid, up)
 
 
 def agent_main(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float, wait: float,
