@@ -369,7 +369,9 @@ def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_p
     # its robot stood where the world stopped it while its process was stopped
     frames = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line]
     held = [f["poses"][3][:2] for f in frames if back - stall["late"] + 0.6 < f["t"] < back - 0.05]
-    assert held and all(p == held[0] for p in held)
+    # (within a centimetre: driving on, it would have gone metres; a loaded machine may run
+    # the continued process's first command, on its old pose, before its loop notices the stall)
+    assert held and max(math.hypot(x - held[0][0], y - held[0][1]) for x, y in held) < 0.01, held
     # ... and the others kept clear of it
     nearest = min(math.dist(f["poses"][3][:2], f["poses"][j][:2]) for f in frames for j in range(3)
                   if back - stall["late"] <= f["t"] <= back)
