@@ -1,7 +1,7 @@
 """One robot of a coordinated path-following team (Section V): an asyncio actor.
 
 The same actor shell and team layer as agents/robot.py (agents/actor.py, agents/team.py:
-the neighbour table, the heartbeat, eq. 11 and the switch) — an inbox reader in which
+the neighbour table, the board's pulse, eq. 11 and the switch) — an inbox reader in which
 every pose observation drives the controller at the camera rate, and a ticker that
 broadcasts at ``rate`` and runs the task sequencing — but the mind is different:
 
@@ -40,7 +40,7 @@ import math
 from enum import Enum
 
 from formation.agents import control
-from formation.agents.actor import Actor
+from formation.agents.actor import HEADER_BYTES, Actor
 from formation.agents.config import PathConfig
 from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
@@ -155,8 +155,10 @@ class PathRobot(Actor):
         header = self._header(now)
         s_hat, s_hat_dot = self._centre()
         est = self.completion.estimator
-        self.bus.publish(self._r2r_key, m.encode(m.PathState(
-            *header, s_hat, s_hat_dot, self.started, est.z, est.eta, self.board.lines())))
+        started, z, eta = self.started, est.z, est.eta
+        self._broadcast_state(
+            lambda lines, pulse: m.PathState(*header, s_hat, s_hat_dot, started, z, eta, lines, pulse),
+            HEADER_BYTES + 50)
 
     # ------------------------------------------------------------------ the reference
     def _centre(self) -> tuple[float, float]:

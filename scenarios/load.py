@@ -82,6 +82,10 @@ def check(sc: Scenario, source: str) -> None:
                  ("control.length_scale", sc.control.length_scale), ("sequencing.tolerance", sc.sequencing.tolerance)):
         if not _finite(v) or v <= 0:
             _fail(source, k, f"expected a positive number, got {v}")
+    pt = sc.protocol.pose_timeout
+    if pt is not None and (not _finite(pt) or pt < 2.0 / sc.sensing.rate):
+        _fail(source, "protocol.pose_timeout", f"expected at least two pose periods (2 / sensing.rate = "
+                                               f"{2.0 / sc.sensing.rate:g} s), got {pt}")
     if r.omega_max is not None and (not _finite(r.omega_max) or r.omega_max <= 0):
         _fail(source, "robots.omega_max", f"expected a positive number, got {r.omega_max}")
     for k, v in (("network.delay", sc.network.delay), ("network.jitter", sc.network.jitter),
@@ -94,6 +98,12 @@ def check(sc: Scenario, source: str) -> None:
     for k, v in (("network.loss", sc.network.loss), ("network.duplicate", sc.network.duplicate)):
         if not _finite(v) or not 0 <= v < 1:
             _fail(source, k, f"expected a probability in [0, 1), got {v}")
+    if sc.network.frame_bytes < 1:
+        _fail(source, "network.frame_bytes", f"expected a whole number of bytes >= 1, got {sc.network.frame_bytes}")
+    if not _finite(sc.network.capacity) or sc.network.capacity < 0:
+        _fail(source, "network.capacity", f"expected bit/s >= 0 (0: unlimited), got {sc.network.capacity}")
+    if sc.network.queue < 0:
+        _fail(source, "network.queue", f"expected a number of messages >= 0, got {sc.network.queue}")
     if not _finite(sc.sequencing.threshold) or not 0 < sc.sequencing.threshold < 1:
         _fail(source, "sequencing.threshold", f"expected a number in (0, 1), got {sc.sequencing.threshold}")
     if sc.placement.max_iterations < 1:

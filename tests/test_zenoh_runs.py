@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -17,6 +20,8 @@ from formation.tools.cli.verify import text
 from formation.tools.launch.deploy import free_port
 from formation.tools.launch.ids import parse_ids
 from formation.tools.view.verify import verify
+from formation.transport import messages as m
+from formation.transport.zenoh import ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = [sys.executable, "-m", "formation.tools.cli"]
@@ -296,3 +301,107 @@ robot = 3
         roles = [r for r in f["assignment"] if r is not None]
         assert len(roles) == len(set(roles))
     assert s["completed"]
+
+
+def _events(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "trace.jsonl").read_text().splitlines() if '"event"' in line]
+
+
+@contextlib.contextmanager
+def _reports(hub: str, robot: int) -> Iterator[Callable[[str], m.Report]]:
+    """Listen to a robot's reports to the world, from a session of this process (joined
+    to the run's mesh through the world's endpoint); ``wait(kind)``: the first report of
+    that kind, within a bound.  Undeclared and closed on the way out (a subscriber left
+    declared keeps a process from exiting)."""
+    session = open_session(ZenohOptions(connect=[hub], listen=["tcp/127.0.0.1:0"]))
+    sub = session.declare_subscriber(f"formation/team/report/{robot}")
+
+    def wait(kind: str, bound: float = 120.0) -> m.Report:
+        t_end = time.monotonic() + bound
+        while time.monotonic() < t_end:
+            sample = sub.try_recv()
+            if sample is None:
+                time.sleep(0.005)
+                continue
+            msg = m.decode(sample.payload.to_bytes())
+            if isinstance(msg, m.Report) and msg.kind == kind:
+                return msg
+        raise AssertionError(f"robot {robot} did not report {kind!r} within {bound} s")
+    try:
+        yield wait
+    finally:
+        sub.undeclare()
+        session.close()
+
+
+def test_a_stopped_agent_process_is_kept_clear_of_and_rejoins_without_harm(tmp_path: Path,
+                                                                          cluster: Cluster) -> None:
+    """Robot 3's process is stopped (SIGSTOP) as robot 3 takes its role in the triangle and
+    drives off, for 3 s of wall time — 12 s of the run's clock at --speed 4, three times the
+    board's stale window —, then continued (SIGCONT).  Stopped, it sends nothing: the world stops its
+    robot (command timeout) and the others keep clear of its body (proximity sensing; after
+    4 s of silence they take it for dead, its body where it was last heard).  Continued
+    with a view 12 s old, it finds its loop ran late, stands still and listens before its
+    logic decides again (agents/freshness.py): it takes nobody for dead, and whoever took
+    it for dead takes it back on hearing it.  Nobody touches anybody, no role is held
+    twice, and the run completes."""
+    sc = tmp_path / "small.toml"
+    sc.write_text(SMALL.format(duration=300.0))         # room for a slow, loaded machine
+    out = tmp_path / "run"
+    world = cluster.world(sc, out, "--speed", "4", "--wait", "60")
+    with _reports(cluster.hub, 3) as wait:
+        agents = [cluster.agent(sc, i, "--speed", "4", "--wait", "60") for i in range(4)]
+        wait("role")
+    agents[3].send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(3.0)
+    finally:
+        agents[3].send_signal(signal.SIGCONT)
+    assert world.wait(timeout=240) == 0, cluster.log("world")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0, s
+    assert s["faults"] == 0                           # a stopped process is not a dead one (its token stays)
+    events = _events(out)
+    # continued, it knew it had been away: a loop late by more than the stale window
+    stall = max((e for e in events if e["robot"] == 3 and e["kind"] == "late_loop"), key=lambda e: e["late"])
+    assert stall["late"] > 4.0, stall
+    back = stall["t"]
+    # its robot stood where the world stopped it while its process was stopped
+    frames = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line]
+    held = [f["poses"][3][:2] for f in frames if back - stall["late"] + 0.6 < f["t"] < back - 0.05]
+    # (within a centimetre: driving on, it would have gone metres; a loaded machine may run
+    # the continued process's first command, on its old pose, before its loop notices the stall)
+    assert held and max(math.hypot(x - held[0][0], y - held[0][1]) for x, y in held) < 0.01, held
+    # ... and the others kept clear of it
+    nearest = min(math.dist(f["poses"][3][:2], f["poses"][j][:2]) for f in frames for j in range(3)
+                  if back - stall["late"] <= f["t"] <= back)
+    assert nearest > 0.12, nearest                    # a diameter
+    # with its stale view it took nobody for dead (until the run's end, when the processes
+    # leave); who took it for dead took it back
+    end = s["formations"][-1]["completed_at"]
+    assert not [e for e in events if e["robot"] == 3 and e["kind"] == "peer_down" and e["t"] < end]
+    downs = {e["robot"] for e in events if e["kind"] == "peer_down" and e["peer"] == 3}
+    ups = {e["robot"] for e in events if e["kind"] == "peer_up" and e["peer"] == 3 and e["t"] >= back}
+    assert downs <= ups, (downs, ups)
+    assert any(e["robot"] == 3 and e["kind"] == "resumed" and e["t"] > back for e in events)
+    _verify(out)                                      # every role held once, every formation complete
+
+
+def test_a_world_too_slow_for_its_speed_says_so_once(tmp_path: Path, cluster: Cluster) -> None:
+    """At --speed 400 a millisecond of wall time is 0.4 s of the run's clock: the world
+    cannot wake on time.  It records the lag (trace, summary.json) and says what to do,
+    once, on stderr."""
+    out = tmp_path / "run"
+    sc = tmp_path / "short.toml"
+    sc.write_text(SMALL.format(duration=40.0))
+    world = cluster.world(sc, out, "--speed", "400", "--wait", "60")
+    for i in range(4):
+        cluster.agent(sc, i, "--speed", "400", "--wait", "60")
+    assert world.wait(timeout=120) in (0, 1), cluster.log("world")
+    lines = [line for line in cluster.log("world").splitlines() if "falling behind the clock" in line]
+    assert len(lines) == 1 and "lower --speed, or spread the robots over more processes or machines" in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    o = s["overload"]
+    assert o["events"] >= 1 and o["max_lag_s"] > o["lag_threshold_s"] == 0.1 and o["time_behind_s"] > 0
+    kinds = [e["kind"] for e in _events(out) if e["robot"] is None and e["kind"].startswith("overload")]
+    assert kinds and kinds[0] == "overload" and kinds.count("overload") == o["events"]
