@@ -148,6 +148,7 @@ class Actor:
         self._pose_timeout = cfg.pose_timeout
         self._late_at = math.inf                   # my clock past which the due tick is late (a stall)
         self._topology: frozenset[int] = frozenset()   # the world's latest word on who is in range
+        self._agreeing_now = False                 # as the bus's counters last heard (``_agreeing``)
         self._departed: set[int] = set()           # robots whose process liveliness says is gone
 
     # ------------------------------------------------------------------ the actor
@@ -167,10 +168,14 @@ class Actor:
         finally:
             if self._ticker is not None:
                 self._ticker.cancel()
+            if self._agreeing_now:
+                self.bus.counters.agreeing(self.id, loop.time(), False)
             if self.filter_range:      # over zenoh: tell the world my counters (transport/hosted.py)
                 c = self.bus.counters
                 air_b, air_n = c.air.get(self.id, (0, 0))
-                self.report("stats", **c.as_dict(), air_bytes=air_b, air_msgs=air_n, air_max=c.air_max)
+                g = c.agree.get(self.id, (0, 0, 0.0))
+                self.report("stats", **c.as_dict(), air_bytes=air_b, air_msgs=air_n, air_max=c.air_max,
+                            agree_bytes=g[0], agree_msgs=g[1], agree_s=g[2])
             for s in self._subs:
                 s.close()
             self.inbox.close()
@@ -221,6 +226,9 @@ class Actor:
         now = loop.time()
         if now > late_at:
             self._stalled(now, now - late_at + self._pose_timeout)
+        if self._agreeing() != self._agreeing_now:
+            self._agreeing_now = not self._agreeing_now
+            self.bus.counters.agreeing(self.id, now, self._agreeing_now)
         try:
             if self.fresh.listening(now):
                 self._beat(now)
@@ -253,6 +261,10 @@ class Actor:
 
     def _tick_rate(self) -> float:
         raise NotImplementedError
+
+    def _agreeing(self) -> bool:
+        """Whether I am agreeing now (summary.json's radio splits its airtime by it)."""
+        return False
 
     def _broadcast(self, now: float) -> None:
         raise NotImplementedError

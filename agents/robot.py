@@ -100,7 +100,10 @@ class Robot(Actor):
         return pose[0], pose[1]
 
     def _tick_rate(self) -> float:
-        return self.cfg.agree_rate if self.phase in (WAIT, AGREE) else self.cfg.rate
+        return self.cfg.agree_rate if self._agreeing() else self.cfg.rate
+
+    def _agreeing(self) -> bool:
+        return self.phase in (WAIT, AGREE)
 
     # ------------------------------------------------------------------ inputs
     def _on_radio(self, msg: m.Message, now: float) -> None:

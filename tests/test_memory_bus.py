@@ -328,6 +328,30 @@ async def test_airtime_counts_one_transmission_per_broadcast() -> None:
                      "messages_per_robot_s": 0.38, "max_message_bytes": 100}
 
 
+async def test_airtime_while_agreeing_is_counted_apart() -> None:
+    """summary.json's ``radio.agreeing`` / ``radio.moving``: what a robot transmits while it
+    agrees, over the time it agreed; the rest over the rest of the robots' time."""
+    from formation.transport.bus import radio_summary
+
+    bus = MemoryBus()
+    box = Inbox()
+    bus.subscribe(R2R, box, owner=1)
+    c = bus.counters
+    c.agreeing(0, 0.0, True)
+    bus.publish(r2r(0), b"a" * 300)          # robot 0 agreeing
+    c.agreeing(0, 1.0, False)
+    bus.publish(r2r(0), b"m" * 100)          # ... then moving
+    c.agreeing(1, 0.5, True)
+    bus.publish(r2r(1), b"b" * 60)           # robot 1 still agreeing when the run ends
+    c.agreeing_until(2.0)
+    assert c.agree == {0: [300, 1, 1.0, None], 1: [60, 1, 1.5, None]}
+    radio = radio_summary(c.air, c.air_max, robots=2, sim_time=2.0, agree=c.agree)
+    # 2.5 of the 4 robot-seconds agreeing, 360 bytes in 2 messages; 100 bytes in the other 1.5
+    assert radio["agreeing"] == {"share": 0.625, "bytes_per_robot_s": 144.0, "messages_per_robot_s": 0.8}
+    assert radio["moving"] == {"share": 0.375, "bytes_per_robot_s": 66.7, "messages_per_robot_s": 0.67}
+    assert radio["bytes_per_robot_s"] == 115.0       # (300 + 100 + 60) / (2 robots x 2 s)
+
+
 # -- loss per frame --
 
 def test_a_frame_count_is_the_payload_over_the_frame_size_rounded_up() -> None:

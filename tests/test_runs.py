@@ -40,6 +40,13 @@ def test_paper_scenario_completes_and_verifies(tmp_path: Path) -> None:
     assert x.count(None) == 1 and sorted(r for r in x if r is not None) == [0, 1, 2, 3, 4]
     assert s["premature"]["switched_early"] == 0
     assert verify(tmp_path).startswith("ok")
+    # airtime split by what the robots were doing: broadcasts at agree_rate (20 Hz) while
+    # agreeing, at rate (10 Hz, plus Algorithm 1's messages) the rest of the time
+    agreeing, moving = s["radio"]["agreeing"], s["radio"]["moving"]
+    assert 0 < agreeing["share"] < 1 and agreeing["share"] + moving["share"] == pytest.approx(1, abs=2e-3)
+    assert 18 < agreeing["messages_per_robot_s"] <= 20.5 and 9.5 < moving["messages_per_robot_s"] < 11
+    whole = agreeing["share"] * agreeing["bytes_per_robot_s"] + moving["share"] * moving["bytes_per_robot_s"]
+    assert whole == pytest.approx(s["radio"]["bytes_per_robot_s"], rel=1e-3)
     # the trace says how it happened: every robot agreed on one placement per formation
     events = [r for r in read_trace(tmp_path) if r["type"] == "event"]
     for k in range(3):

@@ -114,6 +114,10 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
     radio = s["radio"]
     assert 5 < radio["messages_per_robot_s"] < 40 and 0 < radio["max_message_bytes"] < 1200
     assert radio["bytes_per_robot_s"] <= radio["bytes_per_robot_s_max"]
+    # ... split by what they were doing: agreeing at twice the rate of the rest
+    agreeing, moving = radio["agreeing"], radio["moving"]
+    assert 0 < agreeing["share"] < 1 and agreeing["share"] + moving["share"] == pytest.approx(1, abs=0.01)
+    assert agreeing["messages_per_robot_s"] > moving["messages_per_robot_s"] > 5
     # --record mcap: the world's trace, every frame of it, as MCAP (tools/view/export.py)
     frames = sum(1 for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line)
     with open(out / "run.mcap", "rb") as f:
@@ -144,7 +148,7 @@ def test_six_robots_over_two_processes_complete_verify_and_report_each(tmp_path:
     subs = s["radio_subscriptions"]                 # a few per robot: no churn
     assert 0 < subs["declared"] <= 6 * 5 * 4 and subs["undeclared"] <= subs["declared"]
     assert set(s["radio"]) == {"bytes_per_robot_s", "bytes_per_robot_s_max", "messages_per_robot_s",
-                               "max_message_bytes"} and s["radio"]["messages_per_robot_s"] > 5
+                               "max_message_bytes", "agreeing", "moving"} and s["radio"]["messages_per_robot_s"] > 5
     _verify(out)
 
 

@@ -19,7 +19,7 @@ import asyncio
 import collections
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 
 def key(team: str, kind: str, robot: int | None = None) -> str:
@@ -68,6 +68,9 @@ class Counters:
     # is one transmission however many hear it) — robot -> [bytes, messages]
     air: dict[int, list[int]] = field(default_factory=dict)
     air_max: int = 0       # the largest single r2r payload, bytes
+    # the same while agreeing (``agreeing``) — robot -> [bytes, messages, seconds, since]
+    # (since: when its current stretch of agreeing began, None while it does not agree)
+    agree: dict[int, list] = field(default_factory=dict)
 
     def reject(self, reason: str) -> None:
         self.rejected += 1
@@ -81,23 +84,59 @@ class Counters:
         a[1] += 1
         if size > self.air_max:
             self.air_max = size
+        g = self.agree.get(sender)
+        if g is not None and g[3] is not None:
+            g[0] += size
+            g[1] += 1
+
+    def agreeing(self, sender: int, now: float, yes: bool) -> None:
+        """Robot ``sender`` agrees (agents/robot.py: WAIT, AGREE, at ``agree_rate``) from
+        ``now`` on, or not: what it transmits meanwhile, and for how long, is counted apart."""
+        g = self.agree.get(sender)
+        if g is None:
+            g = self.agree[sender] = [0, 0, 0.0, None]
+        if g[3] is not None:
+            g[2] += now - g[3]
+        g[3] = now if yes else None
+
+    def agreeing_until(self, now: float) -> None:
+        """The run ended at ``now``: close every stretch of agreeing still open."""
+        for sender, g in self.agree.items():
+            if g[3] is not None:
+                self.agreeing(sender, now, False)
 
     def as_dict(self) -> dict[str, int]:
         return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped,
                 "rejected": self.rejected}
 
 
-def radio_summary(air: dict[int, list[int]], air_max: int, robots: int, sim_time: float) -> dict[str, float]:
+def radio_summary(air: dict[int, list[int]], air_max: int, robots: int, sim_time: float,
+                  agree: dict[int, list] | None = None) -> dict[str, Any]:
     """summary.json's ``radio`` (docs/design.md): airtime per robot per sim second, the mean
-    over the team's ``robots`` (a robot that sent nothing counts as 0) and the busiest."""
+    over the team's ``robots`` (a robot that sent nothing counts as 0) and the busiest; with
+    ``agree`` (Counters.agree), the same split between the robots' time agreeing and the rest."""
     t = sim_time if sim_time > 0 else float("inf")
     total_b = sum(a[0] for a in air.values())
     total_m = sum(a[1] for a in air.values())
     busiest = max((a[0] for a in air.values()), default=0)
-    return {"bytes_per_robot_s": round(total_b / (max(robots, 1) * t), 1),
-            "bytes_per_robot_s_max": round(busiest / t, 1),
-            "messages_per_robot_s": round(total_m / (max(robots, 1) * t), 2),
-            "max_message_bytes": air_max}
+    out: dict[str, Any] = {"bytes_per_robot_s": round(total_b / (max(robots, 1) * t), 1),
+                           "bytes_per_robot_s_max": round(busiest / t, 1),
+                           "messages_per_robot_s": round(total_m / (max(robots, 1) * t), 2),
+                           "max_message_bytes": air_max}
+    if agree is not None and sim_time > 0:
+        robot_s = max(robots, 1) * sim_time
+        ab, am = sum(g[0] for g in agree.values()), sum(g[1] for g in agree.values())
+        at = min(sum(g[2] for g in agree.values()), robot_s)
+        out["agreeing"] = _share(ab, am, at, robot_s)
+        out["moving"] = _share(total_b - ab, total_m - am, robot_s - at, robot_s)
+    return out
+
+
+def _share(b: float, msgs: float, seconds: float, robot_s: float) -> dict[str, float]:
+    """Airtime over ``seconds`` of robot time, out of the run's ``robot_s``."""
+    per = seconds if seconds > 0 else float("inf")
+    return {"share": round(seconds / robot_s, 3), "bytes_per_robot_s": round(b / per, 1),
+            "messages_per_robot_s": round(msgs / per, 2)}
 
 
 class Inbox:

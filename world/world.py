@@ -98,7 +98,7 @@ class World:
         self.ended = False        # the clock has stopped (robots leaving now is no fault)
         self.stopped_early = False
         self.alive = [True] * self.n
-        self.stats: dict[int, dict[str, int]] = {}     # per-process counters (multi-process runs)
+        self.stats: dict[int, dict[str, float]] = {}   # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
         # falling behind the clock (wall-clock runs): warned about once, on the first episode
@@ -362,7 +362,8 @@ class World:
 
     def _on_report(self, now: float, r: m.Report) -> None:
         if r.kind == "stats":
-            self.stats[r.sender] = {k: int(v) for k, v in r.data.items() if isinstance(v, int)}
+            self.stats[r.sender] = {k: v for k, v in r.data.items()
+                                    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
             if all(i in self.stats for i in range(self.n) if self.alive[i]):
                 self._stats_in.set()
             return

@@ -150,9 +150,11 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         msgs = {"sent": 0, "delivered": 0, "dropped": 0, "rejected": bus.counters.rejected}
         publications = air_max = filtered = declared = undeclared = 0
         air: dict[int, list[int]] = {}
+        agree: dict[int, list] = {}
         for rid, st in world.stats.items():
             publications += st.get("sent", 0)
             air[rid] = [st.get("air_bytes", 0), st.get("air_msgs", 0)]
+            agree[rid] = [st.get("agree_bytes", 0), st.get("agree_msgs", 0), st.get("agree_s", 0.0), None]
             air_max = max(air_max, st.get("air_max", 0))
             filtered += st.get("radio_filtered", 0)
             declared += st.get("radio_declared", 0)
@@ -161,7 +163,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
                 msgs[k2] += st.get(k2, 0)
         msgs["sent"] = publications * (n - 1)
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
-        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max)
+        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max, agree)
         summary["radio_filtered"] = filtered
         summary["radio_subscriptions"] = {"declared": declared, "undeclared": undeclared}
         summary["speed"] = speed

@@ -181,10 +181,11 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
 
 def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: float,
                   messages: dict[str, int], reasons: dict[str, int],
-                  air: dict[int, list[int]], air_max: int,
+                  air: dict[int, list[int]], air_max: int, agree: dict[int, list] | None,
                   channel: dict[str, float] | None = None) -> dict[str, Any]:
     """summary.json (docs/design.md, "Running"), the same for every transport; ``air``:
-    robot -> [bytes, messages] it transmitted on its radio key (transport/bus.py);
+    robot -> [bytes, messages] it transmitted on its radio key, ``agree`` the same while
+    agreeing (transport/bus.py, Counters);
     ``channel``: the in-memory bus's channel figures (MemoryBus.channel_summary), none over
     a real network."""
     return {
@@ -195,7 +196,7 @@ def build_summary(sc: Scenario, seed: int, transport: str, world: World, wall: f
         "collisions": world.contacts,
         "messages": messages,
         "rejected_reasons": dict(sorted(reasons.items())),
-        "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time),
+        "radio": radio_summary(air, air_max, sc.robots.count, world.sim_time, agree),
         **({"channel": channel} if channel is not None else {}),
         "premature": {"estimate_crossed_early": world.early_estimates, "switched_early": world.early_switches},
         "faults": world.events.get("fault", 0),
@@ -224,7 +225,7 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
         if out is not None and "world" in holder:
             s = build_summary(sc, seed, "memory", holder["world"], time.perf_counter() - wall0,
                               holder["bus"].counters.as_dict(), holder["bus"].counters.reasons,
-                              holder["bus"].counters.air, holder["bus"].counters.air_max,
+                              holder["bus"].counters.air, holder["bus"].counters.air_max, None,
                               holder["bus"].channel_summary())
             s["completed"] = False
             s["error"] = f"{type(exc).__name__}: {exc}"
@@ -234,8 +235,9 @@ def run(sc: Scenario, seed: int | None = None, out: Path | None = None, progress
     world: World = res["world"]
     bus: MemoryBus = res["bus"]
     c = bus.counters
+    c.agreeing_until(world.t0 + world.sim_time)
     summary = build_summary(sc, seed, "memory", world, wall, c.as_dict(), c.reasons, c.air, c.air_max,
-                            bus.channel_summary())
+                            c.agree, bus.channel_summary())
     prog.show(f"{sc.name} seed {seed}: {'completed' if world.completed else 'NOT completed'} "
               f"at t = {world.sim_time:.1f} s in {wall:.1f} s wall", final=True)
     if out is not None:
