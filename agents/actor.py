@@ -52,7 +52,7 @@ from formation.agents.freshness import Freshness
 from formation.agents.memo import remember
 from formation.agents.team import Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
-from formation.transport.bus import Bus, HandlingInbox, key, robot_of
+from formation.transport.bus import REJECTED, Bus, HandlingInbox, key, robot_of
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
@@ -175,7 +175,8 @@ class Actor:
                 air_b, air_n = c.air.get(self.id, (0, 0))
                 g = c.agree.get(self.id, (0, 0, 0.0))
                 self.report("stats", **c.as_dict(), air_bytes=air_b, air_msgs=air_n, air_max=c.air_max,
-                            agree_bytes=g[0], agree_msgs=g[1], agree_s=g[2])
+                            agree_bytes=g[0], agree_msgs=g[1], agree_s=g[2],
+                            **{REJECTED + r: k for r, k in c.all_reasons().items()})
             for s in self._subs:
                 s.close()
             self.inbox.close()

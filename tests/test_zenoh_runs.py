@@ -21,6 +21,7 @@ from formation.tools.launch.deploy import free_port
 from formation.tools.launch.ids import parse_ids
 from formation.tools.view.verify import verify
 from formation.transport import messages as m
+from formation.transport.bus import key
 from formation.transport.zenoh import ZenohOptions, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -190,6 +191,39 @@ def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenar
         roles = [r for r in f["assignment"] if r is not None]
         assert len(roles) == len(set(roles))
     _verify(out)                                      # (three robots up: three roles wanted)
+
+
+def test_every_rejection_over_zenoh_is_counted_under_its_reason(tmp_path: Path, scenario: Path,
+                                                                 cluster: Cluster) -> None:
+    """Garbage, and well-formed broadcasts on another robot's key, from a session outside
+    the team: summary.json's ``rejected_reasons`` add up to ``messages.rejected`` over every
+    process (the world and each robot's), and the run still completes."""
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, "--speed", "4", "--wait", "60")
+    for i in range(4):
+        cluster.agent(scenario, i, "--speed", "4", "--wait", "60")
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    outsider = open_session(ZenohOptions(connect=[cluster.hub], listen=["tcp/127.0.0.1:0"]))
+    try:
+        time.sleep(1.0)                                   # its routes to the robots
+        for i in range(100):
+            outsider.put(key("team", "r2r", i % 4), b"\xc1 not msgpack" + bytes([i]))
+            # robot (i+1) % 4's broadcast, published on robot i % 4's key
+            forged = m.State((i + 1) % 4, "team", 0, 10_000 + i, 0.0, 9.0, 9.0, 0.0, 0.0, 0, None, [], -1,
+                             1.0, 0.0, [])
+            outsider.put(key("team", "r2r", i % 4), m.encode(forged))
+            time.sleep(0.01)
+    finally:
+        outsider.close()
+    assert world.wait(timeout=180) in (0, 1)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0
+    reasons, rejected = s["rejected_reasons"], s["messages"]["rejected"]
+    assert sum(reasons.values()) == rejected > 0, (reasons, rejected)
+    assert reasons.get("undecodable", 0) > 0 and reasons.get("wrong-sender", 0) > 0, reasons
 
 
 def test_sigterm_ends_the_world_and_it_still_writes_the_summary(tmp_path: Path, scenario: Path,

@@ -55,6 +55,9 @@ def _match(p: list[str], k: list[str]) -> bool:
     return False
 
 
+REJECTED = "rejected:"     # a robot process's "stats" report: REJECTED + reason -> how many
+
+
 @dataclass
 class Counters:
     """Message counters of one run (robot-to-robot traffic unless noted)."""
@@ -108,6 +111,10 @@ class Counters:
     def as_dict(self) -> dict[str, int]:
         return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped,
                 "rejected": self.rejected}
+
+    def all_reasons(self) -> dict[str, int]:
+        """``reasons``: what was rejected, by reason (they add up to ``rejected``)."""
+        return dict(self.reasons)
 
 
 def radio_summary(air: dict[int, list[int]], air_max: int, robots: int, sim_time: float,

@@ -57,6 +57,13 @@ class HostedCounters(Counters):
         d.update(radio_filtered=host.filtered, radio_declared=host.declared, radio_undeclared=host.undeclared)
         return d
 
+    def all_reasons(self) -> dict[str, int]:
+        out = dict(self.reasons)
+        if self.host is not None:
+            for r, k in self.host.net.counters.reasons.items():
+                out[r] = out.get(r, 0) + k
+        return out
+
 
 class HostedBus:
     """The Bus one hosted robot sees: publications go out on the process's session and are

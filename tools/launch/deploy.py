@@ -36,7 +36,7 @@ from formation.tools.launch.run import build_summary, robot_factory
 from formation.transport import clock
 from formation.transport import messages as m
 from formation.transport.auth import TAG_LEN, mac_hint, secure
-from formation.transport.bus import Inbox, key, robot_of
+from formation.transport.bus import REJECTED, Inbox, key, robot_of
 from formation.transport.hosted import Host
 from formation.transport.zenoh import ZenohBus, ZenohOptions
 from formation.world.trace import write_summary
@@ -151,6 +151,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         publications = air_max = filtered = declared = undeclared = 0
         air: dict[int, list[int]] = {}
         agree: dict[int, list] = {}
+        reasons = dict(bus.counters.reasons)             # the world's, then every process's
         for rid, st in world.stats.items():
             publications += st.get("sent", 0)
             air[rid] = [st.get("air_bytes", 0), st.get("air_msgs", 0)]
@@ -161,9 +162,12 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
             undeclared += st.get("radio_undeclared", 0)
             for k2 in ("delivered", "rejected"):
                 msgs[k2] += st.get(k2, 0)
+            for k2, v in st.items():
+                if k2.startswith(REJECTED):
+                    reasons[k2[len(REJECTED):]] = reasons.get(k2[len(REJECTED):], 0) + int(v)
         msgs["sent"] = publications * (n - 1)
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
-        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, bus.counters.reasons, air, air_max, agree)
+        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, reasons, air, air_max, agree)
         summary["radio_filtered"] = filtered
         summary["radio_subscriptions"] = {"declared": declared, "undeclared": undeclared}
         summary["speed"] = speed

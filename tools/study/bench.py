@@ -234,6 +234,8 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         radio = r.get("radio") or {}
         row["air_b_s"] = radio.get("bytes_per_robot_s")
         row["air_max_b"] = radio.get("max_message_bytes")
+        row["air_agree_b_s"] = (radio.get("agreeing") or {}).get("bytes_per_robot_s")
+        row["air_move_b_s"] = (radio.get("moving") or {}).get("bytes_per_robot_s")
         for key in ("agree_time", "agree_broadcasts", "centroid_error", "axis_error_deg", "cost_ratio",
                     "time_ratio", "travel_ratio"):
             row[key] = _mean(fs, key)
@@ -247,7 +249,7 @@ def _f(v: Any, fmt: str) -> str:
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'N':>4} {'variant':<8} {'done':>5} {'wall s':>7} {'sim s':>7} {'x real':>7} {'MB':>6} "
-            f"{'msg/r/s':>7} {'air B/r/s':>9} {'max B':>6} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
+            f"{'msg/r/s':>7} {'air B/r/s':>9} {'agreeing':>8} {'moving':>6} {'max B':>6} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
             f"{'cost x':>6} {'time x':>6} {'trav x':>6} {'contacts':>8}")
     lines = [head]
     for r in rows:
@@ -258,7 +260,8 @@ def table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"{r['n']:>4} {r['variant']:<8} {r['formations_done']}/{r['formations_total']:<3} {r['wall']:>7.1f} "
             f"{r['sim']:>7.1f} {_f(r['ratio'], '7.1f')} {r['peak_mb']:>6.0f} {r['msgs_per_robot_s']:>7.0f} "
-            f"{_f(r.get('air_b_s'), '9.0f')} {_f(r.get('air_max_b'), '6.0f')} "
+            f"{_f(r.get('air_b_s'), '9.0f')} {_f(r.get('air_agree_b_s'), '8.0f')} "
+            f"{_f(r.get('air_move_b_s'), '6.0f')} {_f(r.get('air_max_b'), '6.0f')} "
             f"{_f(r['agree_time'], '7.1f')} {_f(r['agree_broadcasts'], '6.0f')} {_f(ce, '8.2f')} "
             f"{_f(r['axis_error_deg'], '6.2f')} {_f(r['cost_ratio'], '6.2f')} {_f(r['time_ratio'], '6.1f')} "
             f"{_f(r['travel_ratio'], '6.1f')} {r['collisions']:>8}")
