@@ -149,6 +149,7 @@ class Actor:
         self._late_at = math.inf                   # my clock past which the due tick is late (a stall)
         self._topology: frozenset[int] = frozenset()   # the world's latest word on who is in range
         self._agreeing_now = False                 # as the bus's counters last heard (``_agreeing``)
+        self._backlog = getattr(bus, "backlog", None)   # my messages waiting for the medium, if it says
         self._departed: set[int] = set()           # robots whose process liveliness says is gone
 
     # ------------------------------------------------------------------ the actor
@@ -234,7 +235,7 @@ class Actor:
             if self.fresh.listening(now):
                 self._beat(now)
                 if self.seq != self._first_seq:     # (one that has not broadcast yet stays silent)
-                    self._broadcast(now)
+                    self._broadcast_due(now)
             else:
                 if self.fresh.tick(now):
                     self._command(now, 0.0, 0.0)
@@ -269,6 +270,15 @@ class Actor:
 
     def _broadcast(self, now: float) -> None:
         raise NotImplementedError
+
+    def _broadcast_due(self, now: float) -> None:
+        """My periodic broadcast, unless the last one still waits for the medium (a shared
+        channel: transport/channel.py): a new one would only queue behind it and go on the
+        air older than it need be.  Nothing is lost by waiting: the board's news and the
+        pulse's sets stay for the next broadcast, and consensus sums are running sums."""
+        if self._backlog is not None and self._backlog(self.id) > 0:
+            return
+        self._broadcast(now)
 
     @staticmethod
     def _now() -> float:

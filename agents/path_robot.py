@@ -310,7 +310,7 @@ class PathRobot(Actor):
         self._estimate(now, self.done, [p for p in self._peers_live(now) if p.epoch == self.epoch])
         if self.phase == FOLLOW:
             self._maybe_switch(now)
-        self._broadcast(now)
+        self._broadcast_due(now)
 
     def _check_done(self, now: float) -> None:
         cfg = self.cfg

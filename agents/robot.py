@@ -186,7 +186,7 @@ class Robot(Actor):
             self._estimate(now, self._form().roles.done, peers.values())
         if self.phase == MOVE:
             self._maybe_switch(now)
-        self._broadcast(now)
+        self._broadcast_due(now)
 
     def _check_silent_neighbours(self, now: float) -> None:
         """A robot the world's topology lists as my radio neighbour, silent for the whole

@@ -57,6 +57,24 @@ def test_paper_scenario_completes_and_verifies(tmp_path: Path) -> None:
         assert spread.max() < 1e-3, places
 
 
+def test_on_a_channel_narrower_than_the_team_wants_the_robots_wait_for_it_and_finish(tmp_path: Path) -> None:
+    """The paper scenario on a 100 kbit/s channel shared by all six robots, less than their
+    broadcasts at 10-20 Hz want: a robot whose last broadcast still waits for the medium
+    skips the next (agents/actor.py, ``_broadcast_due``), so nothing piles up in the queues
+    — a message waits a fraction of a second, none is dropped at a full queue — and the
+    team completes every formation, later than on an unlimited radio."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "scenarios" / "paper_switching.toml").read_text())
+    data.setdefault("network", {})["capacity"] = 100_000.0
+    s = run(from_dict(data, "narrow"), seed=1, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    ch = s["channel"]
+    assert ch["queue_dropped"] == 0 and ch["queue_max"] <= 2 and ch["wait_max"] < 0.5, ch
+    assert 8 < s["radio"]["messages_per_robot_s"] < 14           # what the channel carries
+    assert verify(tmp_path).startswith("ok")
+
+
 def test_same_seed_gives_byte_identical_trace(tmp_path: Path) -> None:
     sc = load(ROOT / "scenarios" / "paper_switching.toml")
     run(sc, seed=3, out=tmp_path / "a")

@@ -99,6 +99,11 @@ class Channel:
             self._ready[sender] = (now, next(self._order))
             self._hold(sender, now, end, first)
 
+    def backlog(self, sender: int) -> int:
+        """Messages of ``sender`` waiting for the medium (the one on the air aside)."""
+        q = self._queues.get(sender)
+        return len(q) if q else 0
+
     def forget(self, sender: int) -> None:
         """The robot left the bus (it stopped): what it had queued goes with it."""
         q = self._queues.get(sender)

@@ -274,6 +274,10 @@ class MemoryBus:
             c.dropped += dropped
             c.delivered += delivered
 
+    def backlog(self, sender: int) -> int:
+        """Messages of robot ``sender`` waiting for a shared channel (0: none, or no channel)."""
+        return self.channel.backlog(sender) if self.channel is not None else 0
+
     def channel_summary(self) -> dict[str, float]:
         """summary.json's ``channel`` (docs/design.md, "Running"): the channel's capacity and
         queue, and what waiting for it did (all 0 for an unlimited channel)."""
