@@ -309,8 +309,11 @@ class Board:
                 if r != me and r not in gone:
                     self._live_in(r, min(q, p))
         self._live_in(sender, p)
-        theirs, q0 = pulse.digests, pulse.period
-        lack = [p - i for i, d in enumerate(self.digests())
+        theirs, q0, mine = pulse.digests, pulse.period, self.digests()
+        if q0 == p and theirs == mine:          # (the common case: we agree on every period)
+            self._lack.pop(sender, None)
+            return
+        lack = [p - i for i, d in enumerate(mine)
                 if (theirs[k] if 0 <= (k := q0 - p + i) < len(theirs) else 0) != d]
         if lack:
             self._lack[sender] = (self.clock, lack)
