@@ -249,7 +249,8 @@ def _f(v: Any, fmt: str) -> str:
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'N':>4} {'variant':<8} {'done':>5} {'wall s':>7} {'sim s':>7} {'x real':>7} {'MB':>6} "
-            f"{'msg/r/s':>7} {'air B/r/s':>9} {'agreeing':>8} {'moving':>6} {'max B':>6} {'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
+            f"{'msg/r/s':>7} {'air B/r/s':>9} {'agreeing':>8} {'moving':>6} {'max B':>6} "
+            f"{'agree s':>7} {'bcasts':>6} {'c err cm':>8} {'ax deg':>6} "
             f"{'cost x':>6} {'time x':>6} {'trav x':>6} {'contacts':>8}")
     lines = [head]
     for r in rows:
