@@ -25,9 +25,12 @@ from formation.tools.launch.deploy import free_port
 from formation.tools.launch.run import agent_config, run
 from formation.transport import messages as m
 from formation.transport.auth import (
+    CTR_LEN,
     ENV_KEY,
     ENV_KEY_FILE,
+    OVERHEAD,
     TAG_LEN,
+    WINDOW,
     AuthBus,
     secure,
 )
@@ -83,7 +86,8 @@ async def test_valid_mac_passes_and_the_tag_is_stripped() -> None:
         a.publish(r2r(1), payload)
         assert items(rx) == [(r2r(1), payload)]
         (k, sealed), = items(wire)
-        assert len(sealed) == len(payload) + TAG_LEN and sealed.startswith(payload)
+        assert len(sealed) == len(payload) + CTR_LEN + TAG_LEN == len(payload) + OVERHEAD
+        assert sealed.startswith(payload)
         assert mem.counters.rejected == 0 and b.counters is mem.counters
     finally:
         await a.close()
@@ -190,6 +194,158 @@ async def test_attributes_are_the_inner_bus() -> None:
         AuthBus(mem, b"too short")
     await bus.close()
     assert mem._closed
+
+
+# --------------------------------------------------------------------------- replays
+
+
+def _counter(sealed: bytes) -> int:
+    return int.from_bytes(sealed[-OVERHEAD:-TAG_LEN], "big")
+
+
+async def test_a_replayed_payload_is_refused_and_counted_as_replay() -> None:
+    mem = MemoryBus()
+    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        sealed = [tx.seal(r2r(1), state(1, seq=i)) for i in range(1, 4)]
+        assert [_counter(p) for p in sealed] == [_counter(sealed[0]) + i for i in range(3)]
+        for p in sealed:
+            mem.publish(r2r(1), p)
+        assert [p for _, p in items(rx)] == [state(1, seq=i) for i in range(1, 4)]
+        for p in sealed + [bytes(sealed[1])]:               # the very objects, and a copy
+            mem.publish(r2r(1), p)
+        assert items(rx) == []
+        assert mem.counters.reasons == {"replay": 4} and mem.counters.rejected == 4
+        # the counter is inside the MAC: a replay with its counter moved up is a forgery
+        c = _counter(sealed[2]) + 1
+        moved = sealed[2][:-OVERHEAD] + c.to_bytes(CTR_LEN, "big") + sealed[2][-TAG_LEN:]
+        mem.publish(r2r(1), moved)
+        assert items(rx) == [] and mem.counters.reasons == {"replay": 4, "bad-mac": 1}
+    finally:
+        await tx.close()
+
+
+async def test_reordering_inside_the_window_is_accepted_once_each_older_is_refused() -> None:
+    mem = MemoryBus()
+    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        sealed = [tx.seal(r2r(1), state(1, seq=i)) for i in range(WINDOW + 10)]
+        top = WINDOW + 5
+        mem.publish(r2r(1), sealed[top])
+        late = [top - 1, 10, top - WINDOW + 1, top + 1, 20]   # all inside the window
+        for i in late + late:                                 # ... each twice
+            mem.publish(r2r(1), sealed[i])
+        assert [p for _, p in items(rx)] == [state(1, seq=top)] + [state(1, seq=i) for i in late]
+        assert mem.counters.reasons == {"replay": len(late)}
+        # top + 1 moved the window up: top + 2 - WINDOW is its oldest, those below are too old
+        for i in (top + 1 - WINDOW, top - WINDOW, 0, 5):
+            mem.publish(r2r(1), sealed[i])
+        assert items(rx) == [] and mem.counters.reasons == {"replay": len(late) + 4}
+        mem.publish(r2r(1), sealed[top + 2 - WINDOW])        # the window's oldest, not seen yet
+        assert [p for _, p in items(rx)] == [state(1, seq=top + 2 - WINDOW)]
+        # a jump far ahead empties the window
+        far = [tx.seal(r2r(1), state(1, seq=1000 + i)) for i in range(3 * WINDOW)]
+        mem.publish(r2r(1), far[-1])
+        mem.publish(r2r(1), far[0])                          # new, but far older than the window
+        mem.publish(r2r(1), far[-2])                         # new, just below
+        assert [p for _, p in items(rx)] == [state(1, seq=1000 + 3 * WINDOW - 1), state(1, seq=1000 + 3 * WINDOW - 2)]
+        assert mem.counters.reasons == {"replay": len(late) + 5}
+    finally:
+        await tx.close()
+
+
+async def test_a_restarted_sender_is_accepted_after_its_old_incarnation() -> None:
+    mem = MemoryBus()
+    rx_bus, old = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        recorded = []
+        for i in range(1, 1001):                              # a long life, then a crash
+            recorded.append(old.seal(r2r(1), state(1, seq=i)))
+        for p in recorded[-3:]:
+            mem.publish(r2r(1), p)
+        new = AuthBus(mem, KEY)                               # the same robot, a new process
+        new.publish(r2r(1), state(1, seq=1))
+        new.publish(r2r(1), state(1, seq=2))
+        assert [p for _, p in items(rx)] == [state(1, seq=i) for i in (998, 999, 1000, 1, 2)]
+        for p in recorded[-1:] + recorded[:2]:                # the old incarnation, replayed
+            mem.publish(r2r(1), p)
+        assert items(rx) == [] and mem.counters.reasons == {"replay": 3}
+    finally:
+        await rx_bus.close()
+
+
+async def test_every_receiver_of_one_in_memory_payload_accepts_it_once() -> None:
+    """The in-memory bus hands one object to every receiver, all on one AuthBus (run.py):
+    each robot judges it for itself, and a replay of that object is refused by each."""
+    mem = MemoryBus()
+    bus = AuthBus(mem, KEY)                                   # world and robots share it
+    try:
+        inboxes = [Inbox() for _ in range(3)]
+        for i, ib in enumerate(inboxes):
+            bus.subscribe(key(TEAM, "r2r") + "/*", ib, owner=i + 2)   # not 1: no echo to the sender
+        wire = Inbox()
+        mem.subscribe(r2r(1), wire)
+        bus.publish(r2r(1), state(1))
+        assert [items(ib) for ib in inboxes] == [[(r2r(1), state(1))]] * 3
+        (_, sealed), = items(wire)
+        mem.publish(r2r(1), sealed)                           # the cached object, again
+        assert [items(ib) for ib in inboxes] == [[]] * 3
+        assert mem.counters.reasons == {"replay": 3}
+        # a second AuthBus on that bus (another process's view): it never saw the object
+        other = AuthBus(mem, KEY)
+        late = Inbox()
+        other.subscribe(key(TEAM, "r2r") + "/*", late, owner=7)
+        mem.publish(r2r(1), sealed)
+        assert items(late) == [(r2r(1), state(1))] and mem.counters.reasons == {"replay": 6}
+        mem.publish(r2r(1), sealed)
+        assert items(late) == [] and mem.counters.reasons == {"replay": 10}
+    finally:
+        await bus.close()
+
+
+async def test_a_subscription_declared_again_keeps_its_memory() -> None:
+    """transport/hosted.py closes and declares a sender's subscription as the topology
+    changes: a replay right after it is declared again is still refused."""
+    mem = MemoryBus()
+    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        sub = rx_bus.subscribe(r2r(1), rx)
+        sealed = tx.seal(r2r(1), state(1))
+        mem.publish(r2r(1), sealed)
+        sub.close()
+        sub.close()                                           # twice is fine
+        rx_bus.subscribe(r2r(1), rx)
+        other = Inbox()
+        rx_bus.subscribe(r2r(1), other)                       # a second one: a state of its own
+        mem.publish(r2r(1), sealed)
+        assert items(rx) == [(r2r(1), state(1))] and items(other) == [(r2r(1), state(1))]
+        assert mem.counters.reasons == {"replay": 1}
+    finally:
+        await tx.close()
+
+
+async def test_garbage_and_forgeries_make_no_receiver_state() -> None:
+    mem = MemoryBus()
+    bus = AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        bus.subscribe("formation/*/r2r/*", rx, owner=0)
+        for i in range(1, 51):                                # not 0: no echo to the owner
+            mem.publish(r2r(i), bytes(OVERHEAD + i))
+            mem.publish(r2r(i), AuthBus(MemoryBus(), OTHER).seal(r2r(i), state(i)))
+        assert items(rx) == [] and mem.counters.reasons == {"bad-mac": 100}
+        assert sum(len(seen) for slot in bus._free.values() for seen in slot) == 0
+        verifier = mem._subs[0].inbox
+        assert verifier.seen == {}
+    finally:
+        await bus.close()
 
 
 # --------------------------------------------------------------------------- over Zenoh

@@ -1,16 +1,28 @@
 """Message authentication with a team key: a Bus decorator over any transport.
 
-With a team key configured, every payload published through ``AuthBus`` carries a
-16-byte tag, HMAC-SHA256 over the key expression and the payload (truncated, as
-RFC 2104 section 5 allows); on the receiving side the tag is checked with
-``hmac.compare_digest`` and stripped before the actor sees the payload.  A payload with
-a missing, truncated or wrong tag — one from a process that lacks the key, or altered on
-the way — is dropped and counted as rejected, reason ``"bad-mac"``.
+With a team key configured, every payload published through ``AuthBus`` carries an
+8-byte counter and a 16-byte tag: body + counter + tag, the tag HMAC-SHA256 over the key
+expression, the body and the counter (truncated, as RFC 2104 section 5 allows); on the
+receiving side the tag is checked with ``hmac.compare_digest``, then the counter, and
+both are stripped before the actor sees the payload.  A payload with a missing,
+truncated or wrong tag — one from a process that lacks the key, or altered on the way —
+is dropped and counted as rejected, reason ``"bad-mac"``.
 
 The key expression is part of what is authenticated, so a captured message cannot be
-replayed onto another sender's key or another team's keys.  It can still be replayed on
-its own key (there is no freshness check here); the receiver's epoch and sequence rules
-are what limit old messages.
+replayed onto another sender's key or another team's keys.  Nor on its own key: the
+publisher counts, per key expression, from the wall clock in ns when its AuthBus was made
+(a restarted process, a new incarnation, starts above its old stream), one up per
+message; each subscription keeps, per key expression, the highest counter it accepted
+and which of the ``WINDOW`` (64) below it it has accepted.  A counter above the highest,
+or inside the window and not seen yet (the network reordered it), is accepted once; one
+seen already or older than the window is dropped and counted, reason ``"replay"``.  That
+state is made only for payloads whose tag checked, so outsiders cannot grow it.  Limits:
+a subscription that has heard nothing yet on a key accepts the first valid message
+there, however old, and (until the live stream moves it up) the ones after it; the
+publisher's clock must not go back by more than its process's lifetime between
+incarnations; and one key expression has one publisher (true here: every key names its
+sender, ``control`` is the world's).  A subscription closed and declared again with the
+same pattern and owner (transport/hosted.py follows the topology) keeps its state.
 
 Scope: robot-to-robot keys always; by default the local links too (pose, nbrs, cmd,
 report, hello, control: a forged Command would move a robot).  Both ends of every link
@@ -28,16 +40,21 @@ import hashlib
 import hmac
 import os
 import re
+import time
 from pathlib import Path
 from typing import Any, cast
 
 from formation.transport.bus import Bus, Counters, Inbox, Subscription, is_r2r
 
 TAG_LEN = 16                 # bytes of HMAC-SHA256 kept (128 bits)
+CTR_LEN = 8                  # bytes of the per-key counter, big-endian, before the tag
+OVERHEAD = CTR_LEN + TAG_LEN   # bytes a sealed payload adds
+WINDOW = 64                  # counters below the highest accepted that may still come late
+_WINDOW_MASK = (1 << WINDOW) - 1
 MIN_KEY_LEN = 16             # bytes; shorter team keys are refused
 ENV_KEY = "FORMATION_TEAM_KEY"
 ENV_KEY_FILE = "FORMATION_TEAM_KEY_FILE"
-_CONTEXT = b"formation-auth-v1\x00"   # domain separation: these tags mean nothing elsewhere
+_CONTEXT = b"formation-auth-v2\x00"   # domain separation: these tags mean nothing elsewhere
 _HEX = re.compile(r"[0-9a-fA-F]+")
 _MAX_CACHED_KEYS = 4096       # key expressions whose HMAC state is kept
 
@@ -94,19 +111,59 @@ def load_team_key(key_file: str | None = None) -> bytes | None:
 
 
 class _Verifier:
-    """Stands in for an actor's inbox on the inner bus: checks, strips, hands on."""
+    """Stands in for an actor's inbox on the inner bus: checks the tag and the counter,
+    strips both, hands the body on.
 
-    __slots__ = ("auth", "inbox")
+    ``seen``: per key expression, ``[top, mask]`` — the highest counter accepted and a
+    bitmask of the ``WINDOW`` counters at and below it already accepted (bit ``d`` is
+    ``top - d``).  One per receiver: every robot judges for itself."""
 
-    def __init__(self, auth: AuthBus, inbox: Inbox) -> None:
-        self.auth, self.inbox = auth, inbox
+    __slots__ = ("auth", "inbox", "seen")
+
+    def __init__(self, auth: AuthBus, inbox: Inbox, seen: dict[str, list[int]]) -> None:
+        self.auth, self.inbox, self.seen = auth, inbox, seen
 
     def put(self, k: str, payload: bytes) -> None:    # on the event loop (both transports)
-        body = self.auth.open(k, payload)
-        if body is None:
-            self.auth.counters.reject("bad-mac")
+        auth = self.auth
+        if not auth.covers(k):
+            self.inbox.put(k, payload)
             return
+        opened = auth.open_counted(k, payload)
+        if opened is None:
+            auth.counters.reject("bad-mac")
+            return
+        c, body = opened
+        w = self.seen.get(k)          # created only here, after the MAC: outsiders cannot grow it
+        if w is None:
+            self.seen[k] = [c, 1]
+        elif c > w[0]:                # newer than anything seen: slide the window up
+            shift = c - w[0]
+            w[1] = ((w[1] << shift) | 1) & _WINDOW_MASK if shift < WINDOW else 1
+            w[0] = c
+        else:
+            d = w[0] - c
+            if d >= WINDOW or (w[1] >> d) & 1:   # older than the window, or seen already
+                auth.counters.reject("replay")
+                return
+            w[1] |= 1 << d            # late, but inside the window and new
         self.inbox.put(k, body)
+
+
+class _AuthSubscription:
+    """The inner subscription; closing it gives its receiver state back to the AuthBus,
+    for the next subscription of the same pattern and owner (see ``AuthBus.subscribe``)."""
+
+    __slots__ = ("auth", "inner", "slot", "seen")
+
+    def __init__(self, auth: AuthBus, inner: Subscription, slot: tuple[str, int | None],
+                 seen: dict[str, list[int]]) -> None:
+        self.auth, self.inner, self.slot, self.seen = auth, inner, slot, seen
+
+    def close(self) -> None:
+        if self.seen is not None:
+            self.inner.close()
+            self.auth._free.setdefault(self.slot, []).append(self.seen)
+            self.seen = None  # type: ignore[assignment]
 
 
 class AuthBus:
@@ -116,7 +173,7 @@ class AuthBus:
     key unchanged.  ``counters`` is the inner bus's; any other attribute (``in_range``,
     ``filters_range``, ``watch``, ``declare_token``, ``peers``, ...) is the inner bus's."""
 
-    _OWN = frozenset({"inner", "counters", "_key", "local_links", "_macs", "_last"})
+    _OWN = frozenset({"inner", "counters", "_key", "local_links", "_macs", "_last", "_start", "_sent", "_free"})
 
     def __init__(self, inner: Bus, key: bytes, local_links: bool = True) -> None:
         if len(key) < MIN_KEY_LEN:
@@ -126,9 +183,18 @@ class AuthBus:
         self._key = bytes(key)
         self.local_links = local_links
         self._macs: dict[str, hmac.HMAC] = {}     # per key: HMAC state after the key prefix
-        # (key, sealed, body) of the last payload sealed or verified here: the in-memory bus
-        # hands one bytes object to every receiver, so one check serves them all
-        self._last: tuple[str, bytes, bytes] | None = None
+        # (key, sealed, counter, body) of the last payload sealed or verified here: the
+        # in-memory bus hands one bytes object to every receiver, so one MAC check serves
+        # them all (each receiver still checks the counter against its own window)
+        self._last: tuple[str, bytes, int, bytes] | None = None
+        # the publisher's counters, one per key expression, all starting at the wall clock
+        # in ns when this bus was made: a later incarnation (a restarted process) starts
+        # above anything an earlier one could have sent, at fewer than 1e9 messages a second
+        self._start = time.time_ns()
+        self._sent: dict[str, int] = {}
+        # receiver state of closed subscriptions, by (pattern, owner): a subscription that
+        # is declared again (transport/hosted.py follows the topology) keeps its memory
+        self._free: dict[tuple[str, int | None], list[dict[str, list[int]]]] = {}
 
     # -- attributes of the inner bus --
     def __getattr__(self, name: str) -> Any:          # only for names not found on self
@@ -146,7 +212,8 @@ class AuthBus:
     def covers(self, k: str) -> bool:
         return self.local_links or is_r2r(k)
 
-    def _tag(self, k: str, body: bytes) -> bytes:
+    def _tag(self, k: str, signed: bytes) -> bytes:
+        """The tag over ``signed`` (body + counter) on key ``k``."""
         base = self._macs.get(k)
         if base is None:
             kb = k.encode("utf-8")
@@ -155,38 +222,57 @@ class AuthBus:
             if len(self._macs) < _MAX_CACHED_KEYS:     # forgers can make up keys: stay bounded
                 self._macs[k] = base
         h = base.copy()
-        h.update(body)
+        h.update(signed)
         return h.digest()[:TAG_LEN]
 
     def seal(self, k: str, payload: bytes) -> bytes:
-        """``payload`` with its tag appended (unchanged for a key this bus does not cover)."""
-        return payload + self._tag(k, payload) if self.covers(k) else payload
-
-    def open(self, k: str, payload: bytes) -> bytes | None:
-        """The payload without its tag, or None when the tag is missing or wrong."""
+        """``payload`` with its counter (the next on ``k``) and tag appended (unchanged for a
+        key this bus does not cover)."""
         if not self.covers(k):
             return payload
+        c = self._sent.get(k, self._start) + 1
+        self._sent[k] = c
+        signed = payload + c.to_bytes(CTR_LEN, "big")
+        return signed + self._tag(k, signed)
+
+    def open_counted(self, k: str, payload: bytes) -> tuple[int, bytes] | None:
+        """(counter, payload without counter and tag) for a covered key, or None when the
+        tag is missing or wrong.  No freshness check: that is each receiver's (``_Verifier``)."""
         last = self._last
         if last is not None and last[1] is payload and last[0] == k:
-            return last[2]                             # this very object was checked (or made) here
-        if len(payload) < TAG_LEN:
+            return last[2], last[3]                    # this very object was checked (or made) here
+        if len(payload) < OVERHEAD:
             return None
-        body, tag = payload[:-TAG_LEN], payload[-TAG_LEN:]
-        if not hmac.compare_digest(tag, self._tag(k, body)):
+        signed = payload[:-TAG_LEN]
+        if not hmac.compare_digest(payload[-TAG_LEN:], self._tag(k, signed)):
             return None
-        self._last = (k, payload, body)
-        return body
+        c = int.from_bytes(signed[-CTR_LEN:], "big")
+        body = signed[:-CTR_LEN]
+        self._last = (k, payload, c, body)
+        return c, body
+
+    def open(self, k: str, payload: bytes) -> bytes | None:
+        """The payload without counter and tag, or None when the tag is missing or wrong
+        (the MAC only: replays are refused by the subscriptions, see ``_Verifier``)."""
+        if not self.covers(k):
+            return payload
+        opened = self.open_counted(k, payload)
+        return None if opened is None else opened[1]
 
     # -- the Bus interface --
     def publish(self, k: str, payload: bytes) -> None:
         sealed = self.seal(k, payload)
         if sealed is not payload:
-            self._last = (k, sealed, payload)
+            self._last = (k, sealed, self._sent[k], payload)
         self.inner.publish(k, sealed)
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> Subscription:
         # both transports only ever call ``put`` on the inbox they are given
-        return self.inner.subscribe(pattern, cast(Inbox, _Verifier(self, inbox)), owner)
+        slot = (pattern, owner)
+        free = self._free.get(slot)
+        seen: dict[str, list[int]] = free.pop() if free else {}
+        inner = self.inner.subscribe(pattern, cast(Inbox, _Verifier(self, inbox, seen)), owner)
+        return _AuthSubscription(self, inner, slot, seen)
 
     async def close(self) -> None:
         await self.inner.close()

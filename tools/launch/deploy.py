@@ -35,7 +35,7 @@ from formation.tools.launch.ids import ids_text
 from formation.tools.launch.run import build_summary, robot_factory
 from formation.transport import clock
 from formation.transport import messages as m
-from formation.transport.auth import TAG_LEN, mac_hint, secure
+from formation.transport.auth import OVERHEAD, mac_hint, secure
 from formation.transport.bus import REJECTED, Inbox, key, robot_of
 from formation.transport.hosted import Host
 from formation.transport.zenoh import ZenohBus, ZenohOptions
@@ -205,7 +205,7 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
                  team_key: bytes | None = None) -> int:
     loop = asyncio.get_running_loop()
     net = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
-    host = Host(net, sc.team, ids, tag_bytes=TAG_LEN if team_key is not None else 0, loop=loop)
+    host = Host(net, sc.team, ids, tag_bytes=OVERHEAD if team_key is not None else 0, loop=loop)
     # a restarted process is a new incarnation: its lines and broadcasts beat its old ones
     incarnation = time.time_ns() // 1_000_000 - 1_735_689_600_000       # ms since 2025-01-01
     make = robot_factory(sc)                              # Robot, or PathRobot for [path]
