@@ -151,6 +151,7 @@ async def test_a_sender_without_the_key_cannot_inject_into_a_robot() -> None:
         intruder.publish(r2r(2), state(2, x=9.0))          # a well-formed State, wrong key
         mem.publish(r2r(2), state(2, x=9.0, seq=2))        # no tag at all
         intruder.publish(key(TEAM, "pose", 0), m.encode(m.Pose(0, 0.0, 9.0, 9.0, 0.0)))
+        await asyncio.sleep(0.01)        # a local link is delivered from the bus's timer, as without a key
         for k, payload in items(robot.inbox):
             robot._dispatch(k, payload)
         assert set(robot.peers) == {1} and robot.peers[1].x == 0.5
@@ -407,6 +408,39 @@ def test_the_key_does_not_change_a_run(tmp_path: Path) -> None:
     s = run(sc, out=tmp_path / "keyed", key=KEY)
     assert s["messages"]["rejected"] == 0
     assert (tmp_path / "plain" / "trace.jsonl").read_bytes() == (tmp_path / "keyed" / "trace.jsonl").read_bytes()
+
+
+def test_the_key_does_not_change_a_run_on_a_network_that_delays_reorders_and_duplicates(tmp_path: Path) -> None:
+    """The network model's copies ([network] duplicate) are not replays: they reach the
+    actor as without a key (transport/memory.py, ``put_copy``), and every delivery is
+    handled when it would be without a key (``_HandlingVerifier``): the same trace."""
+    data = small(duration=20.0)
+    data["network"] = {"delay": 0.02, "jitter": 0.005, "duplicate": 0.3}
+    sc = from_dict(data)
+    plain = run(sc, out=tmp_path / "plain")
+    s = run(sc, out=tmp_path / "keyed", key=KEY)
+    assert s["messages"] == plain["messages"] and s["messages"]["rejected"] == 0
+    assert s["messages"]["delivered"] > s["messages"]["sent"] - s["messages"]["dropped"]   # copies there were
+    assert (tmp_path / "plain" / "trace.jsonl").read_bytes() == (tmp_path / "keyed" / "trace.jsonl").read_bytes()
+
+
+async def test_a_copy_of_the_network_model_is_not_a_replay_but_a_payload_sent_again_is() -> None:
+    mem = MemoryBus()
+    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    try:
+        rx = Inbox()
+        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        verifier = mem._subs[0].inbox
+        sealed = tx.seal(r2r(1), state(1))
+        verifier.put_copy(r2r(1), sealed)                # the model's copy, first: no memory of it
+        mem.publish(r2r(1), sealed)
+        verifier.put_copy(r2r(1), sealed)                # ... and after
+        verifier.put_copy(r2r(1), _tamper_tag(sealed))   # a copy is still checked for its MAC
+        assert items(rx) == [(r2r(1), state(1))] * 3 and mem.counters.reasons == {"bad-mac": 1}
+        mem.publish(r2r(1), sealed)                      # sent again: a replay
+        assert items(rx) == [] and mem.counters.reasons == {"bad-mac": 1, "replay": 1}
+    finally:
+        await tx.close()
 
 
 def test_run_takes_the_key_from_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -123,15 +123,14 @@ class _Verifier:
     def __init__(self, auth: AuthBus, inbox: Inbox, seen: dict[str, list[int]]) -> None:
         self.auth, self.inbox, self.seen = auth, inbox, seen
 
-    def put(self, k: str, payload: bytes) -> None:    # on the event loop (both transports)
+    def _fresh(self, k: str, payload: bytes) -> bytes | None:
+        """The body of a payload whose tag checks and whose counter is new here, else None
+        (counted: ``bad-mac`` or ``replay``)."""
         auth = self.auth
-        if not auth.covers(k):
-            self.inbox.put(k, payload)
-            return
         opened = auth.open_counted(k, payload)
         if opened is None:
             auth.counters.reject("bad-mac")
-            return
+            return None
         c, body = opened
         w = self.seen.get(k)          # created only here, after the MAC: outsiders cannot grow it
         if w is None:
@@ -144,9 +143,53 @@ class _Verifier:
             d = w[0] - c
             if d >= WINDOW or (w[1] >> d) & 1:   # older than the window, or seen already
                 auth.counters.reject("replay")
-                return
+                return None
             w[1] |= 1 << d            # late, but inside the window and new
-        self.inbox.put(k, body)
+        return body
+
+    def _copy(self, k: str, payload: bytes) -> bytes | None:
+        opened = self.auth.open_counted(k, payload)
+        if opened is None:
+            self.auth.counters.reject("bad-mac")
+            return None
+        return opened[1]
+
+    def put(self, k: str, payload: bytes) -> None:    # on the event loop (both transports)
+        if not self.auth.covers(k):
+            self.inbox.put(k, payload)
+        elif (body := self._fresh(k, payload)) is not None:
+            self.inbox.put(k, body)
+
+    def put_copy(self, k: str, payload: bytes) -> None:
+        """The in-memory network model's second copy of a delivery ([network] duplicate,
+        transport/memory.py): the MAC checked, the window neither checked nor moved.  The
+        actor copes with copies (it did before there were counters), and so a key does not
+        change a run's trace; a payload sent again by anyone, through ``publish``, is
+        still judged by ``put``.  No transport between processes calls it."""
+        if not self.auth.covers(k):
+            self.inbox.put(k, payload)
+        elif (body := self._copy(k, payload)) is not None:
+            self.inbox.put(k, body)
+
+
+class _HandlingVerifier(_Verifier):
+    """The same in front of an inbox with ``deliver`` (transport/bus.py, HandlingInbox):
+    the in-memory bus delivers to it as it would to the inbox itself, so a key does not
+    change when a message is handled."""
+
+    __slots__ = ()
+
+    def deliver(self, k: str, payload: bytes) -> None:
+        if not self.auth.covers(k):
+            self.inbox.deliver(k, payload)  # type: ignore[attr-defined]
+        elif (body := self._fresh(k, payload)) is not None:
+            self.inbox.deliver(k, body)  # type: ignore[attr-defined]
+
+    def deliver_copy(self, k: str, payload: bytes) -> None:
+        if not self.auth.covers(k):
+            self.inbox.deliver(k, payload)  # type: ignore[attr-defined]
+        elif (body := self._copy(k, payload)) is not None:
+            self.inbox.deliver(k, body)  # type: ignore[attr-defined]
 
 
 class _AuthSubscription:
@@ -271,7 +314,8 @@ class AuthBus:
         slot = (pattern, owner)
         free = self._free.get(slot)
         seen: dict[str, list[int]] = free.pop() if free else {}
-        inner = self.inner.subscribe(pattern, cast(Inbox, _Verifier(self, inbox, seen)), owner)
+        verifier = (_HandlingVerifier if hasattr(inbox, "deliver") else _Verifier)(self, inbox, seen)
+        inner = self.inner.subscribe(pattern, cast(Inbox, verifier), owner)
         return _AuthSubscription(self, inner, slot, seen)
 
     async def close(self) -> None:

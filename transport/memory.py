@@ -7,7 +7,9 @@ poses — never the sender's claims), then lost with probability 1 - (1 - loss)^
 payload of f = ceil(bytes / frame_bytes) frames (``loss`` is the probability that one frame
 is lost; for one frame the draw is against ``loss`` itself), delayed by
 ``delay + jitter * N(0, 1)`` (clipped at 0; reordering follows from the spread) and
-duplicated with probability ``duplicate``: one draw of each per delivery.  Local links
+duplicated with probability ``duplicate``: one draw of each per delivery (the second copy
+goes to the inbox's ``put_copy`` where it has one: a team key's replay filter,
+transport/auth.py, lets the model's copies through, so a key does not change a run).  Local links
 (world <-> robot) are reliable and immediate.  One ``random.Random`` seeded by the run
 drives every draw, so a run is reproducible byte for byte.
 
@@ -73,7 +75,7 @@ class NetworkModel:
 
 
 class _Sub:
-    __slots__ = ("pattern", "inbox", "owner", "bus", "exact", "deliver", "handles")
+    __slots__ = ("pattern", "inbox", "owner", "bus", "exact", "deliver", "handles", "copy_put", "copy_deliver")
 
     def __init__(self, bus: MemoryBus, pattern: str, inbox: Inbox, owner: int | None) -> None:
         self.bus, self.pattern, self.inbox, self.owner = bus, pattern, inbox, owner
@@ -83,6 +85,11 @@ class _Sub:
         handles = getattr(inbox, "deliver", None)
         self.handles = handles is not None
         self.deliver: Callable[[str, bytes], None] = handles or inbox.put
+        # the network model's second copy of a delivery: to ``put_copy`` / ``deliver_copy``
+        # where the inbox has them (transport/auth.py: a copy the model made is no replay)
+        self.copy_put: Callable[[str, bytes], None] | None = getattr(inbox, "put_copy", None)
+        self.copy_deliver: Callable[[str, bytes], None] | None = (
+            getattr(inbox, "deliver_copy", None) if handles else self.copy_put)
 
     def close(self) -> None:
         self.bus._remove(self)
@@ -244,7 +251,7 @@ class MemoryBus:
                     dropped += 1
                     continue
                 copies = 2 if (duplicate and rng.random() < duplicate) else 1
-                for _ in range(copies):
+                for i in range(copies):
                     if jitter:
                         d = dly + jitter * rng.gauss(0.0, 1.0)
                         if d < air:             # the delay is clipped at 0
@@ -253,7 +260,7 @@ class MemoryBus:
                         d = dly
                     delivered += 1
                     if d <= 0.0:
-                        s.inbox.put(k, payload)
+                        ((i and s.copy_put) or s.inbox.put)(k, payload)
                         continue
                     if post is None:
                         loop = asyncio.get_running_loop()
@@ -268,7 +275,7 @@ class MemoryBus:
                         if last is not None and due <= last:
                             due = last + 1e-9
                         self._link_due[link] = due
-                    post(due, s.deliver, k, payload)
+                    post(due, (i and s.copy_deliver) or s.deliver, k, payload)
         finally:
             c.sent += sent
             c.dropped += dropped
