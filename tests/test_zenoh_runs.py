@@ -443,3 +443,54 @@ def test_a_world_too_slow_for_its_speed_says_so_once(tmp_path: Path, cluster: Cl
     assert o["events"] >= 1 and o["max_lag_s"] > o["lag_threshold_s"] == 0.1 and o["time_behind_s"] > 0
     kinds = [e["kind"] for e in _events(out) if e["robot"] is None and e["kind"].startswith("overload")]
     assert kinds and kinds[0] == "overload" and kinds.count("overload") == o["events"]
+
+
+KEY = bytes(range(32))
+REPLAYS = 10_000
+
+
+def test_replays_of_a_recorded_keyed_run_are_every_one_refused(tmp_path: Path, cluster: Cluster) -> None:
+    """A session outside the team records the radio of a keyed run for two seconds, then
+    sends 10,000 of the recorded payloads again, each on its own key.  The radio range
+    covers the team all run long, so each robot process subscribes to the three other
+    robots' keys (transport/hosted.py) and each replay on ``r2r/<s>`` reaches exactly the
+    three processes that are not s's: every one of the 3 x 10,000 is refused as a replay
+    (transport/auth.py) — there is no other rejection — and the run completes and verifies."""
+    import zenoh
+
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL.format(duration=120.0) + "[radio]\nrange = 50.0\n")
+    key_file = tmp_path / "team.key"
+    key_file.write_text(KEY.hex())
+    keyed = ("--speed", "4", "--wait", "60", "--key-file", str(key_file))
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, *keyed)
+    for i in range(4):
+        cluster.agent(scenario, i, *keyed)
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    recorded: list[tuple[str, bytes]] = []
+    outsider = open_session(ZenohOptions(connect=[cluster.hub], listen=["tcp/127.0.0.1:0"]))
+    try:
+        sub = outsider.declare_subscriber("formation/team/**",
+                                          lambda s: recorded.append((str(s.key_expr), s.payload.to_bytes())))
+        time.sleep(2.0)
+        sub.undeclare()
+        radio = [(k, p) for k, p in list(recorded) if k.startswith("formation/team/r2r/")]
+        assert {k for k, _ in radio} == {key("team", "r2r", i) for i in range(4)}, {k for k, _ in recorded}
+        assert world.poll() is None, "the run ended before the replays"
+        for i in range(REPLAYS):
+            k, p = radio[i % len(radio)]
+            outsider.put(k, p, congestion_control=zenoh.CongestionControl.BLOCK)   # none dropped here
+        time.sleep(2.0)                                   # handled before the run ends
+        assert world.poll() is None, "the run ended before every replay was handled"
+    finally:
+        outsider.close()
+    assert world.wait(timeout=180) == 0, cluster.log("world")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0 and s["stats_from"] == [0, 1, 2, 3]
+    assert s["rejected_reasons"] == {"replay": 3 * REPLAYS}, s["rejected_reasons"]
+    assert s["messages"]["rejected"] == 3 * REPLAYS
+    _verify(out)
