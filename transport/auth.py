@@ -118,20 +118,26 @@ class _Verifier:
     bitmask of the ``WINDOW`` counters at and below it already accepted (bit ``d`` is
     ``top - d``).  One per receiver: every robot judges for itself."""
 
-    __slots__ = ("auth", "inbox", "seen")
+    __slots__ = ("auth", "inbox", "seen", "every")
 
     def __init__(self, auth: AuthBus, inbox: Inbox, seen: dict[str, list[int]]) -> None:
         self.auth, self.inbox, self.seen = auth, inbox, seen
+        self.every = auth.local_links            # every key covered (else robot-to-robot only)
 
     def _fresh(self, k: str, payload: bytes) -> bytes | None:
         """The body of a payload whose tag checks and whose counter is new here, else None
-        (counted: ``bad-mac`` or ``replay``)."""
+        (counted: ``bad-mac`` or ``replay``).  The hot path of an in-memory run: the MAC
+        check is the AuthBus's cache hit, then one dict lookup and a few int operations."""
         auth = self.auth
-        opened = auth.open_counted(k, payload)
-        if opened is None:
-            auth.counters.reject("bad-mac")
-            return None
-        c, body = opened
+        last = auth._last
+        if last is not None and last[1] is payload and last[0] == k:
+            c, body = last[2], last[3]            # this very object was checked (or made) there
+        else:
+            opened = auth.open_counted(k, payload)
+            if opened is None:
+                auth.counters.reject("bad-mac")
+                return None
+            c, body = opened
         w = self.seen.get(k)          # created only here, after the MAC: outsiders cannot grow it
         if w is None:
             self.seen[k] = [c, 1]
@@ -155,7 +161,7 @@ class _Verifier:
         return opened[1]
 
     def put(self, k: str, payload: bytes) -> None:    # on the event loop (both transports)
-        if not self.auth.covers(k):
+        if not (self.every or is_r2r(k)):
             self.inbox.put(k, payload)
         elif (body := self._fresh(k, payload)) is not None:
             self.inbox.put(k, body)
@@ -180,7 +186,7 @@ class _HandlingVerifier(_Verifier):
     __slots__ = ()
 
     def deliver(self, k: str, payload: bytes) -> None:
-        if not self.auth.covers(k):
+        if not (self.every or is_r2r(k)):
             self.inbox.deliver(k, payload)  # type: ignore[attr-defined]
         elif (body := self._fresh(k, payload)) is not None:
             self.inbox.deliver(k, body)  # type: ignore[attr-defined]
