@@ -22,7 +22,11 @@ there, however old, and (until the live stream moves it up) the ones after it; t
 publisher's clock must not go back by more than its process's lifetime between
 incarnations; and one key expression has one publisher (true here: every key names its
 sender, ``control`` is the world's).  A subscription closed and declared again with the
-same pattern and owner (transport/hosted.py follows the topology) keeps its state.
+same pattern and owner (transport/hosted.py follows the topology) keeps its state.  In
+memory, the network model's own copies ([network] duplicate) go to ``put_copy``: the MAC
+is checked, the window is not (the actor copes with copies as it does without a key, so
+the key does not change the trace); and a verifier in front of a HandlingInbox delivers
+the way the bus would deliver to that inbox without a key (``_HandlingVerifier``).
 
 Scope: robot-to-robot keys always; by default the local links too (pose, nbrs, cmd,
 report, hello, control: a forged Command would move a robot).  Both ends of every link
