@@ -16,11 +16,12 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import msgspec
 import pytest
 from livebus import sync, wait_until, zenoh_pair
 
 from formation.agents.robot import Robot
-from formation.scenarios.load import from_dict
+from formation.scenarios.load import from_dict, load
 from formation.tools.launch.deploy import free_port
 from formation.tools.launch.run import agent_config, run
 from formation.transport import messages as m
@@ -413,14 +414,14 @@ def test_the_key_does_not_change_a_run(tmp_path: Path) -> None:
 def test_the_key_does_not_change_a_run_on_a_network_that_delays_reorders_and_duplicates(tmp_path: Path) -> None:
     """The network model's copies ([network] duplicate) are not replays: they reach the
     actor as without a key (transport/memory.py, ``put_copy``), and every delivery is
-    handled when it would be without a key (``_HandlingVerifier``): the same trace."""
-    data = small(duration=20.0)
-    data["network"] = {"delay": 0.02, "jitter": 0.005, "duplicate": 0.3}
-    sc = from_dict(data)
-    plain = run(sc, out=tmp_path / "plain")
-    s = run(sc, out=tmp_path / "keyed", key=KEY)
+    handled when it would be without a key (``_HandlingVerifier``): the same trace.  The
+    first 10 s of the stress scenario dup20 (delay, jitter, 20 % duplicates) tell both
+    apart: refusing the copies, or delivering through ``put``, changes its trace."""
+    sc = msgspec.structs.replace(load(ROOT / "scenarios" / "stress" / "dup20.toml"), duration=10.0)
+    plain = run(sc, seed=1, out=tmp_path / "plain")
+    s = run(sc, seed=1, out=tmp_path / "keyed", key=KEY)
     assert s["messages"] == plain["messages"] and s["messages"]["rejected"] == 0
-    assert s["messages"]["delivered"] > s["messages"]["sent"] - s["messages"]["dropped"]   # copies there were
+    assert s["messages"]["delivered"] > 1.1 * (s["messages"]["sent"] - s["messages"]["dropped"])   # copies
     assert (tmp_path / "plain" / "trace.jsonl").read_bytes() == (tmp_path / "keyed" / "trace.jsonl").read_bytes()
 
 
