@@ -8,6 +8,7 @@ Every wait is a failure bound only; every zenoh session a test opens is closed i
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -205,12 +206,22 @@ def _counter(sealed: bytes) -> int:
     return int.from_bytes(sealed[-OVERHEAD:-TAG_LEN], "big")
 
 
-async def test_a_replayed_payload_is_refused_and_counted_as_replay() -> None:
+@contextlib.asynccontextmanager
+async def _listening():
+    """(in-memory bus, a sender's AuthBus, robot 0's inbox): robot 0, on an AuthBus of its
+    own, listens to every radio key; the bus is closed at the end."""
     mem = MemoryBus()
     tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
+    rx = Inbox()
+    rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
     try:
-        rx = Inbox()
-        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+        yield mem, tx, rx
+    finally:
+        await mem.close()
+
+
+async def test_a_replayed_payload_is_refused_and_counted_as_replay() -> None:
+    async with _listening() as (mem, tx, rx):
         sealed = [tx.seal(r2r(1), state(1, seq=i)) for i in range(1, 4)]
         assert [_counter(p) for p in sealed] == [_counter(sealed[0]) + i for i in range(3)]
         for p in sealed:
@@ -225,16 +236,10 @@ async def test_a_replayed_payload_is_refused_and_counted_as_replay() -> None:
         moved = sealed[2][:-OVERHEAD] + c.to_bytes(CTR_LEN, "big") + sealed[2][-TAG_LEN:]
         mem.publish(r2r(1), moved)
         assert items(rx) == [] and mem.counters.reasons == {"replay": 4, "bad-mac": 1}
-    finally:
-        await tx.close()
 
 
 async def test_reordering_inside_the_window_is_accepted_once_each_older_is_refused() -> None:
-    mem = MemoryBus()
-    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
-    try:
-        rx = Inbox()
-        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+    async with _listening() as (mem, tx, rx):
         sealed = [tx.seal(r2r(1), state(1, seq=i)) for i in range(WINDOW + 10)]
         top = WINDOW + 5
         mem.publish(r2r(1), sealed[top])
@@ -256,16 +261,10 @@ async def test_reordering_inside_the_window_is_accepted_once_each_older_is_refus
         mem.publish(r2r(1), far[-2])                         # new, just below
         assert [p for _, p in items(rx)] == [state(1, seq=1000 + 3 * WINDOW - 1), state(1, seq=1000 + 3 * WINDOW - 2)]
         assert mem.counters.reasons == {"replay": len(late) + 5}
-    finally:
-        await tx.close()
 
 
 async def test_a_restarted_sender_is_accepted_after_its_old_incarnation() -> None:
-    mem = MemoryBus()
-    rx_bus, old = AuthBus(mem, KEY), AuthBus(mem, KEY)
-    try:
-        rx = Inbox()
-        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+    async with _listening() as (mem, old, rx):
         recorded = []
         for i in range(1, 1001):                              # a long life, then a crash
             recorded.append(old.seal(r2r(1), state(1, seq=i)))
@@ -278,8 +277,6 @@ async def test_a_restarted_sender_is_accepted_after_its_old_incarnation() -> Non
         for p in recorded[-1:] + recorded[:2]:                # the old incarnation, replayed
             mem.publish(r2r(1), p)
         assert items(rx) == [] and mem.counters.reasons == {"replay": 3}
-    finally:
-        await rx_bus.close()
 
 
 async def test_every_receiver_of_one_in_memory_payload_accepts_it_once() -> None:
@@ -426,11 +423,7 @@ def test_the_key_does_not_change_a_run_on_a_network_that_delays_reorders_and_dup
 
 
 async def test_a_copy_of_the_network_model_is_not_a_replay_but_a_payload_sent_again_is() -> None:
-    mem = MemoryBus()
-    tx, rx_bus = AuthBus(mem, KEY), AuthBus(mem, KEY)
-    try:
-        rx = Inbox()
-        rx_bus.subscribe(key(TEAM, "r2r") + "/*", rx, owner=0)
+    async with _listening() as (mem, tx, rx):
         verifier = mem._subs[0].inbox
         sealed = tx.seal(r2r(1), state(1))
         verifier.put_copy(r2r(1), sealed)                # the model's copy, first: no memory of it
@@ -440,8 +433,6 @@ async def test_a_copy_of_the_network_model_is_not_a_replay_but_a_payload_sent_ag
         assert items(rx) == [(r2r(1), state(1))] * 3 and mem.counters.reasons == {"bad-mac": 1}
         mem.publish(r2r(1), sealed)                      # sent again: a replay
         assert items(rx) == [] and mem.counters.reasons == {"bad-mac": 1, "replay": 1}
-    finally:
-        await tx.close()
 
 
 def test_run_takes_the_key_from_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

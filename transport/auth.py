@@ -128,10 +128,14 @@ class _Verifier:
         self.auth, self.inbox, self.seen = auth, inbox, seen
         self.every = auth.local_links            # every key covered (else robot-to-robot only)
 
-    def _fresh(self, k: str, payload: bytes) -> bytes | None:
-        """The body of a payload whose tag checks and whose counter is new here, else None
-        (counted: ``bad-mac`` or ``replay``).  The hot path of an in-memory run: the MAC
-        check is the AuthBus's cache hit, then one dict lookup and a few int operations."""
+    def _body(self, k: str, payload: bytes, judge: bool = True) -> bytes | None:
+        """What to hand on of a payload on key ``k``: as it is on a key not covered; for a
+        covered key its body when the tag checks and — ``judge`` — its counter is new here;
+        else None (counted: ``bad-mac`` or ``replay``).  The hot path of an in-memory run:
+        the MAC check is the AuthBus's cache hit, then one dict lookup and a few int
+        operations."""
+        if not (self.every or is_r2r(k)):
+            return payload
         auth = self.auth
         last = auth._last
         if last is not None and last[1] is payload and last[0] == k:
@@ -142,6 +146,8 @@ class _Verifier:
                 auth.counters.reject("bad-mac")
                 return None
             c, body = opened
+        if not judge:
+            return body
         w = self.seen.get(k)          # created only here, after the MAC: outsiders cannot grow it
         if w is None:
             self.seen[k] = [c, 1]
@@ -157,17 +163,8 @@ class _Verifier:
             w[1] |= 1 << d            # late, but inside the window and new
         return body
 
-    def _copy(self, k: str, payload: bytes) -> bytes | None:
-        opened = self.auth.open_counted(k, payload)
-        if opened is None:
-            self.auth.counters.reject("bad-mac")
-            return None
-        return opened[1]
-
     def put(self, k: str, payload: bytes) -> None:    # on the event loop (both transports)
-        if not (self.every or is_r2r(k)):
-            self.inbox.put(k, payload)
-        elif (body := self._fresh(k, payload)) is not None:
+        if (body := self._body(k, payload)) is not None:
             self.inbox.put(k, body)
 
     def put_copy(self, k: str, payload: bytes) -> None:
@@ -176,9 +173,7 @@ class _Verifier:
         actor copes with copies (it did before there were counters), and so a key does not
         change a run's trace; a payload sent again by anyone, through ``publish``, is
         still judged by ``put``.  No transport between processes calls it."""
-        if not self.auth.covers(k):
-            self.inbox.put(k, payload)
-        elif (body := self._copy(k, payload)) is not None:
+        if (body := self._body(k, payload, judge=False)) is not None:
             self.inbox.put(k, body)
 
 
@@ -190,15 +185,11 @@ class _HandlingVerifier(_Verifier):
     __slots__ = ()
 
     def deliver(self, k: str, payload: bytes) -> None:
-        if not (self.every or is_r2r(k)):
-            self.inbox.deliver(k, payload)  # type: ignore[attr-defined]
-        elif (body := self._fresh(k, payload)) is not None:
+        if (body := self._body(k, payload)) is not None:
             self.inbox.deliver(k, body)  # type: ignore[attr-defined]
 
     def deliver_copy(self, k: str, payload: bytes) -> None:
-        if not self.auth.covers(k):
-            self.inbox.deliver(k, payload)  # type: ignore[attr-defined]
-        elif (body := self._copy(k, payload)) is not None:
+        if (body := self._body(k, payload, judge=False)) is not None:
             self.inbox.deliver(k, body)  # type: ignore[attr-defined]
 
 

@@ -164,7 +164,8 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
                 msgs[k2] += st.get(k2, 0)
             for k2, v in st.items():
                 if k2.startswith(REJECTED):
-                    reasons[k2[len(REJECTED):]] = reasons.get(k2[len(REJECTED):], 0) + int(v)
+                    why = k2.removeprefix(REJECTED)
+                    reasons[why] = reasons.get(why, 0) + int(v)
         msgs["sent"] = publications * (n - 1)
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
         summary = build_summary(sc, seed, "zenoh", world, wall, msgs, reasons, air, air_max, agree)
