@@ -32,8 +32,8 @@ every tick — or my own loop running that late (``_stalled``), after which the 
 logic is not run until I have listened to the team again.  While halted, every wheel
 command is v = 0, omega = 0.  Over a bus between processes, a robot I took for gone from
 its silence alone (a stalled process looks dead) that I hear again is back (``_back``);
-one whose process liveliness says is gone stays gone until its token returns
-(``liveliness``).
+its process's liveliness is a hint, decided on the evidence of its broadcasts
+(``liveliness``, agents/hints.py).
 
 A robot's parts (agents/roles.py, bodies.py, stepaside.py) have no bus: what they have to
 say goes into ``out``, which publishes each report or radio message as it is put in — in
@@ -49,6 +49,7 @@ from collections.abc import Callable, Iterable
 from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.freshness import Freshness
+from formation.agents.hints import GoneHints
 from formation.agents.memo import remember
 from formation.agents.team import Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
@@ -150,7 +151,7 @@ class Actor:
         self._topology: frozenset[int] = frozenset()   # the world's latest word on who is in range
         self._agreeing_now = False                 # as the bus's counters last heard (``_agreeing``)
         self._backlog = getattr(bus, "backlog", None)   # my messages waiting for the medium, if it says
-        self._departed: set[int] = set()           # robots whose process liveliness says is gone
+        self._hints = GoneHints(cfg.stale_after)   # robots whose liveliness said "gone"
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
@@ -194,13 +195,15 @@ class Actor:
 
     def liveliness(self, rid: int, up: bool) -> None:
         """The transport's word on robot ``rid``'s process (over Zenoh, its liveliness
-        token): up is a (new) process, down a process gone — not only silent."""
+        token): up is a (new) process, down a process gone.  A token carries no team key,
+        so this is a hint.  Up opens my board to the robot's lines again: it counts once
+        they come, signed.  Down is decided on the evidence of its broadcasts
+        (agents/hints.py), at my next beats."""
         if up:
-            self._departed.discard(rid)
+            self._hints.back(rid)
             self.peer_up(rid)
-        else:
-            self._departed.add(rid)
-            self.peer_down(rid)
+        elif rid != self.id and rid not in self.board.gone:
+            self._hints.gone(rid, self.board.clock)
 
     def peer_down(self, rid: int) -> None:
         """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours).
@@ -354,9 +357,8 @@ class Actor:
         """A radio message from robot ``rid``, in my range by the world's topology but not
         among my neighbours (a bus between processes: I filter by range).  True when it is
         a robot I took for gone from its silence alone — a process stopped, then continued,
-        is silent as a dead one is — and so is back; a robot whose process liveliness says
-        is gone stays gone until its token returns (``liveliness``)."""
-        if rid not in self.board.gone or rid in self._departed or rid not in self._topology:
+        is silent as a dead one is — and so is back."""
+        if rid not in self.board.gone or rid not in self._topology:
             return False
         self.peer_up(rid)
         self._set_nbrs()
@@ -377,7 +379,14 @@ class Actor:
         if now - self._beat_at < 1.0:
             return False
         self._beat_at = now
+        if self._hints.at:
+            for rid in self._hints.due(now, self._heard_at, self._topology.__contains__, self.board.is_live):
+                self.peer_down(rid)
         return True
+
+    def _heard_at(self, rid: int) -> float:
+        p = self.peers.get(rid)
+        return p.heard if p is not None else -math.inf
 
     def _hear(self, s: m.State | m.PathState, peer: Peer) -> bool:
         """A neighbour's broadcast: False (counted "stale") unless it is news; else its

@@ -494,3 +494,42 @@ def test_replays_of_a_recorded_keyed_run_are_every_one_refused(tmp_path: Path, c
     assert s["rejected_reasons"] == {"replay": 3 * REPLAYS}, s["rejected_reasons"]
     assert s["messages"]["rejected"] == 3 * REPLAYS
     _verify(out)
+
+
+def test_a_forged_liveliness_token_makes_no_fault(tmp_path: Path, scenario: Path, cluster: Cluster) -> None:
+    """An outside session declares liveliness tokens on the robots' keys: for robot 3 after
+    it was killed (a forged "up"), and for live robot 1, declared and dropped again and
+    again (a forged "gone").  Tokens carry no key, so they are hints: the world's only
+    ``fault`` is robot 3's real death, nobody takes robot 1 for gone, and the run completes
+    and verifies."""
+    out = tmp_path / "run"
+    world = cluster.world(scenario, out, "--speed", "2", "--wait", "60")
+    agents = [cluster.agent(scenario, i, "--speed", "2", "--wait", "60") for i in range(4)]
+    t_end = time.monotonic() + 60
+    while "starting the clock" not in cluster.log("world"):
+        assert time.monotonic() < t_end and world.poll() is None, cluster.log("world")
+        time.sleep(0.1)
+    outsider = open_session(ZenohOptions(connect=[cluster.hub], listen=["tcp/127.0.0.1:0"]))
+    tokens = []
+    try:
+        time.sleep(1.0)
+        agents[3].send_signal(signal.SIGKILL)
+        time.sleep(2.0)
+        tokens.append(outsider.liveliness().declare_token(key("team", "alive", 3)))
+        for _ in range(5):
+            t = outsider.liveliness().declare_token(key("team", "alive", 1))
+            time.sleep(0.2)
+            t.undeclare()
+            time.sleep(0.2)
+        assert world.wait(timeout=180) in (0, 1)
+    finally:
+        for t in tokens:
+            t.undeclare()
+        outsider.close()
+    s = json.loads((out / "summary.json").read_text())
+    events = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines() if '"event"' in line]
+    faults = [(e["robot"], e["fault"]) for e in events if e["kind"] == "fault"]
+    assert faults == [(3, "robot_down")], faults
+    assert not [e for e in events if e["kind"] == "peer_down" and e["peer"] == 1]
+    assert s["completed"], s
+    _verify(out)

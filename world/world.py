@@ -98,6 +98,7 @@ class World:
         self.ended = False        # the clock has stopped (robots leaving now is no fault)
         self.stopped_early = False
         self.alive = [True] * self.n
+        self.on_command: Callable[[int, float], None] | None = None   # (a run between processes)
         self.stats: dict[int, dict[str, float]] = {}   # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
@@ -351,6 +352,8 @@ class World:
                 max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
                 max(-sc.omega_max, min(sc.omega_max, msg.omega)))
             self.last_cmd[sender] = now
+            if self.on_command is not None:
+                self.on_command(sender, now)
         elif isinstance(msg, m.Report):
             self._on_report(now, msg)
 

@@ -39,6 +39,7 @@ from formation.transport.auth import OVERHEAD, mac_hint, secure
 from formation.transport.bus import REJECTED, Inbox, key, robot_of
 from formation.transport.hosted import Host
 from formation.transport.zenoh import ZenohBus, ZenohOptions
+from formation.world.liveness import Liveness
 from formation.world.trace import write_summary
 from formation.world.world import World
 
@@ -65,6 +66,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
     loop = asyncio.get_running_loop()
     bus = secure(ZenohBus.open(opts, loop), team_key)    # all links signed (transport/auth.py)
     world: World | None = None
+    liveness: Liveness | None = None
     interrupted = asyncio.Event()
     _signals(loop, interrupted.set)
     n = sc.robots.count
@@ -76,11 +78,10 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         rid = robot_of(k)
         if rid is None or not 0 <= rid < n:
             return
-        was = alive.get(rid)
         alive[rid] = up
         changed.set()
-        if world is not None and was != up and not world.ended:
-            world.fault(rid, "robot_up" if up else "robot_down", source="liveliness")
+        if liveness is not None and not world.ended:
+            liveness.hint(rid, up, loop.time())       # a hint: the evidence is its commands
 
     inbox = Inbox()
     hello_sub = bus.subscribe(key(sc.team, "hello") + "/*", inbox)
@@ -134,13 +135,21 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out,
                       warn=lambda line: log(line, file=sys.stderr))
         world.expect_stats = True
+        liveness = Liveness(world.alive, world.fault)
+        world.on_command = liveness.command
+        for rid, up in alive.items():
+            if not up:
+                liveness.hint(rid, False, loop.time())
         stopper = asyncio.create_task(interrupted.wait())
         runner = asyncio.create_task(world.run())
+        checker = asyncio.create_task(_check_liveness(liveness, runner))
         await asyncio.wait({runner, stopper}, return_when=asyncio.FIRST_COMPLETED)
         if not runner.done():
             world.stop()
             await runner
         stopper.cancel()
+        checker.cancel()
+        await asyncio.gather(checker, return_exceptions=True)
         wall = time.perf_counter() - wall0
         # as the in-memory bus counts them: one "sent" per intended receiver (every other
         # robot of the team), delivered and rejected as the receivers counted them, and
@@ -170,6 +179,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
         summary = build_summary(sc, seed, "zenoh", world, wall, msgs, reasons, air, air_max, agree)
         summary["radio_filtered"] = filtered
+        summary["liveliness_refuted"] = liveness.forged    # "gone" tokens its commands outlived
         summary["radio_subscriptions"] = {"declared": declared, "undeclared": undeclared}
         summary["speed"] = speed
         summary["publications"] = publications
@@ -192,6 +202,14 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         if world is not None:
             world.close_trace()
         await bus.close()
+
+
+async def _check_liveness(liveness: Liveness, runner: asyncio.Task) -> None:
+    """The liveliness hints that are due, four times a second of the run's clock."""
+    loop = asyncio.get_running_loop()
+    while not runner.done():
+        await asyncio.sleep(0.25)
+        liveness.check(loop.time())
 
 
 def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,

@@ -1,0 +1,60 @@
+"""Whether a robot of a run between processes is down or up: on authenticated evidence,
+with liveliness as a hint.
+
+A liveliness token carries no team key: anybody on the network can declare one on a
+robot's key, or declare and drop one.  So a token's coming and going is only a *hint*.
+The evidence is the robot's own commands to the world, which the team key signs
+(transport/auth.py): a robot is down when liveliness says so *and* its commands have
+been silent for ``SILENCE`` since (a live robot commands at least every
+``command_refresh``, 0.2 s, and the world stops one silent for ``command_timeout``); it
+is up again when a command of its comes once it was down.  A forged token, declared or
+dropped, therefore never makes a ``fault`` event; a process that is stopped and goes on
+(SIGSTOP, SIGCONT) keeps its token and is never called dead either — it stalled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+SILENCE = 1.0       # s (the run's clock): commands silent this long after a "down" hint
+
+
+class Liveness:
+    """Which robots are up (``up``: the world's ``alive``, kept by ``fault(robot, kind,
+    **data)``, the world's record of what happened), from hints and commands."""
+
+    def __init__(self, up: list[bool], fault: Callable[..., None]) -> None:
+        self.n = len(up)
+        self.up = up
+        self.fault = fault
+        self.heard = [-math.inf] * self.n       # its last command (the run's clock)
+        self.hinted: dict[int, float] = {}      # robot -> when liveliness last said "down"
+        self.forged = 0                         # down hints that its commands contradicted
+
+    def hint(self, robot: int, up: bool, now: float) -> None:
+        """Liveliness said robot ``robot``'s process is up (or gone)."""
+        if not 0 <= robot < self.n:
+            return
+        if up:
+            self.hinted.pop(robot, None)
+        elif self.up[robot]:
+            self.hinted[robot] = now
+
+    def command(self, robot: int, now: float) -> None:
+        """An authenticated command of robot ``robot`` reached the world."""
+        self.heard[robot] = now
+        if not self.up[robot]:
+            self.fault(robot, "robot_up", source="commands")
+
+    def check(self, now: float) -> None:
+        """Decide the hints that are due: down once the commands have been silent
+        ``SILENCE`` since the hint; a hint that commands have outlived is dropped."""
+        for robot, at in list(self.hinted.items()):
+            last = self.heard[robot]
+            if now - max(at, last) >= SILENCE:
+                del self.hinted[robot]
+                self.fault(robot, "robot_down", source="liveliness, then silence")
+            elif last - at >= SILENCE:
+                del self.hinted[robot]          # it kept commanding: the hint was false
+                self.forged += 1
