@@ -26,7 +26,7 @@ import math
 from collections.abc import Mapping
 from typing import NamedTuple
 
-from formation.agents import placement
+from formation.agents import placement, starts
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.consensus import RatioConsensus
@@ -125,13 +125,7 @@ class Agreement:
         (its line late) is what negotiation and trading are still there for."""
         if self.cfg.view != "team":
             return None
-        ep = self.epoch
-        known = {e.robot: (e.start[1], e.start[2]) for e in self.board.live()
-                 if e.start is not None and e.start[0] == ep}
-        known[self.me] = self.snapshot
-        # in id order: robots with the same view then sum the moments in the same order and
-        # place the formation on the same floats (and the memoised fit is asked once)
-        return dict(sorted(known.items()))
+        return starts.view(self.board, self.epoch, self.me, self.snapshot)
 
     # ------------------------------------------------------------------ the rounds
     def tick(self, nbrs: list[int], peers: Mapping[int, Peer]) -> Placed | None:
@@ -173,15 +167,13 @@ class Agreement:
         """``method = "gather"`` (with the team view): no consensus.  Every robot's start is
         on its board line; my line says "settled" once the line of every radio neighbour
         has come with its start, and once every robot I know of has said so, every robot
-        of a connected team is on my board (the argument of agents/board.py) and I place
+        of a connected team is on my board (agents/starts.py) and I place
         the formation from the starts themselves: their centroid and the axis of their
         second moments — the values the consensus rounds converge to — then, with
         ``candidates``, the cheapest turn, fitted (agents/placement.py, fit_candidates)."""
         board, ep = self.board, self.epoch
-        if not board.own.stable and all((e := board.entries.get(j)) is not None and e.start is not None
-                                        and e.start[0] == ep for j in nbrs):
-            board.set_own(stable=True, more=False)
-        if board.own.stable and (board.all_settled(ep, 0) or self._team_moved_on()) and board.quorum():
+        starts.settle(board, ep, nbrs)
+        if starts.agreed(board, ep, self._team_moved_on()):
             view = self.team_view()
             assert view is not None          # (the scenario's check: gather needs the team view)
             moments = [sum(col) / len(view) for col in zip(*(placement.moments_input(x, y) for x, y in view.values()))]

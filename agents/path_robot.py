@@ -39,11 +39,13 @@ import functools
 import math
 from enum import Enum
 
-from formation.agents import control
+from formation.agents import control, starts
 from formation.agents.actor import HEADER_BYTES, Actor
+from formation.agents.assignment import available, nearest, wins
 from formation.agents.config import PathConfig
 from formation.agents.pathfollow import Offset, law
-from formation.agents.pathswitch import Repulsion, blend, role_maps
+from formation.agents.pathswitch import Repulsion, blend, first_role, role_maps
+from formation.agents.roles import TEAM_GRACE
 from formation.agents.stepaside import GUARD_TOUCH, StepAside
 from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
 from formation.transport import messages as m
@@ -52,11 +54,12 @@ from formation.transport.bus import Bus
 
 class Phase(Enum):
     WAIT = "wait"           # for the first observation and the topology
+    GATHER = "gather"       # standing at my start: the team's starts, for the first formation's roles
     FOLLOW = "follow"       # the path, in my formation
     FINISHED = "finished"   # the last formation is complete: following the path in it
 
 
-WAIT, FOLLOW, FINISHED = Phase.WAIT, Phase.FOLLOW, Phase.FINISHED
+WAIT, GATHER, FOLLOW, FINISHED = Phase.WAIT, Phase.GATHER, Phase.FOLLOW, Phase.FINISHED
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
@@ -99,7 +102,10 @@ class PathRobot(Actor):
         self.cfg = cfg
         self.path = cfg.path
         self.roles = role_maps([offs for _, offs in cfg.formations])
+        self.first = rid            # my role in the first formation (the starts' Hungarian: _decide)
         self.phase = WAIT
+        self.start: tuple[float, float] | None = None     # where I stood: my start, on my board line
+        self.gather_since = 0.0
         # the virtual vehicle (eq. 17) and the reference in the path frame
         self.sigma = 0.0
         self.sigma_dot = 0.0
@@ -107,6 +113,7 @@ class PathRobot(Actor):
         self.t_ctrl: float | None = None
         self.t_start: float | None = None          # the run's start: first observation's time
         self.started = 0.0                         # when the current formation began (switch instant)
+        self.moved = -math.inf                     # when my offsets last began to move to another role (_yield)
         self.from_off: tuple[float, float] = (0.0, 0.0)
         self.to_off: tuple[float, float] = (0.0, 0.0)
         self.off = Offset()
@@ -139,7 +146,7 @@ class PathRobot(Actor):
 
     @property
     def role(self) -> int:
-        return self.roles[min(self.epoch, self.n_formations - 1)][self.id]
+        return self.roles[min(self.epoch, self.n_formations - 1)][self.first]
 
     def _on_radio(self, msg: m.Message, now: float) -> None:
         if isinstance(msg, m.PathState):
@@ -168,7 +175,7 @@ class PathRobot(Actor):
     def _planned(self, now: float) -> Offset:
         if self.epoch >= self.n_formations:
             return Offset(*self.to_off)
-        return blend(self.from_off, self.to_off, now - self.started, self.cfg.transition)
+        return blend(self.from_off, self.to_off, now - max(self.started, self.moved), self.cfg.transition)
 
     def _peers_live(self, now: float) -> list[PathPeer]:
         return self.peers.live(self._nbr_set, now, self.cfg.peer_timeout)
@@ -195,10 +202,86 @@ class PathRobot(Actor):
             if self.nbrs is None:
                 self._command(now, 0.0, 0.0)
                 return
-            self._begin(now, pose)
+            self._post_start(now, pose)
+        if self.phase == GATHER:
+            self._command(now, 0.0, 0.0)
+            return
         self._control(now, pose)
 
-    def _begin(self, now: float, pose: tuple[float, float, float]) -> None:
+    # ------------------------------------------------------------------ the first roles
+    def _post_start(self, now: float, pose: tuple[float, float, float]) -> None:
+        """My start on my board line; I stand there while the team's starts gather."""
+        self.start = (pose[0], pose[1])
+        self.sigma, _ = self.path.enter(self.start)      # (the centre my broadcasts imply meanwhile)
+        self.phase = GATHER
+        self.gather_since = now
+        starts.post(self.board, 0, self.start)
+
+    def _gather(self, now: float) -> None:
+        """Standing at my start, the first formation's roles: from the team's starts once
+        the board says every robot it counts has its neighbours' (agents/starts.py: in a
+        connected team every robot is then on my board, and every robot that decides so
+        solves the same Hungarian on the same inputs — one optimal assignment, no role
+        twice).  A start that never comes (a robot that died before its line went out, a
+        line lost again and again) must not hold the team: after TEAM_GRACE s I decide on
+        the starts I have.  The gathering takes a few broadcasts, far less than the
+        grace; a robot already past the first formation (a restart) decides at once.
+
+        Deciding on a partial view can give two robots one role: then the claims on the
+        board settle it (``_yield``) — deterministically, by Algorithm 1's order
+        (agents/assignment.py, ``wins``: a robot on its place keeps it, else the lower
+        id), the loser taking the nearest role nobody claims.  Claims reach every board,
+        so every conflict is seen by both sides and ends; and a formation completes only
+        when every robot counted is done, each on a place it alone holds — two robots
+        cannot both hold one place for ``hold`` s, so no role is held twice at completion."""
+        board = self.board
+        starts.settle(board, 0, self.nbrs or ())
+        if starts.agreed(board, 0, board.ahead(0, 0)):
+            self._decide(now, "starts")
+        elif now - self.gather_since >= TEAM_GRACE:
+            self._decide(now, "starts-partial")
+
+    def _decide(self, now: float, reason: str) -> None:
+        """My first formation's role: the Hungarian over the starts on my board (the roles
+        of robots done on their places already left to them), in the path frame."""
+        assert self.start is not None and self.pose is not None
+        view = starts.view(self.board, 0, self.id, self.start)
+        frame = {i: self.path.enter(p) for i, p in view.items()}
+        held = {e.robot: e.role for e in self.board.live() if e.epoch == 0 and e.done and e.role >= 0}
+        offs = self.cfg.formations[0][1]
+        role = first_role(self.id, frame, offs, held)
+        self.first = role if role is not None else nearest(frame[self.id], [(0.0, float(o[1])) for o in offs])
+        self._begin(now, self.pose, reason, len(view))
+
+    def _yield(self, now: float) -> None:
+        """Another robot on my formation claims my role (two views of the starts that
+        differed: ``_gather``): the one that keeps it is the one done on its place, else
+        the lower id; I take the role nobody claims that is nearest my offset now, my
+        offsets moving there as at a switch."""
+        if self.epoch >= self.n_formations:
+            return
+        entries, role, me = self.board.entries, self.role, self.id
+        claims = self.board.claims(self.epoch)
+        rivals = [j for j, r in claims.items() if r == role and j != me]
+        if all(wins(0.0, self.done, me, 0.0, entries[j].done, j) for j in rivals):
+            return
+        offs = self.cfg.formations[self.epoch][1]
+        free = available(len(offs), claims, me, exclude=role)
+        if not free:
+            return
+        plan = self._planned(now)
+        new = nearest((plan.along, plan.lateral), [(float(a), float(la)) for a, la in offs], free)
+        assert new is not None
+        self.first = self.roles[self.epoch].index(new)
+        self.from_off, self.to_off = (plan.along, plan.lateral), (float(offs[new][0]), float(offs[new][1]))
+        self.moved = now
+        if self.done:
+            self.report("undone", role=role)
+        self._reset_epoch()
+        self.board.set_own(role=new, done=False)
+        self.report("role", role=new, reason="yield", lost=role, to=min(rivals))
+
+    def _begin(self, now: float, pose: tuple[float, float, float], reason: str, known: int) -> None:
         """Start following: the virtual vehicle starts at my closest path point (of the
         path's first pass near me: ``Path.enter``), at rest."""
         x, y, _ = pose
@@ -211,7 +294,7 @@ class PathRobot(Actor):
         self.off = self._planned(now)
         self.t_ctrl = now
         self.board.set_own(epoch=0, role=self.role, done=False)
-        self.report("role", role=self.role, reason="path")
+        self.report("role", role=self.role, reason=reason, known=known)
 
     def _control(self, now: float, pose: tuple[float, float, float]) -> None:
         """One step of eqs. 15-17 at an observation."""
@@ -292,7 +375,7 @@ class PathRobot(Actor):
     def _on_state(self, s: m.PathState, now: float) -> None:
         if not self._hear(s, heard_path(s, now)):
             return
-        if self.phase == WAIT:
+        if self.phase in (WAIT, GATHER):
             return
         if s.epoch > self.epoch:
             self._switch(s.epoch, now, by="follow", via=s.sender, at=s.started)
@@ -305,7 +388,13 @@ class PathRobot(Actor):
         self._beat(now)
         if self.phase == WAIT:
             return
+        if self.phase == GATHER:
+            self._gather(now)
+            if self.phase == GATHER:
+                self._broadcast_due(now)
+                return
         if self.phase == FOLLOW:
+            self._yield(now)
             self._check_done(now)
         self._estimate(now, self.done, [p for p in self._peers_live(now) if p.epoch == self.epoch])
         if self.phase == FOLLOW:
@@ -317,7 +406,7 @@ class PathRobot(Actor):
         if self.done or self.last_err is None:
             return
         dist, heading, coord = self.last_err
-        moving = now - self.started < cfg.transition or not self.repulsion.idle
+        moving = now - max(self.started, self.moved) < cfg.transition or not self.repulsion.idle
         if moving or dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
             self.settled_since = None
             return

@@ -2,13 +2,16 @@
 
 A path formation is a list of offsets [along, lateral] in the path frame, one per role.
 
-*Roles.*  Robot i holds role i of the first formation (the scenario orders the start
-poses so, as in Fig. 5(a)); at each switch the roles are mapped to the next formation's
-by the assignment of least summed squared displacement in the path frame (Hungarian).
-Every robot computes the same map from the formations alone, so no negotiation is
-needed.  With that assignment, synchronised straight-line motions between two
-formations whose points are at least 2 sqrt(2) radii apart do not collide (Turpin,
-Michael & Kumar, "CAPT", IJRR 2014) — which is how the offsets move:
+*Roles.*  The first formation's roles come from where the robots start: the assignment
+of least summed squared distance in the path frame from the starts to the places
+(``first_role``: Hungarian, over the starts the team board gathers — agents/starts.py;
+agents/path_robot.py says how long a robot waits for them and what it does without
+them).  At each switch the roles are mapped to the next formation's by the assignment of
+least summed squared displacement in the path frame (Hungarian).  Every robot computes
+the same map from the formations alone, so no negotiation is needed.  With that
+assignment, synchronised straight-line motions between two formations whose points are
+at least 2 sqrt(2) radii apart do not collide (Turpin, Michael & Kumar, "CAPT", IJRR
+2014) — which is how the offsets move:
 
 *Offsets.*  From the old offset to the new one along a straight line in the path frame,
 with the quintic smoothstep 10 t^3 - 15 t^4 + 6 t^5 over ``transition`` seconds, the
@@ -31,7 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from formation.agents.assignment import min_sq_assignment
+from formation.agents.assignment import local_hungarian, min_sq_assignment
 from formation.agents.pathfollow import Offset
 
 Offsets = Sequence[Sequence[float]]
@@ -73,6 +76,27 @@ def role_maps(formations: Sequence[Offsets]) -> list[list[int]]:
         to = dict(zip(rows.tolist(), cols.tolist()))
         roles.append([int(to[r]) for r in roles[-1]])
     return roles
+
+
+def first_role(me: int, starts: dict[int, tuple[float, float]], offsets: Offsets,
+               held: dict[int, int] | None = None) -> int | None:
+    """My role in the first formation: the assignment of least summed squared distance
+    from the robots' starts — (along, lateral) in the path frame, by robot id — to the
+    formation's places, the roles in ``held`` (robot -> role: robots that already stand
+    on their places) left to their holders.  The places sit at the formation centre the
+    starts imply (their mean along, less the places' mean along offset: where the
+    coordination of eq. 17 takes the team); the Hungarian is memoised on its inputs
+    (agents/assignment.py), so robots with one view solve it once, on the same floats.
+    None: I am left out (more robots than places free)."""
+    held = {r: k for r, k in (held or {}).items() if r != me and r in starts}
+    taken = set(held.values())
+    free = [k for k in range(len(offsets)) if k not in taken]
+    robots = {i: p for i, p in starts.items() if i not in held}
+    if not free or me not in robots:
+        return None
+    shift = sum(p[0] for p in robots.values()) / len(robots) - sum(float(offsets[k][0]) for k in free) / len(free)
+    role = local_hungarian(me, robots, [(float(offsets[k][0]) + shift, float(offsets[k][1])) for k in free])
+    return None if role is None else free[role]
 
 
 def min_separation_of_plan(old: Offsets, new: Offsets, steps: int = 200) -> float:

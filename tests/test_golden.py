@@ -18,7 +18,7 @@ from formation.tools.study.bench import variant_scenario
 GOLDEN = {
     ("paper_switching", 1): "d68084c9b7983562b6b04cfc26d9795e83180f1bdd79425ead2e28e5c5575459",
     ("paper_switching_team", 2): "85cbcb78e965787c18f1c535323d489605f948fbd378c8aa3ca3d921c2b3e458",
-    ("paper_path_following", 1): "06787f5da3ff60e3fd1ff23787a91c3e7de29c37a665ddab8c5388c533c03cae",
+    ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
     ("stress/loss30", 3): "5fee5168bdbad74274950daa7602a7a58a84562201ca69bd4925fd3344bbfe16",
     ("stress/crash_surplus", 2): "c513e2100ef1d3e8b3b2968642b25d7ed5c54eb35ecdda5117bc6cb01a855796",
     ("stress/partition", 2): "1b0c1ccffce294b5085214056a5e9b83f77eec86c3147b12dd9a7bd443c99dd3",

@@ -36,6 +36,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     failed = report["failed"]
     print(f"{report['passed']}/{len(cases)} cases passed in {report['wall_time']} s on {report['jobs']} workers"
           + (f"; failed: {', '.join(map(str, failed))}" if failed else "")
+          + (f"; first formation complete at {report['first_completed_at_mean']} s, "
+             f"{report['travel_to_first_mean']} m of travel, means" if args.path else "")
           + f"; results in {out / 'results.json'}")
     return 0 if not failed else 1
 

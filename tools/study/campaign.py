@@ -20,7 +20,9 @@ every formation completes with no contact and its steady-state maxima are within
 ``formation verify``'s limits (2 cm distance, 2 cm coordination, 5 degrees).
 
 A case's cautions (scenarios.load.cautions: a formation the radio or v_max cannot hold)
-are counted in results.json beside its result.
+are counted in results.json beside its result; a path case's way into its first
+formation too (``first_formation``: when it completed, the robots' mean travel until
+then), with the means over the cases in the report.
 
 The same case number gives the same scenario and the same run, byte for byte: a failure
 is reproduced by its number alone (``--cases N``); its scenario is in
@@ -38,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 
 from formation.tools.study.stress import default_jobs, run_jobs
 from formation.tools.view.verify import FIT_MARGIN, over_limits
@@ -214,6 +217,28 @@ def problems(figures: dict[str, Any], tolerance: float = 0.05) -> list[str]:
     return out
 
 
+def first_formation(run_dir: Path) -> dict[str, float | None]:
+    """A path run's way into its first formation, from its files: when the first
+    formation completed (s, summary.json) and the robots' mean travel until then (m,
+    the trace's frames: the length of each assigned robot's track from its start)."""
+    from formation.tools.view.tracefile import read_trace
+
+    f0 = json.loads((run_dir / "summary.json").read_text())["formations"][0]
+    t, roles = f0.get("completed_at"), f0.get("assignment") or []
+    robots = [i for i, r in enumerate(roles) if r is not None]
+    if t is None or not robots:
+        return {"first_completed_at": t, "travel_to_first": None}
+    tr = read_trace(run_dir / "trace.jsonl")
+    xy = tr.poses[tr.times <= t + 1e-9][:, robots, :2]
+    travel = float(np.linalg.norm(np.diff(xy, axis=0), axis=-1).sum(0).mean()) if len(xy) > 1 else 0.0
+    return {"first_completed_at": t, "travel_to_first": round(travel, 4)}
+
+
+def _mean(values: list[float | None]) -> float | None:
+    vs = [v for v in values if v is not None]
+    return round(sum(vs) / len(vs), 3) if vs else None
+
+
 def parse_cases(text: str) -> list[int]:
     from formation.tools.study.stress import parse_seeds
 
@@ -241,10 +266,11 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
     results = []
     for i, (c, fig) in enumerate(zip(cases, run_jobs(work, jobs)), 1):
         why = problems(fig)
+        first = first_formation(Path(work[i - 1][3])) if path and "error" not in fig else {}
         results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
                         "problems": why, "cautions": cautioned[i - 1],
                         **{k: fig.get(k) for k in ("completed", "sim_time", "collisions", "max_error",
-                                                   "steady_state", "roles_unique", "wall")}})
+                                                   "steady_state", "roles_unique", "wall")}, **first})
         if why:
             log(f"formation campaign: case {c}: " + "; ".join(why)
                 + (f" ({cautioned[i - 1]} caution(s) at load)" if cautioned[i - 1] else ""), file=sys.stderr)
@@ -254,6 +280,9 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
               "wall_time": round(time.perf_counter() - t0, 1),
               "passed": sum(r["passed"] for r in results), "failed": [r["case"] for r in results if not r["passed"]],
               "results": results}
+    if path:       # the means over the cases whose first formation completed
+        report["first_completed_at_mean"] = _mean([r.get("first_completed_at") for r in results])
+        report["travel_to_first_mean"] = _mean([r.get("travel_to_first") for r in results])
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
     return report
