@@ -13,6 +13,10 @@ broadcasts at ``rate`` and runs the task sequencing — but the mind is differen
 * a switch moves the offsets smoothly to the next formation's (agents/pathswitch.py),
   on one clock for the team: the switch instant travels in the broadcasts.
 
+Before it moves, a robot stands at its start while the team's starts gather on the
+board: the first formation's roles are the Hungarian over them (``_gather``, which
+argues the wait, its bound and the fallback; agents/starts.py).
+
 When is a formation complete?  A robot's task is done once its own errors — distance to
 its reference point, heading error, and the coordination error to every neighbour —
 have stayed within ``tolerance`` / ``heading_tolerance`` for ``hold`` seconds (or 30 %
@@ -439,6 +443,7 @@ class PathRobot(Actor):
         plan = self._planned(now)
         self.epoch = to
         self._reset_epoch()
+        self.moved = -math.inf          # (the switch's move takes over from a yield's)
         self.started = now if at is None else max(min(at, now), now - self.cfg.transition)
         self.from_off = (plan.along, plan.lateral)
         new = self.cfg.formations[to][1][self.role]

@@ -101,3 +101,64 @@ def test_a_start_that_never_comes_does_not_hold_the_team(tmp_path: Path) -> None
     first = [e for e in events(tmp_path, "role") if e["epoch"] == 0 and e["robot"] != 1]
     assert {e["robot"] for e in first} == {0, 2}
     assert all(e["t"] <= 2.5 and e["reason"] == "starts-partial" for e in first)   # bounded: TEAM_GRACE
+
+
+@pytest.fixture
+def alone():
+    """A path robot ``rid`` at ``xy`` that hears nobody: it decides its first role alone
+    (the nearest place), and ``call`` runs a step of it on its loop."""
+    from formation.agents.path_robot import FOLLOW, PathRobot
+    from formation.tools.launch.run import agent_config
+    from formation.transport import messages as m
+    from formation.transport.bus import key
+    from formation.transport.memory import MemoryBus
+    from formation.transport.vtime import VirtualClockLoop
+
+    made = []
+
+    def make(rid: int, xy: tuple[float, float]):
+        cfg = agent_config(from_dict(line_only()))
+        loop = VirtualClockLoop(5.0)
+        r = PathRobot(rid, cfg, MemoryBus())
+        made.append((loop, r))
+
+        async def call(fn) -> None:
+            fn()
+        r.call = lambda fn: loop.run_until_complete(call(fn))          # type: ignore[attr-defined]
+        team = cfg.team
+
+        def setup() -> None:
+            r._dispatch(key(team, "nbrs", rid), m.encode(m.Neighbours(rid, 0.0, [])))
+            r._dispatch(key(team, "pose", rid), m.encode(m.Pose(rid, 0.0, *xy, 0.5)))
+            r._tick(0.0)
+        r.call(setup)
+        assert r.phase == FOLLOW
+        return r
+
+    yield make
+    for loop, r in made:
+        for s in r._subs:
+            s.close()
+        loop.close()
+
+
+def test_a_robot_yields_a_role_another_claims_by_algorithm_1_s_order(alone) -> None:
+    """Two views of the starts that differed gave two robots one role: the lower id (or
+    the robot done on its place) keeps it, the other takes the nearest role nobody
+    claims, its offsets moving there smoothly."""
+    from formation.transport import messages as m
+
+    r = alone(1, (-0.8, 0.3))
+    assert r.role == 0 and r.board.own.role == 0          # alone: the nearest place (lateral 0.3)
+    r.board.merge([m.Entry(2, 1, 0, 0, True, False, 2, False, start=(0, -0.9, -0.3))])
+    r.call(lambda: r._tick(0.1))
+    assert r.role == 0                                    # nobody else on role 0
+    r.board.merge([m.Entry(0, 1, 0, 0, True, False, 0, False, start=(0, -0.7, 0.35))])
+    r.call(lambda: r._tick(0.2))
+    assert r.role == 1 and r.board.own.role == 1          # robot 0 keeps role 0; 2 holds 2: I take 1
+    assert r._planned(0.2).lateral == pytest.approx(0.3) and r._planned(0.2 + 10.0).lateral == pytest.approx(0.0)
+    # a robot done on its place keeps it, whatever the ids
+    low = alone(0, (-0.8, 0.3))
+    low.board.merge([m.Entry(2, 1, 0, 0, True, False, 0, True, start=(0, -0.7, 0.35))])
+    low.call(lambda: low._tick(0.1))
+    assert low.role == 1 and low.board.own.role == 1
