@@ -246,15 +246,25 @@ class PathRobot(Actor):
             self._decide(now, "starts-partial")
 
     def _decide(self, now: float, reason: str) -> None:
-        """My first formation's role: the Hungarian over the starts on my board (the roles
-        of robots done on their places already left to them), in the path frame."""
+        """My first formation's role: the Hungarian over the starts on my board, in the
+        path frame, the roles other robots already claim left to them — mapped back to
+        the first formation's if the team has moved on (a robot restarted, a line late:
+        I take what the team left free).  With the starts of a minority of the team in
+        view (the formations have one place per robot: N is known) I claim nothing yet
+        — a robot restarted out of everyone's range would claim blind — and go on
+        gathering; so I do with no place left free."""
         assert self.start is not None and self.pose is not None
-        view = starts.view(self.board, 0, self.id, self.start)
-        frame = {i: self.path.enter(p) for i, p in view.items()}
-        held = {e.robot: e.role for e in self.board.live() if e.epoch == 0 and e.done and e.role >= 0}
         offs = self.cfg.formations[0][1]
-        role = first_role(self.id, frame, offs, held)
-        self.first = role if role is not None else nearest(frame[self.id], [(0.0, float(o[1])) for o in offs])
+        view = starts.view(self.board, 0, self.id, self.start)
+        if 2 * len(view) <= len(offs):
+            return
+        last = self.n_formations - 1
+        held = {e.robot: self.roles[min(e.epoch, last)].index(e.role) for e in self.board.live()
+                if e.robot != self.id and e.role >= 0}
+        role = first_role(self.id, {i: self.path.enter(p) for i, p in view.items()}, offs, held)
+        if role is None:
+            return
+        self.first = role
         self._begin(now, self.pose, reason, len(view))
 
     def _yield(self, now: float) -> None:

@@ -105,9 +105,10 @@ def test_a_start_that_never_comes_does_not_hold_the_team(tmp_path: Path) -> None
 
 @pytest.fixture
 def alone():
-    """A path robot ``rid`` at ``xy`` that hears nobody: it decides its first role alone
-    (the nearest place), and ``call`` runs a step of it on its loop."""
-    from formation.agents.path_robot import FOLLOW, PathRobot
+    """A path robot ``rid`` at ``xy`` that hears nobody, its board holding the settled
+    lines of ``others`` (robot -> start) as its first tick comes, and ``call`` running a
+    step of it on its loop."""
+    from formation.agents.path_robot import PathRobot
     from formation.tools.launch.run import agent_config
     from formation.transport import messages as m
     from formation.transport.bus import key
@@ -116,7 +117,7 @@ def alone():
 
     made = []
 
-    def make(rid: int, xy: tuple[float, float]):
+    def make(rid: int, xy: tuple[float, float], others: dict[int, tuple[float, float]]):
         cfg = agent_config(from_dict(line_only()))
         loop = VirtualClockLoop(5.0)
         r = PathRobot(rid, cfg, MemoryBus())
@@ -130,9 +131,9 @@ def alone():
         def setup() -> None:
             r._dispatch(key(team, "nbrs", rid), m.encode(m.Neighbours(rid, 0.0, [])))
             r._dispatch(key(team, "pose", rid), m.encode(m.Pose(rid, 0.0, *xy, 0.5)))
+            r.board.merge([m.Entry(j, 1, 0, 0, True, False, -1, False, start=(0, *p)) for j, p in others.items()])
             r._tick(0.0)
         r.call(setup)
-        assert r.phase == FOLLOW
         return r
 
     yield make
@@ -148,17 +149,35 @@ def test_a_robot_yields_a_role_another_claims_by_algorithm_1_s_order(alone) -> N
     claims, its offsets moving there smoothly."""
     from formation.transport import messages as m
 
-    r = alone(1, (-0.8, 0.3))
-    assert r.role == 0 and r.board.own.role == 0          # alone: the nearest place (lateral 0.3)
-    r.board.merge([m.Entry(2, 1, 0, 0, True, False, 2, False, start=(0, -0.9, -0.3))])
+    r = alone(1, (-0.8, 0.3), {0: (-0.9, -0.3), 2: (-0.7, 0.0)})
+    assert r.role == 0 and r.board.own.role == 0          # the Hungarian: lateral 0.3 is mine
+    r.board.merge([m.Entry(2, 2, 0, 0, True, False, 1, False, start=(0, -0.7, 0.0))])
     r.call(lambda: r._tick(0.1))
     assert r.role == 0                                    # nobody else on role 0
-    r.board.merge([m.Entry(0, 1, 0, 0, True, False, 0, False, start=(0, -0.7, 0.35))])
+    r.board.merge([m.Entry(0, 2, 0, 0, True, False, 0, False, start=(0, -0.9, -0.3))])
     r.call(lambda: r._tick(0.2))
-    assert r.role == 1 and r.board.own.role == 1          # robot 0 keeps role 0; 2 holds 2: I take 1
-    assert r._planned(0.2).lateral == pytest.approx(0.3) and r._planned(0.2 + 10.0).lateral == pytest.approx(0.0)
+    assert r.role == 2 and r.board.own.role == 2          # robot 0 keeps role 0, 2 holds 1: I take 2
+    assert r._planned(0.2).lateral == pytest.approx(0.3) and r._planned(10.2).lateral == pytest.approx(-0.3)
     # a robot done on its place keeps it, whatever the ids
-    low = alone(0, (-0.8, 0.3))
-    low.board.merge([m.Entry(2, 1, 0, 0, True, False, 0, True, start=(0, -0.7, 0.35))])
+    low = alone(0, (-0.8, 0.3), {1: (-0.9, -0.3), 2: (-0.7, 0.0)})
+    assert low.role == 0
+    low.board.merge([m.Entry(2, 2, 0, 0, True, False, 0, True, start=(0, -0.7, 0.0))])
     low.call(lambda: low._tick(0.1))
     assert low.role == 1 and low.board.own.role == 1
+
+
+def test_a_robot_that_sees_a_minority_of_the_starts_claims_nothing(alone) -> None:
+    """Restarted out of everyone's range, a robot would claim a place blind: with the
+    starts of a minority of the team in view it claims nothing and stands, gathering;
+    once the team's lines come, it takes the place the team has left free — not the one
+    its own Hungarian would give it."""
+    from formation.agents.path_robot import FOLLOW, GATHER, TEAM_GRACE
+    from formation.transport import messages as m
+
+    r = alone(2, (-0.8, 0.3), {})
+    r.call(lambda: r._tick(TEAM_GRACE + 1.0))
+    assert r.phase == GATHER and r.board.own.role == -1 and r.v_cmd == 0.0
+    r.board.merge([m.Entry(0, 2, 0, 0, True, False, 0, False, start=(0, -0.9, -0.3)),
+                   m.Entry(1, 2, 0, 0, True, False, 2, False, start=(0, -0.7, 0.0))])
+    r.call(lambda: r._tick(TEAM_GRACE + 1.1))
+    assert r.phase == FOLLOW and r.role == 1 and r.board.own.role == 1
