@@ -228,16 +228,21 @@ class PathRobot(Actor):
         solves the same Hungarian on the same inputs — one optimal assignment, no role
         twice).  A start that never comes (a robot that died before its line went out, a
         line lost again and again) must not hold the team: after TEAM_GRACE s I decide on
-        the starts I have.  The gathering takes a few broadcasts, far less than the
-        grace; a robot already past the first formation (a restart) decides at once.
+        the starts I have — if they are a majority of the team's (``_decide``; else I go
+        on gathering).  The gathering takes a few broadcasts, far less than the grace; a
+        robot that finds the team past it (a restart) decides at once, on the places the
+        team has left free.
 
         Deciding on a partial view can give two robots one role: then the claims on the
         board settle it (``_yield``) — deterministically, by Algorithm 1's order
         (agents/assignment.py, ``wins``: a robot on its place keeps it, else the lower
-        id), the loser taking the nearest role nobody claims.  Claims reach every board,
-        so every conflict is seen by both sides and ends; and a formation completes only
-        when every robot counted is done, each on a place it alone holds — two robots
-        cannot both hold one place for ``hold`` s, so no role is held twice at completion."""
+        id), the loser taking the nearest role nobody claims.  Claims reach every board
+        of a connected team, so every conflict is seen by both sides and ends; and a
+        formation completes only when every robot counted is done, each on a place it
+        alone holds — two robots cannot both hold one place for ``hold`` s, so no role is
+        held twice at completion.  (Two robots that never hear each other again do not
+        settle it: the majority rule keeps a robot cut off from the start — or restarted
+        out of range — from claiming at all.)"""
         board = self.board
         starts.settle(board, 0, self.nbrs or ())
         if starts.agreed(board, 0, board.ahead(0, 0)):
