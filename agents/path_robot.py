@@ -265,7 +265,7 @@ class PathRobot(Actor):
             return
         last = self.n_formations - 1
         held = {e.robot: self.roles[min(e.epoch, last)].index(e.role) for e in self.board.live()
-                if e.robot != self.id and e.role >= 0}
+                if e.robot != self.id and 0 <= e.role < len(offs)}
         role = first_role(self.id, {i: self.path.enter(p) for i, p in view.items()}, offs, held)
         if role is None:
             return
