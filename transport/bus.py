@@ -7,7 +7,12 @@ Keys (zenoh key expressions, one team prefix):
     formation/<team>/nbrs/<id>      world -> robot: radio neighbours
     formation/<team>/cmd/<id>       robot -> world: velocity commands
     formation/<team>/report/<id>    robot -> world: events for the trace
+    formation/<team>/hello/<id>     robot -> world: up, at this speed (read until the start)
     formation/<team>/control        world -> robots: run control
+    formation/<team>/alive/<id>     liveliness token of each robot process (no payload)
+
+``LAYOUT`` says the same for code (who publishes and who subscribes each kind): the
+hostile-traffic test (tests/test_hostile_zenoh.py) attacks every kind it lists.
 
 A bus moves bytes; decoding and validation happen at the receiver (``transport.messages``)
 so that a garbage payload is rejected and counted where it arrives, over any transport.
@@ -20,6 +25,33 @@ import collections
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
+
+
+@dataclass(frozen=True)
+class KeyKind:
+    """One kind of key of the layout.  ``to``: who subscribes — ``"radio"`` the robots in
+    radio range of the robot the key names, ``"robot"`` the robot it names, ``"robots"``
+    every robot, ``"world"`` the world (every id: it subscribes ``<kind>/*``), ``"nobody"``
+    no payload subscriber (a liveliness token).  ``until_start``: subscribed only until
+    the world starts the clock."""
+
+    kind: str
+    per_robot: bool
+    by: str            # "robot" | "world": who publishes
+    to: str
+    until_start: bool = False
+
+
+LAYOUT: tuple[KeyKind, ...] = (
+    KeyKind("r2r", True, "robot", "radio"),
+    KeyKind("pose", True, "world", "robot"),
+    KeyKind("nbrs", True, "world", "robot"),
+    KeyKind("cmd", True, "robot", "world"),
+    KeyKind("report", True, "robot", "world"),
+    KeyKind("hello", True, "robot", "world", until_start=True),
+    KeyKind("control", False, "world", "robots"),
+    KeyKind("alive", True, "robot", "nobody"),
+)
 
 
 def key(team: str, kind: str, robot: int | None = None) -> str:

@@ -177,12 +177,15 @@ def _reported(fn: Callable[[], None]) -> None:
 
 class Host:
     """The robots of one process on one session (``net``: a ZenohBus, possibly signed).
-    ``off_loop``: declare the radio subscriptions on a thread of their own (zenoh)."""
+    ``off_loop``: declare the radio subscriptions on a thread of their own (zenoh);
+    ``size``: the team's size (a topology naming robots beyond it subscribes to none of
+    theirs: one forged topology must not make the process declare thousands of keys)."""
 
     def __init__(self, net: Bus, team: str, ids: Iterable[int], tag_bytes: int = 0,
                  hold: float = HOLD, loop: asyncio.AbstractEventLoop | None = None,
-                 off_loop: bool = True) -> None:
+                 off_loop: bool = True, size: int | None = None) -> None:
         self.net, self.team, self.hold, self.tag_bytes = net, team, hold, tag_bytes
+        self.size = size           # the team's robots are 0 .. size - 1: no other key is subscribed
         self.loop = loop or asyncio.get_event_loop()
         self._declarer: _Declarer | _Inline = _Declarer() if off_loop else _Inline()
         self.r2r_prefix = key(team, "r2r") + "/"
@@ -222,7 +225,7 @@ class Host:
 
     def topology(self, rid: int, ids: Iterable[int]) -> None:
         """Robot ``rid``'s neighbours, as the world says now."""
-        new = frozenset(ids) - {rid}
+        new = frozenset(i for i in ids if self.size is None or 0 <= i < self.size) - {rid}
         old = self._nbrs.get(rid, frozenset())
         if new == old:
             return

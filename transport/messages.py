@@ -13,6 +13,8 @@ Schema evolution: new fields only with defaults.  Units are SI (m, rad, s).
 
 from __future__ import annotations
 
+import operator
+
 import msgspec
 
 
@@ -210,11 +212,12 @@ ROBOT_TO_ROBOT = (State, Negotiate, Swap, Verdict)
 RADIO = (*ROBOT_TO_ROBOT, PathState)          # what may travel on formation/<team>/r2r/<id>
 # each key kind carries its own message types: anything else on it is forged ("wrong-key")
 KINDS_ON_KEY: dict[str, tuple[type, ...]] = {
-    "r2r": RADIO, "pose": (Pose,), "nbrs": (Neighbours,), "control": (Control,)}
+    "r2r": RADIO, "pose": (Pose,), "nbrs": (Neighbours,), "control": (Control,),
+    "cmd": (Command,), "report": (Report,), "hello": (Hello,)}
 
 
 def kinds_on(k: str) -> tuple[type, ...]:
-    """The message types a robot accepts on key ``k`` (empty: none)."""
+    """The message types a receiver accepts on key ``k`` (empty: none)."""
     return KINDS_ON_KEY.get(k.split("/", 3)[2] if k.count("/") >= 2 else "", ())
 
 _encoder = msgspec.msgpack.Encoder()
@@ -233,14 +236,27 @@ class Rejected(ValueError):
         self.reason = reason
 
 
-def _ok(acc: float) -> bool:
-    # inf - inf and nan - nan are nan: one subtraction checks a whole sum.  A sum of huge
-    # finite values that overflows is rejected too: no pose or estimate is that large.
-    return acc - acc == 0.0
+LIMIT = 1e15              # no pose, time, speed or estimate is this large in magnitude
+_LIMIT_SQ = LIMIT * LIMIT
+
+
+def _sq(xs) -> float:
+    return sum(map(operator.mul, xs, xs))
+
+
+def _ok(sq: float) -> bool:
+    # ``sq``: the sum of the squares of a message's floats.  NaN fails the comparison, an
+    # infinity or a value beyond LIMIT makes it too large, and no sum of squares cancels:
+    # one comparison checks them all ("non-finite": nothing a receiver could compute with —
+    # 1e308 is finite, but its square is not)
+    return sq < _LIMIT_SQ
 
 
 MAX_MESSAGE = 1200        # bytes: a robot's radio message fits one datagram whole
 MAX_SET_BYTES = 1024      # a pulse's set: robot ids up to 8191
+MAX_ROBOTS = 8 * MAX_SET_BYTES     # robot ids are 0 .. MAX_ROBOTS - 1
+CONTROL_KINDS = ("start", "stop")
+EVENT_FIELDS = frozenset({"type", "t", "robot", "kind", "epoch"})   # a trace event's own (world/trace.py)
 
 
 def _pulse_ok(p: Pulse | None) -> bool:
@@ -255,30 +271,35 @@ def _fits(s: State | PathState) -> bool:
     return _pulse_ok(s.pulse)
 
 
+def _header(h: Header) -> float:
+    return h.t * h.t + h.x * h.x + h.y * h.y + h.theta * h.theta + h.v * h.v
+
+
 def _finite_state(s: State) -> bool:
-    acc = s.t + s.x + s.y + s.theta + s.v + s.z + s.eta + sum(s.placement)
+    acc = _header(s) + s.z * s.z + s.eta * s.eta + _sq(s.placement)
     if s.mass is not None:
-        acc += sum(s.mass.values) + s.mass.weight
+        acc += _sq(s.mass.values) + s.mass.weight * s.mass.weight
         for sm in s.mass.off:
-            acc += sum(sm.values) + sm.weight
+            acc += _sq(sm.values) + sm.weight * sm.weight
     for e in s.board:
         if e.start is not None:
-            acc += e.start[1] + e.start[2]
+            acc += e.start[1] * e.start[1] + e.start[2] * e.start[2]
     return _ok(acc)
 
 
 _FINITE = {
     State: _finite_state,
-    Negotiate: lambda n: _ok(n.d),
-    Swap: lambda s: _ok(s.gain),
+    Negotiate: lambda n: _ok(n.d * n.d),
+    Swap: lambda s: _ok(s.gain * s.gain),
     Verdict: lambda v: True,
-    Pose: lambda p: _ok(p.t + p.x + p.y + p.theta + sum(sum(q) for q in p.nearby)),
-    Neighbours: lambda n: _ok(n.t),
-    Command: lambda c: _ok(c.t + c.v + c.omega),
-    Report: lambda r: _ok(r.t + sum(v for v in r.data.values() if isinstance(v, float))),
-    Hello: lambda h: _ok(h.t + h.speed),
-    Control: lambda c: _ok(c.t),
-    PathState: lambda p: _ok(p.t + p.x + p.y + p.theta + p.v + p.s + p.s_dot + p.started + p.z + p.eta),
+    Pose: lambda p: _ok(p.t * p.t + p.x * p.x + p.y * p.y + p.theta * p.theta + sum(_sq(q) for q in p.nearby)),
+    Neighbours: lambda n: _ok(n.t * n.t),
+    Command: lambda c: _ok(c.t * c.t + c.v * c.v + c.omega * c.omega),
+    Report: lambda r: _ok(r.t * r.t + _sq([v for v in r.data.values() if isinstance(v, float)])),
+    Hello: lambda h: _ok(h.t * h.t + h.speed * h.speed),
+    Control: lambda c: _ok(c.t * c.t),
+    PathState: lambda p: _ok(_header(p) + p.s * p.s + p.s_dot * p.s_dot + p.started * p.started + p.z * p.z
+                             + p.eta * p.eta),
 }
 
 
@@ -292,7 +313,19 @@ def decode(payload: bytes) -> Message:
         raise Rejected("non-finite")
     if isinstance(msg, (State, PathState)) and not _fits(msg):
         raise Rejected("oversized")
+    if type(msg) in _CHECKS and (why := _CHECKS[type(msg)](msg)) is not None:
+        raise Rejected(why)
     return msg
+
+
+# what else a local link's message must be: ids of robots, a known control, a report
+# whose data does not name the trace event's own fields
+_CHECKS = {
+    Neighbours: lambda n: None if len(n.ids) <= MAX_ROBOTS and all(0 <= i < MAX_ROBOTS for i in n.ids)
+    else "bad-ids",
+    Control: lambda c: None if c.kind in CONTROL_KINDS else "bad-kind",
+    Report: lambda r: "bad-report" if EVENT_FIELDS.intersection(r.data) else None,
+}
 
 
 def sender_of(msg: Message) -> int | None:

@@ -101,6 +101,7 @@ class World:
         self.stats: dict[int, dict[str, float]] = {}   # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
+        self._stats_after: set[int] = set()        # robots whose counters came after the stop
         # falling behind the clock (wall-clock runs): warned about once, on the first episode
         self.overload = Overload(0.5 * sc.pose_timeout)
         self.warn = warn
@@ -340,6 +341,9 @@ class World:
         except m.Rejected as exc:
             self.bus.counters.reject(exc.reason)
             return
+        if not isinstance(msg, m.kinds_on(k)):      # a report on a command key is forged
+            self.bus.counters.reject("wrong-key")
+            return
         sender = m.sender_of(msg)
         if sender is None or sender != robot_of(k) or not 0 <= sender < self.n:
             self.bus.counters.reject("wrong-sender")
@@ -364,7 +368,11 @@ class World:
         if r.kind == "stats":
             self.stats[r.sender] = {k: v for k, v in r.data.items()
                                     if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
-            if all(i in self.stats for i in range(self.n) if self.alive[i]):
+            # a robot process sends its counters as it leaves, on the stop: what came
+            # before is kept (a process that left early), but waited for again after it
+            if self.ended:
+                self._stats_after.add(r.sender)
+            if all(i in self._stats_after for i in range(self.n) if self.alive[i]):
                 self._stats_in.set()
             return
         self._event(r.sender, r.kind, epoch=r.epoch, **r.data)

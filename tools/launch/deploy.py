@@ -93,7 +93,11 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
             except m.Rejected as exc:
                 bus.counters.reject(exc.reason)
                 continue
-            if isinstance(msg, m.Hello) and msg.sender == robot_of(k) and 0 <= msg.sender < n:
+            if not isinstance(msg, m.Hello):
+                bus.counters.reject("wrong-key")
+            elif msg.sender != robot_of(k) or not 0 <= msg.sender < n:
+                bus.counters.reject("wrong-sender")
+            else:
                 hello[msg.sender] = msg
                 changed.set()
 
@@ -206,7 +210,8 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
                  team_key: bytes | None = None) -> int:
     loop = asyncio.get_running_loop()
     net = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
-    host = Host(net, sc.team, ids, tag_bytes=OVERHEAD if team_key is not None else 0, loop=loop)
+    host = Host(net, sc.team, ids, tag_bytes=OVERHEAD if team_key is not None else 0, loop=loop,
+                size=sc.robots.count)
     # a restarted process is a new incarnation: its lines and broadcasts beat its old ones
     incarnation = time.time_ns() // 1_000_000 - 1_735_689_600_000       # ms since 2025-01-01
     make = robot_factory(sc)                              # Robot, or PathRobot for [path]
