@@ -193,3 +193,34 @@ def test_a_board_line_without_a_start_position_decodes_as_before() -> None:
     assert e.start is None and e.role == 4
     with_start = m.Entry(3, 5, 1, 2, True, False, 4, False, start=(1, 0.5, -0.25))
     assert msgspec.msgpack.decode(msgspec.msgpack.encode(with_start), type=m.Entry) == with_start
+
+
+def test_what_a_receiver_could_not_compute_with_is_refused_at_decode() -> None:
+    """Found by the hostile-traffic test (tests/test_hostile_zenoh.py): a finite but huge
+    position crashed a robot (its square overflows), a report whose data names a trace
+    event's own fields crashed the world, and a topology can name any id."""
+    huge = m.Pose(0, 1.0, 1e308, 0.0, 0.0)
+    with pytest.raises(m.Rejected, match="non-finite"):
+        m.decode(m.encode(huge))
+    assert m.decode(m.encode(m.Pose(0, 1.0, 1e12, 0.0, 0.0))).x == 1e12
+    for bad, why in ((m.Neighbours(0, 1.0, [1, -1]), "bad-ids"), (m.Neighbours(0, 1.0, [m.MAX_ROBOTS]), "bad-ids"),
+                     (m.Control("halt", 1.0), "bad-kind"), (m.Report(0, 1.0, "role", 0, {"epoch": 3}), "bad-report")):
+        with pytest.raises(m.Rejected) as exc:
+            m.decode(m.encode(bad))
+        assert exc.value.reason == why, bad
+
+
+def test_every_key_kind_the_code_publishes_or_subscribes_is_in_the_layout() -> None:
+    """tests/test_hostile_zenoh.py attacks every kind of transport/bus.py's LAYOUT: a kind
+    used anywhere in the code (``key(team, "kind", ...)``) must be listed there."""
+    import re
+    from pathlib import Path
+
+    from formation.transport.bus import LAYOUT
+
+    root = Path(__file__).resolve().parents[1]
+    used = set()
+    for d in ("agents", "world", "transport", "tools"):
+        for f in (root / d).rglob("*.py"):
+            used |= set(re.findall(r"\bkey\([^,()]+,\s*\"([a-z0-9]+)\"", f.read_text()))
+    assert used and used <= {kk.kind for kk in LAYOUT}, used - {kk.kind for kk in LAYOUT}
