@@ -224,14 +224,18 @@ def _check_faults(sc: Scenario, source: str) -> None:
         k = f"faults[{i}]"
         if not _finite(f.at) or f.at < 0:
             _fail(source, f"{k}.at", f"expected a time >= 0, got {f.at}")
-        if f.kind in ("crash", "restart"):
+        if f.kind in ("crash", "restart", "stall"):
             if f.robot is None or not 0 <= f.robot < n:
                 _fail(source, f"{k}.robot", f"expected a robot id in 0..{n - 1}, got {f.robot}")
-            if f.groups is not None or f.until is not None:
+            if f.groups is not None:
+                _fail(source, f"{k}.groups", f"a {f.kind} takes 'robot', not 'groups'")
+        if f.kind in ("crash", "restart"):
+            if f.until is not None:
                 _fail(source, k, f"a {f.kind} takes 'at' and 'robot' only")
         else:
             if f.until is None or not _finite(f.until) or f.until <= f.at:
                 _fail(source, f"{k}.until", f"expected a time after 'at' ({f.at}), got {f.until}")
+        if f.kind == "partition":
             g = f.groups or []
             ids = [r for grp in g for r in grp]
             if len(g) < 2 or any(not grp for grp in g) or len(set(ids)) != len(ids) \
@@ -241,7 +245,15 @@ def _check_faults(sc: Scenario, source: str) -> None:
             if f.robot is not None:
                 _fail(source, f"{k}.robot", "a partition takes 'groups', not 'robot'")
     crashed: set[int] = set()
+    stalls = {i: f for i, f in enumerate(sc.faults) if f.kind == "stall"}
     for i, f in sorted(enumerate(sc.faults), key=lambda x: x[1].at):
+        for j, s in stalls.items():
+            first = s.at < f.at or (s.at == f.at and (f.kind != "stall" or j < i))
+            if j != i and s.robot == f.robot and first and f.at < s.until:  # type: ignore[operator]
+                _fail(source, f"faults[{i}]", f"robot {f.robot} is stalled from {s.at} to {s.until} s "
+                                              f"(faults[{j}]): a {f.kind} at {f.at} s overlaps it")
+        if f.kind == "stall" and f.robot in crashed:
+            _fail(source, f"faults[{i}]", f"robot {f.robot} stalls while crashed")
         if f.kind == "crash":
             if f.robot in crashed:
                 _fail(source, f"faults[{i}]", f"robot {f.robot} crashes twice without a restart")

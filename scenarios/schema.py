@@ -121,9 +121,9 @@ class Fault(_Strict, kw_only=True):
     """Something that happens to the run (issue: stress scenarios)."""
 
     at: float                                      # s of sim time
-    kind: Literal["partition", "crash", "restart"]
-    until: float | None = None                     # partition: healed at this time
-    robot: int | None = None                       # crash / restart: which robot
+    kind: Literal["partition", "crash", "restart", "stall"]
+    until: float | None = None                     # partition: healed at this time; stall: continued then
+    robot: int | None = None                       # crash / restart / stall: which robot
     groups: list[list[int]] | None = None          # partition: links between groups are cut
 
 

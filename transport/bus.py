@@ -150,23 +150,40 @@ class Inbox:
     """An actor's inbox: a FIFO of (key, payload) with one awaiting consumer.
 
     Cheaper than asyncio.Queue on the hot path; ``close`` ends the async iteration after
-    the items already queued have been drained (actor teardown drains its inbox)."""
+    the items already queued have been drained (actor teardown drains its inbox).
+    ``hold`` is a stopped process (an in-process stall, tools/launch/stall.py): what
+    arrives is queued and the consumer is not woken until ``release`` (or ``close``)."""
 
     def __init__(self) -> None:
         self._items: collections.deque[tuple[str, bytes]] = collections.deque()
         self._waiter: asyncio.Future[None] | None = None
         self._closed = False
+        self._held = False
 
     def put(self, k: str, payload: bytes) -> None:
         if self._closed:
             return
         self._items.append((k, payload))
         w = self._waiter
-        if w is not None and not w.done():
+        if w is not None and not w.done() and not self._held:
             w.set_result(None)
+
+    def hold(self) -> None:
+        self._held = True
+
+    def release(self) -> None:
+        self._held = False
+        w = self._waiter
+        if self._items and w is not None and not w.done():
+            w.set_result(None)
+
+    @property
+    def held(self) -> bool:
+        return self._held
 
     def close(self) -> None:
         self._closed = True
+        self._held = False
         w = self._waiter
         if w is not None and not w.done():
             w.set_result(None)
@@ -185,8 +202,8 @@ class Inbox:
 
     async def get(self) -> tuple[str, bytes] | None:
         """The next item, or None once closed and empty."""
-        while not self._items:
-            if self._closed:
+        while not self._items or self._held:
+            if self._closed and not self._items:
                 return None
             self._waiter = asyncio.get_running_loop().create_future()
             try:
@@ -216,7 +233,7 @@ class HandlingInbox(Inbox):
 
     def deliver(self, k: str, payload: bytes) -> None:
         w = self._waiter
-        if self._items or w is None or w.done() or self._closed:
+        if self._items or w is None or w.done() or self._closed or self._held:
             self.put(k, payload)
             return
         try:

@@ -98,6 +98,7 @@ class World:
         self.ended = False        # the clock has stopped (robots leaving now is no fault)
         self.stopped_early = False
         self.alive = [True] * self.n
+        self.silent: set[int] = set()     # live robots not heard for command_timeout (``_check_silent``)
         self.stats: dict[int, dict[str, float]] = {}   # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
@@ -192,6 +193,7 @@ class World:
                 if self.partitions:
                     self._update_partition(loop.time() - t0)
                 self._advance(loop.time())
+                self._check_silent(loop.time())
                 if k % self.sense_every == 0:
                     self._sense(loop.time())
                 if k % self.topo_every == 0:
@@ -267,6 +269,20 @@ class World:
                 stale = expiry <= end
                 self.v[stale] = 0.0
                 self.omega[stale] = 0.0
+
+    def _check_silent(self, now: float) -> None:
+        """A live robot that has sent no command for ``command_timeout`` (its process
+        hangs, or is stopped: the world has stopped its body) is ``silent`` from then
+        (``since``) until a command comes again (``heard``): the trace says so, and
+        ``formation verify`` counts such a robot as no robot up at a completion, as
+        ``_assignment`` does."""
+        due = now - self.sc.protocol.command_timeout
+        lapsed = np.flatnonzero((self.last_cmd < due) & (self.last_cmd > -math.inf))
+        for i in lapsed.tolist():
+            if i not in self.silent and self.alive[i] and not self.ended:
+                self.silent.add(i)
+                since = float(self.last_cmd[i]) + self.sc.protocol.command_timeout - self.t0
+                self._event(i, "silent", since=round(since, 6))
 
     def position_at(self, i: int, now: float) -> tuple[float, float]:
         """Where robot i is at ``now`` (>= ``_t``), without integrating the others."""
@@ -351,6 +367,9 @@ class World:
                 max(-sc.robots.v_max, min(sc.robots.v_max, msg.v)),
                 max(-sc.omega_max, min(sc.omega_max, msg.omega)))
             self.last_cmd[sender] = now
+            if sender in self.silent:
+                self.silent.discard(sender)
+                self._event(sender, "heard")
         elif isinstance(msg, m.Report):
             self._on_report(now, msg)
 

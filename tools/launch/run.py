@@ -19,6 +19,7 @@ from formation.agents.pathfollow import Gains
 from formation.agents.robot import Oracle, Robot
 from formation.scenarios.load import build_path, starts
 from formation.scenarios.schema import Formation, Scenario
+from formation.tools.launch.stall import Stall
 from formation.transport import vtime
 from formation.transport.auth import load_team_key, secure
 from formation.transport.bus import radio_summary
@@ -138,13 +139,23 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
             await asyncio.sleep(1.0)
 
     async def faults() -> None:
-        """Crashes and restarts of the scenario's [[faults]] (partitions are the world's)."""
+        """Crashes, restarts and stalls of the scenario's [[faults]] (partitions are the
+        world's); a stall is its start and its end (tools/launch/stall.py)."""
         restarts = 0
-        for f in sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at):
-            await asyncio.sleep(max(0.0, f.at - (loop.time() - world.t0)))
-            i = f.robot
+        stalls: dict[int, Stall] = {}
+        steps = [(f.at, f.kind, f.robot) for f in sc.faults if f.kind in ("crash", "restart", "stall")]
+        steps += [(f.until, "stall_end", f.robot) for f in sc.faults if f.kind == "stall"]
+        for at, kind, i in sorted(steps, key=lambda s: s[0]):      # (stable: the file's order at one time)
+            await asyncio.sleep(max(0.0, at - (loop.time() - world.t0)))
             assert i is not None
-            if f.kind == "crash":
+            if kind == "stall":
+                stalls[i] = Stall(robots[i])
+                stalls[i].begin()
+                world.fault(i, "stall")
+            elif kind == "stall_end":
+                stalls.pop(i).end()
+                world.fault(i, "stall_end")
+            elif kind == "crash":
                 robots[i].stop()
                 await asyncio.gather(tasks[i], return_exceptions=True)
                 world.fault(i, "robot_down", cause="crash")

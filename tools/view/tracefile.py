@@ -128,6 +128,7 @@ class Timeline:
         self.switched: list[float | None] = [None] * len(self.names)
         self.roles: list[list[tuple[float, int, int | None]]] = [[] for _ in self.names]
         self.downs: list[tuple[float, int, bool]] = []                     # (t, robot, up)
+        self.silences: list[tuple[float, int, bool]] = []                  # (t, robot, heard): world/world.py
         self.cuts: list[tuple[float, float, dict[int, int] | None]] = []   # (from, until, robot -> group)
         self.estimates: dict[int, tuple[list[float], list[float]]] = {}    # robot -> (t, z_i)
         for e in tr.events:
@@ -142,6 +143,10 @@ class Timeline:
             elif kind == "role" and isinstance(k, int) and 0 <= k < len(self.roles) and isinstance(r, int):
                 role = e.get("role")
                 self.roles[k].append((t, r, role if isinstance(role, int) and role >= 0 else None))
+            elif kind in ("silent", "heard") and isinstance(r, int):
+                since = e.get("since")
+                self.silences.append((float(since) if kind == "silent" and isinstance(since, int | float) else t,
+                                      r, kind == "heard"))
             elif kind == "fault":
                 f = e.get("fault")
                 if f in ("robot_down", "robot_up") and isinstance(r, int):
@@ -182,6 +187,16 @@ class Timeline:
             if te <= t and 0 <= r < self.n:
                 alive[r] = up
         return alive
+
+    def up_at(self, t: float) -> list[bool]:
+        """Alive and not silent at ``t``: a robot whose process lives but has sent the world
+        no command for its command timeout (stopped, hung) is stopped by the world, and
+        holds no role but a body's (world/world.py, ``_assignment``)."""
+        silent = [False] * self.n
+        for te, r, heard in self.silences:
+            if te <= t and 0 <= r < self.n:
+                silent[r] = not heard
+        return [a and not s for a, s in zip(self.alive_at(t), silent)]
 
     def cut_at(self, t: float) -> dict[int, int] | None:
         cut = None

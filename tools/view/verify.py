@@ -2,7 +2,8 @@
 
 A switching run passes when every formation completed, in order; each assignment is a
 valid partial permutation (no role held twice, a role for min(M, robots up) robots: a
-robot down at the completion cannot hold one); at each completion the best rigid fit of
+robot down at the completion — or silent, its process stopped or hung: world/world.py — cannot
+hold one); at each completion the best rigid fit of
 the template onto the assigned robots' true positions leaves every robot within the
 tolerance (the header's + FIT_MARGIN, or the caller's); and no two robots ever came
 closer than one diameter.  The displacement cost against the centralised optimum and the
@@ -204,7 +205,7 @@ def _switching(summary: dict[str, Any], tr: Trace, timeline: Timeline, tol: floa
         if at < start:
             failures.append(f"formation {k} completed at {at} s, before formation {k - 1} at {start} s")
         tpl = np.asarray(form["points"], dtype=float)
-        up = [i for i, alive in enumerate(timeline.alive_at(at)) if alive]
+        up = [i for i, alive in enumerate(timeline.up_at(at)) if alive]
         pairs = _roles(k, rec, len(tpl), len(up), n, failures)
         if not pairs:
             start = at
@@ -248,7 +249,7 @@ def _path(summary: dict[str, Any], tr: Trace, timeline: Timeline, limits: PathLi
             failures.append(f"formation {k} ({form.get('name')}) never completed")
         end = float(end) if end is not None else float(t[-1])
         offsets = np.asarray(form["offsets"], dtype=float)
-        up = sum(timeline.alive_at(end))
+        up = sum(timeline.up_at(end))
         pairs = _roles(k, rec, len(offsets), up, n, failures) if rec.get("assignment") else list(enumerate(range(n)))
         if not pairs:
             continue
