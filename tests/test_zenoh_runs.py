@@ -494,3 +494,40 @@ def test_replays_of_a_recorded_keyed_run_are_every_one_refused(tmp_path: Path, c
     assert s["rejected_reasons"] == {"replay": 3 * REPLAYS}, s["rejected_reasons"]
     assert s["messages"]["rejected"] == 3 * REPLAYS
     _verify(out)
+
+
+def test_a_scenario_stall_stops_and_continues_the_robots_process(tmp_path: Path) -> None:
+    """A ``[[faults]]`` stall over Zenoh: ``formation run`` stops robot 3's agent process
+    (SIGSTOP) at 8 s of the run's clock and continues it (SIGCONT) at 20 s — 3 s of wall
+    time at --speed 4, three times the board's stale window.  The world records the robot
+    silent (its command timed out) and heard again; continued with its old incarnation,
+    a backlog and overdue timers, the robot finds its loop late and listens before it
+    decides.  No role is held twice, nobody touches anybody, the run completes and
+    verifies, and every process the launcher started is gone at the end."""
+    sc = tmp_path / "stall.toml"
+    sc.write_text(SMALL.format(duration=300.0)
+                  + '[[faults]]\nat = 8.0\nuntil = 20.0\nkind = "stall"\nrobot = 3\n')
+    out = tmp_path / "run"
+    res = subprocess.run(PY + ["run", str(sc), "--out", str(out), "--transport", "zenoh", "--procs", "2",
+                               "--speed", "4", "--wait", "60"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=400)
+    log = (out / "processes.log").read_text() if (out / "processes.log").exists() else ""
+    assert res.returncode == 0, res.stdout + res.stderr + log
+    # robot 3 had a process of its own (a stall stops a whole process): two processes, {3} one
+    agents = sorted(line.split(":")[0].removeprefix("formation agent ") for line in log.splitlines()
+                    if "up, waiting for the world" in line)
+    assert sorted(agents) == ["0-2", "3"], agents
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] and s["collisions"] == 0 and s["faults"] == 0, s
+    events = _events(out)
+    silent = [e for e in events if e["robot"] == 3 and e["kind"] == "silent"]
+    heard = [e for e in events if e["robot"] == 3 and e["kind"] == "heard"]
+    assert silent and heard and silent[0]["since"] < heard[0]["t"], (silent, heard)
+    stall = max((e for e in events if e["robot"] == 3 and e["kind"] == "late_loop"), key=lambda e: e["late"])
+    assert stall["late"] > 4.0, stall
+    for f in s["formations"]:
+        roles = [r for r in f["assignment"] if r is not None]
+        assert len(roles) == len(set(roles)), f
+    _verify(out)
+    ps = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True).stdout
+    assert str(sc) not in ps, ps

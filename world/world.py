@@ -75,6 +75,8 @@ class World:
         self.done_robots: list[set[int]] = [set() for _ in sc.formations]
         # done and not undone since (a dead robot: when it died — its body holds that point)
         self._done_now: list[set[int]] = [set() for _ in sc.formations]
+        # where each robot's body stood when it said it was done, and how far off its point
+        self._done_where: list[dict[int, tuple[float, float, float]]] = [{} for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
         self.in_range = radio.RadioRange(self)      # tools/launch/run.py hands it to the in-memory bus
@@ -397,6 +399,9 @@ class World:
             self.done_robots[k].add(r.sender)
             if self.alive[r.sender]:
                 self._done_now[k].add(r.sender)
+                d = r.data.get("d")
+                off = float(d) if isinstance(d, int | float) and math.isfinite(d) else 0.0
+                self._done_where[k][r.sender] = (*self.position_at(r.sender, now), off)
         elif r.kind == "undone" and self.alive[r.sender]:
             self._done_now[k].discard(r.sender)
         elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
@@ -419,7 +424,8 @@ class World:
         following none at all (the formation moves on, its body does not).  A robot
         that has gone silent for ``command_timeout`` (its process hangs: the world has
         stopped it) counts as a dead one — the others take it for dead, and its last
-        report may name a role another robot holds by now."""
+        report may name a role another robot holds by now.  A dead robot's body holds its
+        point only while it stands within the tolerance of it (``_still_on``)."""
         roles, silent = self.roles[k], now - self.sc.protocol.command_timeout
         up = [self.alive[i] and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
         out = [roles.get(i) if up[i] else None for i in range(self.n)]
@@ -428,10 +434,19 @@ class World:
         held = {r for r in out if r is not None}
         for i in sorted(self._done_now[k]):
             role = roles.get(i)
-            if not up[i] and role is not None and role not in held:
+            if not up[i] and role is not None and role not in held and self._still_on(k, i, now):
                 out[i] = role
                 held.add(role)
         return out
+
+    def _still_on(self, k: int, i: int, now: float) -> bool:
+        """Does robot i's body still stand within the tolerance of the point it said it was
+        done on (formation k)?  Off it by what it said then, plus how far it has gone since:
+        a body counts as holding a point only within the tolerance of it (a process
+        stopped in the midst of a move leaves its body going on for ``command_timeout``)."""
+        x0, y0, off = self._done_where[k].get(i, (math.nan, math.nan, 0.0))
+        x, y = self.position_at(i, now) if now >= self._t else (float(self.poses[i, 0]), float(self.poses[i, 1]))
+        return math.hypot(x - x0, y - y0) + off <= self.sc.sequencing.tolerance
 
     def summary(self) -> dict[str, Any]:
         out = {"formations": [{"name": f.name,

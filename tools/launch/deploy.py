@@ -32,7 +32,7 @@ from formation.agents.actor import Actor
 from formation.scenarios.load import starts
 from formation.scenarios.schema import Scenario
 from formation.tools.launch.ids import ids_text
-from formation.tools.launch.run import build_summary, robot_factory
+from formation.tools.launch.run import build_summary, fault_schedule, robot_factory
 from formation.transport import clock
 from formation.transport import messages as m
 from formation.transport.auth import OVERHEAD, mac_hint, secure
@@ -378,29 +378,34 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
         children.append(world)
         agents = [agent(g) for g in groups]
         process_of = {i: j for j, g in enumerate(groups) for i in g}
-        schedule = sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at)
+        schedule = fault_schedule(sc)
         if schedule:
-            # crashes kill a real process (SIGKILL), restarts start a new one; times are the
-            # world's clock, which starts when the world says so
+            # crashes kill a real process (SIGKILL), restarts start a new one, a stall stops
+            # one (SIGSTOP) and continues it (SIGCONT); times are the world's clock, which
+            # starts when the world says so
             while "starting the clock" not in world_log_path.read_text():
                 if world.poll() is not None:
                     return world.wait()
                 time.sleep(0.05)
             t0 = time.monotonic()
-            for f in schedule:
-                while time.monotonic() < t0 + f.at / speed:
+            for at, kind, robot in schedule:
+                while time.monotonic() < t0 + at / speed:
                     if world.poll() is not None:
                         return world.wait()
                     time.sleep(0.02)
-                assert f.robot is not None
-                j = process_of[f.robot]             # (a process of its own: ids.spread)
-                if f.kind == "crash":
+                j = process_of[robot]               # (a process of its own: ids.spread)
+                if kind == "crash":
                     agents[j].kill()
                     agents[j].wait()
-                else:
+                elif kind == "restart":
                     agents[j] = agent(groups[j])
+                elif agents[j].poll() is None:
+                    agents[j].send_signal(signal.SIGSTOP if kind == "stall" else signal.SIGCONT)
         return world.wait()
     finally:
+        for c in children[1:]:               # a process stopped by a stall must hear its SIGTERM
+            if c.poll() is None:
+                c.send_signal(signal.SIGCONT)
         # the world first: stopped, it tells the robots and waits for their counters, then
         # writes summary.json; then whatever is left
         if children and children[0].poll() is None:

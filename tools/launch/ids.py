@@ -58,8 +58,8 @@ def ids_text(ids: list[int]) -> str:
 def spread(xy: np.ndarray, procs: int, alone: set[int] = frozenset()) -> list[list[int]]:
     """The robots (start positions ``xy``, N x 2) in ``procs`` groups, one per process.
 
-    A robot in ``alone`` (one that a scenario's fault crashes or restarts: that kills or
-    starts its process) gets a process of its own.  The others are cut, in the order of
+    A robot in ``alone`` (one that a scenario's fault crashes, restarts or stalls: that
+    kills, starts or stops its process) gets a process of its own.  The others are cut, in the order of
     where they start along the longer side of the team's spread, into groups of sizes
     differing by at most one: a process's robots start near each other, so its radio
     subscriptions (their neighbours' keys, transport/hosted.py) overlap.  Deterministic."""
@@ -68,7 +68,7 @@ def spread(xy: np.ndarray, procs: int, alone: set[int] = frozenset()) -> list[li
     k = procs - len(alone)
     if not 1 <= procs <= n or (rest and k < 1):
         raise ValueError(f"--procs {procs}: expected 1..{n}"
-                         + (f" and at least {len(alone) + 1}: robots {ids_text(sorted(alone))} crash or restart "
+                         + (f" and at least {len(alone) + 1}: robots {ids_text(sorted(alone))} crash, restart or stall "
                             "in the scenario and need a process each" if alone else ""))
     groups = [[i] for i in sorted(alone)]
     if rest:
@@ -87,5 +87,5 @@ def process_groups(sc: Scenario, seed: int | None, procs: int | None) -> list[li
     n = sc.robots.count
     if procs is None:
         return [[i] for i in range(n)]
-    faulty = {f.robot for f in sc.faults if f.kind in ("crash", "restart") and f.robot is not None}
+    faulty = {f.robot for f in sc.faults if f.kind in ("crash", "restart", "stall") and f.robot is not None}
     return spread(starts(sc, sc.seed if seed is None else seed)[:, :2], procs, faulty)

@@ -91,6 +91,18 @@ def robot_factory(sc: Scenario, oracle: Oracle | None = None) -> Callable[..., R
     return lambda rid, bus, incarnation=0: PathRobot(rid, cfg, bus, incarnation=incarnation)
 
 
+def fault_schedule(sc: Scenario) -> list[tuple[float, str, int]]:
+    """What happens to the robots, in time order: ``(at, kind, robot)`` with kind ``crash``
+    (the robot stops; over Zenoh its process is killed), ``restart`` (a new robot; a new
+    process), ``stall`` (tools/launch/stall.py; over Zenoh SIGSTOP) and ``stall_end`` (at
+    the stall's ``until``; SIGCONT).  Over Zenoh each such robot has a process of its own
+    (tools/launch/ids.py, ``process_groups``).  Faults at one time keep the file's order."""
+    steps = [(f.at, f.kind, f.robot) for f in sc.faults if f.kind in ("crash", "restart", "stall")]
+    steps += [(f.until, "stall_end", f.robot) for f in sc.faults if f.kind == "stall"]
+    return sorted(((float(at), kind, int(r)) for at, kind, r in steps  # type: ignore[arg-type]
+                   if at is not None and r is not None), key=lambda s: s[0])
+
+
 class Progress:
     """One line on stderr, rewritten about once a wall second."""
 
@@ -143,11 +155,8 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
         world's); a stall is its start and its end (tools/launch/stall.py)."""
         restarts = 0
         stalls: dict[int, Stall] = {}
-        steps = [(f.at, f.kind, f.robot) for f in sc.faults if f.kind in ("crash", "restart", "stall")]
-        steps += [(f.until, "stall_end", f.robot) for f in sc.faults if f.kind == "stall"]
-        for at, kind, i in sorted(steps, key=lambda s: s[0]):      # (stable: the file's order at one time)
+        for at, kind, i in fault_schedule(sc):
             await asyncio.sleep(max(0.0, at - (loop.time() - world.t0)))
-            assert i is not None
             if kind == "stall":
                 stalls[i] = Stall(robots[i])
                 stalls[i].begin()

@@ -1,9 +1,10 @@
 """``formation verify``'s judgement of one run, from its files alone (docs/design.md, "Running").
 
 A switching run passes when every formation completed, in order; each assignment is a
-valid partial permutation (no role held twice, a role for min(M, robots up) robots: a
-robot down at the completion — or silent, its process stopped or hung: world/world.py — cannot
-hold one); at each completion the best rigid fit of
+valid partial permutation (no role held twice, a role for min(M - blocked, robots up)
+robots: a robot down at the completion — or silent, its process stopped or hung:
+world/world.py — cannot hold one, and a point the body of such a robot lies on, blocked,
+nobody can: ``_blocked``); at each completion the best rigid fit of
 the template onto the assigned robots' true positions leaves every robot within the
 tolerance (the header's + FIT_MARGIN, or the caller's); and no two robots ever came
 closer than one diameter.  The displacement cost against the centralised optimum and the
@@ -27,7 +28,7 @@ import numpy as np
 
 from formation.tools.study.analysis import frame_at, kabsch_residual, read_run
 from formation.tools.study.optimum import bottleneck, optimum
-from formation.tools.view.tracefile import Timeline, Trace
+from formation.tools.view.tracefile import Timeline, Trace, targets
 from formation.world import pathmetrics, radio
 
 FIT_MARGIN = 0.02      # m a robot may stand off its point beyond the header's tolerance at completion
@@ -171,22 +172,43 @@ def verify(run_dir: Path, tol: float | None = None, limits: PathLimits = PathLim
                   limits=asdict(limits) if path else {})
 
 
-def _roles(k: int, rec: dict[str, Any], m: int, up: int, n: int, failures: list[str]) -> list[tuple[int, int]] | None:
+def _roles(k: int, rec: dict[str, Any], m: int, up: int, n: int, failures: list[str],
+           blocked: int = 0) -> list[tuple[int, int]] | None:
     """The (robot, role) pairs of formation k's assignment, or None (a failure noted) when
-    it is no partial permutation holding min(m, up) of the m roles."""
+    it is no partial permutation holding min(m - blocked, up) of the m roles (``blocked``:
+    points a body lies on, ``_blocked``)."""
     assignment = rec.get("assignment") or []
     pairs = [(i, r) for i, r in enumerate(assignment) if r is not None]
     roles = [r for _, r in pairs]
-    want = min(m, up)
+    want = min(m - blocked, up)
     if len(assignment) not in (0, n):
         failures.append(f"formation {k}: an assignment for {len(assignment)} robots, {n} in the team")
     elif len(set(roles)) != len(roles):
         failures.append(f"formation {k}: a role is held twice: {assignment}")
     elif any(not 0 <= r < m for r in roles) or len(pairs) < want:
-        failures.append(f"formation {k}: {len(pairs)} valid roles held, {want} wanted ({up} robots up)")
+        failures.append(f"formation {k}: {len(pairs)} valid roles held, {want} wanted ({up} robots up"
+                        + (f", {blocked} points blocked by a body" if blocked else "") + ")")
     else:
         return pairs
     return None
+
+
+def _blocked(tr: Trace, k: int, at: float, assignment: list[int | None], up: list[int]) -> set[int]:
+    """The points of formation k that, at its completion ``at``, the body of a robot not up
+    (down, or silent: world/world.py) and holding no role lies within reach of —
+    tolerance + diameter, the robots' own rule (agents/bodies.py): a robot on such a point
+    could touch the body, so nobody takes it — with FIT_MARGIN to spare for where the
+    others last heard the body against where it stands.  Nobody can hold them: they are
+    not wanted.  A body holds a point (its role in the assignment) only as the world
+    credits it: done on it, within the tolerance (world/world.py, ``_assignment``)."""
+    h = tr.header
+    bodies = [i for i in range(tr.poses.shape[1]) if i not in up and (i >= len(assignment) or assignment[i] is None)]
+    if not bodies:
+        return set()
+    xy = tr.poses[frame_at(tr.times, at), :, :2]
+    pts = targets(tr, k, at, assignment, xy)
+    reach = float(h.get("tolerance", 0.05)) + float(h.get("diameter", 0.12)) + FIT_MARGIN
+    return {j for j, q in enumerate(pts) if any(math.dist(q, xy[i]) <= reach for i in bodies)}
 
 
 def _switching(summary: dict[str, Any], tr: Trace, timeline: Timeline, tol: float,
@@ -206,7 +228,8 @@ def _switching(summary: dict[str, Any], tr: Trace, timeline: Timeline, tol: floa
             failures.append(f"formation {k} completed at {at} s, before formation {k - 1} at {start} s")
         tpl = np.asarray(form["points"], dtype=float)
         up = [i for i, alive in enumerate(timeline.up_at(at)) if alive]
-        pairs = _roles(k, rec, len(tpl), len(up), n, failures)
+        blocked = _blocked(tr, k, at, rec.get("assignment") or [], up)
+        pairs = _roles(k, rec, len(tpl), len(up), n, failures, len(blocked))
         if not pairs:
             start = at
             continue
