@@ -89,6 +89,12 @@ def test_the_channel_stress_scenario_is_what_its_generator_writes() -> None:
     assert (sc.network.capacity, sc.network.loss, sc.network.frame_bytes, sc.network.queue) == (1e6, 0.1, 1500, 32)
 
 
+def test_a_stall_takes_at_until_and_robot(tmp_path: Path) -> None:
+    sc = load_text(BASE + _STALL.format(until="until = 8.0", robot="robot = 1")
+                   + _STALL.replace("5.0", "8.0").format(until="until = 9.0", robot="robot = 1"), tmp_path)
+    assert [(f.kind, f.at, f.until, f.robot) for f in sc.faults] == [("stall", 5.0, 8.0, 1), ("stall", 8.0, 9.0, 1)]
+
+
 def test_an_integer_where_a_float_is_expected_is_fine(tmp_path: Path) -> None:
     assert load_text(BASE.replace("range = 1.2", "range = 2"), tmp_path).radio.range == 2.0
 
@@ -98,6 +104,8 @@ def load_text(text: str, tmp: Path) -> Scenario:
     p.write_text(text)
     return load(p)
 
+
+_STALL = '[[faults]]\nat = 5.0\n{until}\nkind = "stall"\n{robot}\n'
 
 MALFORMED = {
     "unknown-top-level-key": (BASE.replace('seed = 3', 'seed = 3\ncolour = "red"'), "colour"),
@@ -137,6 +145,18 @@ MALFORMED = {
     "str-capacity": (BASE + '[network]\ncapacity = "1 Mbit/s"\n', "network.capacity"),
     "negative-queue": (BASE + "[network]\nqueue = -1\n", "network.queue"),
     "float-queue": (BASE + "[network]\nqueue = 3.5\n", "network.queue"),
+    "stall-without-until": (BASE + _STALL.format(until="", robot="robot = 1"), "faults[0].until"),
+    "stall-until-before-at": (BASE + _STALL.format(until="until = 4.0", robot="robot = 1"), "faults[0].until"),
+    "stall-without-robot": (BASE + _STALL.format(until="until = 8.0", robot=""), "faults[0].robot"),
+    "stall-of-no-robot": (BASE + _STALL.format(until="until = 8.0", robot="robot = 3"), "faults[0].robot"),
+    "stall-with-groups": (BASE + _STALL.format(until="until = 8.0", robot="robot = 1\ngroups = [[0], [1, 2]]"),
+                          "faults[0].groups"),
+    "stalls-overlapping": (BASE + _STALL.format(until="until = 8.0", robot="robot = 1")
+                           + _STALL.replace("5.0", "7.0").format(until="until = 9.0", robot="robot = 1"), "faults[1]"),
+    "crash-during-a-stall": (BASE + _STALL.format(until="until = 8.0", robot="robot = 1")
+                             + '[[faults]]\nat = 6.0\nkind = "crash"\nrobot = 1\n', "faults[1]"),
+    "stall-while-crashed": (BASE + '[[faults]]\nat = 1.0\nkind = "crash"\nrobot = 1\n'
+                            + _STALL.format(until="until = 8.0", robot="robot = 1"), "faults[1]"),
 }
 
 

@@ -7,7 +7,9 @@ the present only when something needs them — a command arrives, a pose is sens
 is recorded, the topology or the contacts are checked (at least every 50 ms).  It
 publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbours,
 counts contacts (closest approach over each interval, not only at its ends), and records
-trace.jsonl.  It learns what the robots decide only from their reports, and judges
+trace.jsonl — with ``silent`` when a live robot has sent no command for ``command_timeout``
+(its process hangs or is stopped) and ``heard`` when it does again.  It learns what the
+robots decide only from their reports, and judges
 completion from them (docs/design.md: ``completed_at`` is when the first robot switched away
 from a formation).  On a wall clock it measures how late each step wakes against its due
 time, and says when it falls behind (world/overload.py): a trace event, summary.json's

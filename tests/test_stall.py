@@ -1,0 +1,114 @@
+"""A robot that stalls (scenarios' ``[[faults]] kind = "stall"``, in memory): its actor
+neither runs nor reads its inbox from ``at`` to ``until`` (tools/launch/stall.py), its
+body stops at the world's command timeout, and it comes back with its old incarnation, a
+backlog and overdue timers.  The team survives it: every run completes and passes
+`formation verify`, no role is held twice, nobody touches anybody.  The 1-3-10 s x seeds
+1-10 matrix is measured in docs/stress.md; here a few of its runs."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from formation.scenarios.load import from_dict
+from formation.tools.cli.verify import text
+from formation.tools.launch.run import run
+from formation.tools.view.verify import verify
+from formation.transport.bus import HandlingInbox, Inbox
+
+STALL = Path(__file__).resolve().parents[1] / "scenarios" / "stress" / "stall.toml"
+
+
+def _scenario(at: float, length: float, robot: int = 2):
+    data = tomllib.loads(STALL.read_text())
+    data["faults"] = [{"at": at, "until": at + length, "kind": "stall", "robot": robot}]
+    return from_dict(data, f"stall {length:g} s at {at:g} s")
+
+
+def _run(tmp: Path, at: float, length: float, seed: int, robot: int = 2) -> tuple[dict, list[dict], list[dict]]:
+    out = tmp / f"stall-{at:g}-{length:g}-{seed}"
+    s = run(_scenario(at, length, robot), seed=seed, out=out)
+    report = verify(out)
+    assert report.ok, "\n".join(text(report))
+    lines = [json.loads(x) for x in (out / "trace.jsonl").read_text().splitlines()]
+    events = [e for e in lines if e["type"] == "event"]
+    frames = [e for e in lines if e["type"] == "frame"]
+    assert s["completed"] and s["collisions"] == 0
+    for f in s["formations"]:
+        roles = [r for r in f["assignment"] if r is not None]
+        assert len(roles) == len(set(roles)), f
+    return s, events, frames
+
+
+@pytest.mark.parametrize("length,seed", [(1.0, 1), (3.0, 2), (10.0, 1), (10.0, 4)])
+def test_a_stall_mid_triangle_is_survived(tmp_path: Path, length: float, seed: int) -> None:
+    """Robot 2 stops 20 s in, driving to its point of the triangle (N = M): it says
+    nothing while stopped, its body stops at the command timeout, the world calls it
+    silent; continued, its loop is late by the stall and it listens before it decides."""
+    s, events, frames = _run(tmp_path, 20.0, length, seed)
+    until = 20.0 + length
+    mine = [e for e in events if e["robot"] == 2 and 20.0 < e["t"] < until]
+    assert {e["kind"] for e in mine} <= {"silent"}, mine          # a stopped process says nothing
+    faults = [(e["t"], e["fault"]) for e in events if e["kind"] == "fault"]
+    assert faults == [(20.0, "stall"), (until, "stall_end")]
+    silent = next(e for e in events if e["robot"] == 2 and e["kind"] == "silent")
+    assert 20.0 <= silent["since"] <= 20.5 + 1e-9                  # its last command, plus the world's timeout
+    assert any(e["robot"] == 2 and e["kind"] == "heard" and e["t"] >= until for e in events)
+    late = next(e for e in events if e["robot"] == 2 and e["kind"] == "late_loop")
+    assert late["t"] == until and late["late"] == pytest.approx(length, abs=0.11)
+    # its body stood still from the world's command timeout until it came back
+    held = [f["poses"][2][:2] for f in frames if 20.6 <= f["t"] <= until]
+    assert max(math.dist(held[0], q) for q in held) < 1e-9, held
+
+
+def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path) -> None:
+    """Robot 2 stops 50 s in for 10 s, on its way to its point of the X (five points, six
+    robots): the team takes it for dead, its body near the point blocks it, and the team
+    completes the X without that point — which `formation verify` accepts as blocked, and
+    the world credits the stopped robot with no role."""
+    s, events, _ = _run(tmp_path, 50.0, 10.0, 1)
+    x = s["formations"][1]
+    assert x["completed_at"] < 60.0 and x["assignment"][2] is None
+    assert any(e["kind"] == "peer_down" and e["peer"] == 2 for e in events)
+    assert any(e["kind"] == "peer_up" and e["peer"] == 2 and e["t"] >= 60.0 for e in events)
+
+
+def test_a_stalled_run_is_the_same_run_every_time(tmp_path: Path) -> None:
+    digests = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        run(_scenario(20.0, 3.0), seed=3, out=out)
+        digests.append(hashlib.sha256((out / "trace.jsonl").read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+
+
+async def test_a_held_inbox_queues_in_order_and_wakes_nobody_until_released() -> None:
+    handled: list[str] = []
+    inbox = HandlingInbox(lambda k, p: handled.append(k))
+    got: list[str] = []
+
+    async def reader(box: Inbox) -> None:
+        async for k, _ in box:
+            got.append(k)
+
+    task = asyncio.create_task(reader(inbox))
+    await asyncio.sleep(0)
+    inbox.hold()
+    inbox.deliver("a", b"")                  # idle, but held: queued, not handled
+    inbox.put("b", b"")
+    await asyncio.sleep(0.01)
+    assert handled == [] and got == [] and len(inbox) == 2 and inbox.held
+    inbox.release()
+    await asyncio.sleep(0.01)
+    assert got == ["a", "b"] and not inbox.held
+    inbox.hold()
+    inbox.put("c", b"")
+    inbox.close()                            # a stop during a stall ends the reader
+    await asyncio.wait_for(task, 1.0)
+    assert got == ["a", "b", "c"]
