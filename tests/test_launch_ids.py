@@ -50,10 +50,10 @@ def test_spread_cuts_the_team_where_it_starts() -> None:
         range(25), key=lambda i: xy[i, 0])]
 
 
-def test_a_robot_that_crashes_or_restarts_gets_a_process_of_its_own() -> None:
+def test_a_robot_that_crashes_restarts_or_stalls_gets_a_process_of_its_own() -> None:
     xy = np.column_stack([np.arange(6.0), np.zeros(6)])
     assert spread(xy, 3, {1, 4}) == [[1], [4], [0, 2, 3, 5]]
-    with pytest.raises(ValueError, match="at least 3: robots 1,4 crash or restart"):
+    with pytest.raises(ValueError, match="at least 3: robots 1,4 crash, restart or stall"):
         spread(xy, 2, {1, 4})
     for procs in (0, 7):
         with pytest.raises(ValueError, match=r"expected 1\.\.6"):
