@@ -79,6 +79,21 @@ def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path)
     assert any(e["kind"] == "peer_up" and e["peer"] == 2 and e["t"] >= 60.0 for e in events)
 
 
+def test_a_robot_back_from_a_stall_gives_up_the_role_another_took_meanwhile(tmp_path: Path) -> None:
+    """Robot 2 stops 44.6 s in, 25 cm from its point of the X; the surplus robot 5 takes
+    that role while robot 2 is away ("available": its line stale, its body not on the
+    point).  Continued with its old line, robot 2 still claims the role: the two settle it
+    by Algorithm 1 — robot 5, nearer, wins — and robot 2 becomes the surplus.  The X
+    completes with every role held once."""
+    s, events, _ = _run(tmp_path, 44.6, 10.0, 1)
+    took = [e for e in events if e["robot"] == 5 and e["kind"] == "role" and e["epoch"] == 1
+            and 44.6 < e["t"] < 54.6]
+    assert [(e["role"], e["reason"]) for e in took] == [(3, "available")]
+    lost = next(e for e in events if e["robot"] == 2 and e["kind"] == "role" and e["t"] > 54.6)
+    assert (lost["reason"], lost["lost"], lost["to"]) == ("lost", 3, 5)
+    assert s["formations"][1]["assignment"][5] == 3 and s["formations"][1]["assignment"][2] is None
+
+
 def test_a_stalled_run_is_the_same_run_every_time(tmp_path: Path) -> None:
     digests = []
     for k in range(2):
