@@ -7,7 +7,9 @@ the present only when something needs them — a command arrives, a pose is sens
 is recorded, the topology or the contacts are checked (at least every 50 ms).  It
 publishes each robot's own noisy pose at ``sensing.rate`` and its radio neighbours,
 counts contacts (closest approach over each interval, not only at its ends), and records
-trace.jsonl.  It learns what the robots decide only from their reports, and judges
+trace.jsonl — with ``silent`` when a live robot has sent no command for ``command_timeout``
+(its process hangs or is stopped) and ``heard`` when it does again.  It learns what the
+robots decide only from their reports, and judges
 completion from them (docs/design.md: ``completed_at`` is when the first robot switched away
 from a formation).  On a wall clock it measures how late each step wakes against its due
 time, and says when it falls behind (world/overload.py): a trace event, summary.json's
@@ -75,6 +77,8 @@ class World:
         self.done_robots: list[set[int]] = [set() for _ in sc.formations]
         # done and not undone since (a dead robot: when it died — its body holds that point)
         self._done_now: list[set[int]] = [set() for _ in sc.formations]
+        # where each robot's body stood when it said it was done, and how far off its point
+        self._done_where: list[dict[int, tuple[float, float, float]]] = [{} for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
         self.in_range = radio.RadioRange(self)      # tools/launch/run.py hands it to the in-memory bus
@@ -99,6 +103,7 @@ class World:
         self.stopped_early = False
         self.alive = [True] * self.n
         self.on_command: Callable[[int, float], None] | None = None   # (a run between processes)
+        self.silent: set[int] = set()     # live robots not heard for command_timeout (``_check_silent``)
         self.stats: dict[int, dict[str, float]] = {}   # per-process counters (multi-process runs)
         self.expect_stats = False
         self._stats_in = asyncio.Event()
@@ -194,6 +199,7 @@ class World:
                 if self.partitions:
                     self._update_partition(loop.time() - t0)
                 self._advance(loop.time())
+                self._check_silent(loop.time())
                 if k % self.sense_every == 0:
                     self._sense(loop.time())
                 if k % self.topo_every == 0:
@@ -269,6 +275,20 @@ class World:
                 stale = expiry <= end
                 self.v[stale] = 0.0
                 self.omega[stale] = 0.0
+
+    def _check_silent(self, now: float) -> None:
+        """A live robot that has sent no command for ``command_timeout`` (its process
+        hangs, or is stopped: the world has stopped its body) is ``silent`` from then
+        (``since``) until a command comes again (``heard``): the trace says so, and
+        ``formation verify`` counts such a robot as no robot up at a completion, as
+        ``_assignment`` does."""
+        due = now - self.sc.protocol.command_timeout
+        lapsed = np.flatnonzero((self.last_cmd < due) & (self.last_cmd > -math.inf))
+        for i in lapsed.tolist():
+            if i not in self.silent and self.alive[i] and not self.ended:
+                self.silent.add(i)
+                since = float(self.last_cmd[i]) + self.sc.protocol.command_timeout - self.t0
+                self._event(i, "silent", since=round(since, 6))
 
     def position_at(self, i: int, now: float) -> tuple[float, float]:
         """Where robot i is at ``now`` (>= ``_t``), without integrating the others."""
@@ -358,6 +378,9 @@ class World:
             self.last_cmd[sender] = now
             if self.on_command is not None:
                 self.on_command(sender, now)
+            if sender in self.silent:
+                self.silent.discard(sender)
+                self._event(sender, "heard")
         elif isinstance(msg, m.Report):
             self._on_report(now, msg)
 
@@ -389,6 +412,9 @@ class World:
             self.done_robots[k].add(r.sender)
             if self.alive[r.sender]:
                 self._done_now[k].add(r.sender)
+                d = r.data.get("d")
+                off = float(d) if isinstance(d, int | float) and math.isfinite(d) else 0.0
+                self._done_where[k][r.sender] = (*self.position_at(r.sender, now), off)
         elif r.kind == "undone" and self.alive[r.sender]:
             self._done_now[k].discard(r.sender)
         elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
@@ -411,7 +437,8 @@ class World:
         following none at all (the formation moves on, its body does not).  A robot
         that has gone silent for ``command_timeout`` (its process hangs: the world has
         stopped it) counts as a dead one — the others take it for dead, and its last
-        report may name a role another robot holds by now."""
+        report may name a role another robot holds by now.  A dead robot's body holds its
+        point only while it stands within the tolerance of it (``_still_on``)."""
         roles, silent = self.roles[k], now - self.sc.protocol.command_timeout
         up = [self.alive[i] and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
         out = [roles.get(i) if up[i] else None for i in range(self.n)]
@@ -420,10 +447,19 @@ class World:
         held = {r for r in out if r is not None}
         for i in sorted(self._done_now[k]):
             role = roles.get(i)
-            if not up[i] and role is not None and role not in held:
+            if not up[i] and role is not None and role not in held and self._still_on(k, i, now):
                 out[i] = role
                 held.add(role)
         return out
+
+    def _still_on(self, k: int, i: int, now: float) -> bool:
+        """Does robot i's body still stand within the tolerance of the point it said it was
+        done on (formation k)?  Off it by what it said then, plus how far it has gone since:
+        a body counts as holding a point only within the tolerance of it (a process
+        stopped in the midst of a move leaves its body going on for ``command_timeout``)."""
+        x0, y0, off = self._done_where[k].get(i, (math.nan, math.nan, 0.0))
+        x, y = self.position_at(i, now) if now >= self._t else (float(self.poses[i, 0]), float(self.poses[i, 1]))
+        return math.hypot(x - x0, y - y0) + off <= self.sc.sequencing.tolerance
 
     def summary(self) -> dict[str, Any]:
         out = {"formations": [{"name": f.name,

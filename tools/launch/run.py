@@ -19,6 +19,7 @@ from formation.agents.pathfollow import Gains
 from formation.agents.robot import Oracle, Robot
 from formation.scenarios.load import build_path, starts
 from formation.scenarios.schema import Formation, Scenario
+from formation.tools.launch.stall import Stall
 from formation.transport import vtime
 from formation.transport.auth import load_team_key, secure
 from formation.transport.bus import radio_summary
@@ -90,6 +91,18 @@ def robot_factory(sc: Scenario, oracle: Oracle | None = None) -> Callable[..., R
     return lambda rid, bus, incarnation=0: PathRobot(rid, cfg, bus, incarnation=incarnation)
 
 
+def fault_schedule(sc: Scenario) -> list[tuple[float, str, int]]:
+    """What happens to the robots, in time order: ``(at, kind, robot)`` with kind ``crash``
+    (the robot stops; over Zenoh its process is killed), ``restart`` (a new robot; a new
+    process), ``stall`` (tools/launch/stall.py; over Zenoh SIGSTOP) and ``stall_end`` (at
+    the stall's ``until``; SIGCONT).  Over Zenoh each such robot has a process of its own
+    (tools/launch/ids.py, ``process_groups``).  Faults at one time keep the file's order."""
+    steps = [(f.at, f.kind, f.robot) for f in sc.faults if f.kind in ("crash", "restart", "stall")]
+    steps += [(f.until, "stall_end", f.robot) for f in sc.faults if f.kind == "stall"]
+    return sorted(((float(at), kind, int(r)) for at, kind, r in steps  # type: ignore[arg-type]
+                   if at is not None and r is not None), key=lambda s: s[0])
+
+
 class Progress:
     """One line on stderr, rewritten about once a wall second."""
 
@@ -138,13 +151,20 @@ async def _run(sc: Scenario, seed: int, out: Path | None, progress: Progress,
             await asyncio.sleep(1.0)
 
     async def faults() -> None:
-        """Crashes and restarts of the scenario's [[faults]] (partitions are the world's)."""
+        """Crashes, restarts and stalls of the scenario's [[faults]] (partitions are the
+        world's); a stall is its start and its end (tools/launch/stall.py)."""
         restarts = 0
-        for f in sorted((f for f in sc.faults if f.kind in ("crash", "restart")), key=lambda f: f.at):
-            await asyncio.sleep(max(0.0, f.at - (loop.time() - world.t0)))
-            i = f.robot
-            assert i is not None
-            if f.kind == "crash":
+        stalls: dict[int, Stall] = {}
+        for at, kind, i in fault_schedule(sc):
+            await asyncio.sleep(max(0.0, at - (loop.time() - world.t0)))
+            if kind == "stall":
+                stalls[i] = Stall(robots[i])
+                stalls[i].begin()
+                world.fault(i, "stall")
+            elif kind == "stall_end":
+                stalls.pop(i).end()
+                world.fault(i, "stall_end")
+            elif kind == "crash":
                 robots[i].stop()
                 await asyncio.gather(tasks[i], return_exceptions=True)
                 world.fault(i, "robot_down", cause="crash")
