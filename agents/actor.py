@@ -50,7 +50,7 @@ from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.freshness import Freshness
 from formation.agents.memo import remember
-from formation.agents.team import Completion, Out, Outbox, Peer, Peers, Report
+from formation.agents.team import SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.bus import REJECTED, Bus, HandlingInbox, key, robot_of
 
@@ -128,7 +128,7 @@ class Actor:
         self.pose: tuple[float, float, float] | None = None
         self.nbrs: list[int] | None = None
         self._nbr_set: frozenset[int] = frozenset()
-        self.seq = self._first_seq = incarnation << 24    # a restarted robot's broadcasts beat its old ones
+        self.seq = self._first_seq = incarnation << SEQ_BITS    # a restarted robot's broadcasts beat its old ones
         self.epoch = 0
         self.stopped = False
         self.counts: dict[str, int] = {}

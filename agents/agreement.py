@@ -3,11 +3,15 @@
 Consensus rounds (agents/consensus.py: ratio consensus, exact under loss) on the team's
 averages: round 0 the centroid; then, with ``method = "power"``, power iterations on the
 axis (eqs. 7-8, agents/placement.py), as many as the board's flags say; with
-``"moments"`` the second moments at once.  With ``candidates`` one more round (number
-CHOOSE) averages every robot's share of the cost of K turns of the agreed axis and picks
-the cheapest.  With the team view (``view = "team"``) every robot's start travels on the
-board: the candidates are then fitted alone, and ``method = "gather"`` needs no consensus
-at all — the placement comes from the starts themselves once every robot is known.
+``"moments"`` the second moments at once.  A robot that dies mid-agreement takes no mass
+with it (agents/consensus.py), and the power iterations carry every robot's offset from
+round 0's centroid, so the survivors' centroid and axis come out of the last one (a
+process that came after round 0, a restart, takes no part: it adopts the team's).  With
+``candidates`` one more round (number CHOOSE) averages every robot's share of the cost of
+K turns of the agreed axis and picks the cheapest.  With the team view (``view =
+"team"``) every robot's start travels on the board: the candidates are then fitted alone,
+and ``method = "gather"`` needs no consensus at all — the placement comes from the starts
+themselves once every robot is known.
 
 A round ends when my estimate has settled (SETTLE_TICKS ticks with word from every radio
 neighbour, within the round's EPS) and the board says every robot known has settled it
@@ -30,7 +34,7 @@ from formation.agents import placement
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.consensus import RatioConsensus
-from formation.agents.team import Peer
+from formation.agents.team import SEQ_BITS, Peer
 from formation.transport import messages as m
 
 SETTLE_TICKS = 3            # consensus: ticks (with word from every neighbour) an estimate must hold
@@ -97,13 +101,17 @@ class Agreement:
         self.iterations = 0           # power iterations before it
         self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
         self.last_step: float | None = None
+        self.incarnations: dict[int, int] = {}    # robot -> the process its sums came from
+        self.members: dict[int, int] | None = None  # from round 1: the robots (and processes)
+                                                    # that can know round 0's centroid
 
     # ------------------------------------------------------------------ inputs
-    def hear(self, sender: int, rnd: int, mass: m.Mass | None) -> None:
+    def hear(self, sender: int, rnd: int, mass: m.Mass | None, incarnation: int = 0) -> None:
         """A neighbour's running sums of its round ``rnd``: mine now, or the next round's
         (kept until I start it)."""
+        self._process(sender, incarnation)
         mine = unpack(mass, self.me) if mass is not None else None
-        if mine is None:
+        if mine is None or not self._member(sender, incarnation):
             return
         cons = self.cons
         if rnd == self.round and cons is not None:
@@ -111,6 +119,24 @@ class Agreement:
                 self.heard_round.add(sender)
         elif rnd == self.round + 1 or (rnd == self.round and cons is None):
             self.stash[sender] = mine
+
+    def _process(self, j: int, incarnation: int) -> None:
+        """Robot ``j``'s sums come from process ``incarnation``: a new one (a restart) holds
+        none of its old one's mass, so our link starts afresh (agents/consensus.py)."""
+        was = self.incarnations.get(j)
+        if was != incarnation:
+            self.incarnations[j] = incarnation
+            if was is not None:
+                self.stash.pop(j, None)
+                if self.cons is not None:
+                    self.cons.forget(j)
+
+    def _member(self, j: int, incarnation: int) -> bool:
+        """May robot ``j``'s process take part in my rounds?  In round 0 anyone may; from
+        round 1 on only the robots my board knew when round 0 ended, as the same processes:
+        the iterations' values are offsets from round 0's centroid, which a process that
+        came later (a restart) cannot know."""
+        return self.members is None or self.members.get(j) == incarnation
 
     def end(self) -> None:
         """The placement is known: nothing more to send or keep."""
@@ -139,6 +165,11 @@ class Agreement:
         to); the placement once it is agreed."""
         if self.cfg.method == "gather":
             return self._gather(nbrs, peers)
+        for j in nbrs:
+            if (p := peers.get(j)) is not None:
+                self._process(j, p.seq >> SEQ_BITS)
+        if self.members is not None:
+            nbrs = [j for j in nbrs if self._member(j, self.incarnations.get(j, -1))]
         if self.cons is None:
             self._start_round(nbrs, peers)
         cons = self.cons
@@ -164,8 +195,10 @@ class Agreement:
         elif self._settled_delta(est, self.stable_est) > 5.0:
             self.stable_est, self.mark_est = None, None        # withdraw: something arrived late
             board.set_own(stable=False, more=False)
+        # (a robot whose rounds nobody takes part in — one that came after round 0 — waits
+        # for the team's placement: it floods, robot.py's _adopt)
         if self.stable_est is not None and (board.all_settled(self.epoch, self.round) or self._team_moved_on()) \
-                and board.quorum():
+                and board.quorum() and (cons.recv or not board.entries):
             return self._end_round(est, nbrs, peers)
         return None
 
@@ -199,7 +232,12 @@ class Agreement:
             return placement.moments_input(sx, sy)
         if self.round == 0:
             return [sx, sy]
-        return placement.power_input(sx, sy, self.centre[0], self.centre[1], self.q)
+        # eq. 8's term, and my offset from the agreed centroid: its average is how far the
+        # centroid of the robots still here lies from the one agreed (nothing, unless a
+        # robot died since, its mass taken back: agents/consensus.py), so a death during
+        # the power iterations corrects the centroid and the axis (``_axis_part``) too
+        cx, cy = self.centre
+        return [*placement.power_input(sx, sy, cx, cy, self.q), sx - cx, sy - cy]
 
     def _start_round(self, nbrs: list[int], peers: Mapping[int, Peer]) -> None:
         self.cons = cons = RatioConsensus(self._round_values(nbrs, peers))
@@ -219,10 +257,20 @@ class Agreement:
             return max(abs(x - y) for x, y in zip(a, b)) / EPS_COST
         if self.cfg.method == "moments" or self.round == 0:
             return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
+        drift = max(abs(a[2] - b[2]), abs(a[3] - b[3])) / EPS_POS
+        a, b = self._axis_part(a), self._axis_part(b)
         qa = placement.power_step(a, self.q)
         qb = placement.power_step(b, self.q)
         rel = abs(math.hypot(*a) - math.hypot(*b)) / max(math.hypot(*a), 1e-12)
-        return max(placement.angle_between_lines(qa, qb) / EPS_DIR, rel / 1e-4)
+        return max(placement.angle_between_lines(qa, qb) / EPS_DIR, rel / 1e-4, drift)
+
+    def _axis_part(self, est: list[float]) -> list[float]:
+        """A power round's estimate as eq. 8's average about the robots' own centroid: the
+        moments about the agreed centroid, less the outer product of the drift d between
+        the two (sum of y y^T over n = Sigma + d d^T)."""
+        dx, dy = est[2], est[3]
+        dq = dx * self.q[0] + dy * self.q[1]
+        return [est[0] - dx * dq, est[1] - dy * dq]
 
     def _past_round(self, j: int) -> bool:
         e = self.board.entries.get(j)
@@ -239,7 +287,7 @@ class Agreement:
             return False
         if self.round == 0:
             return True
-        step = placement.angle_between_lines(placement.power_step(est, self.q), self.q)
+        step = placement.angle_between_lines(placement.power_step(self._axis_part(est), self.q), self.q)
         prev = self.last_step
         self.last_step = step
         if self.round >= self.cfg.max_iterations:
@@ -261,17 +309,22 @@ class Agreement:
         if self.round == 0:
             self.centre = (est[0], est[1])
             self.q = placement.Q0
+            self.members = {r: e.version >> SEQ_BITS for r, e in board.entries.items()}
+            self.members.update((j, self.incarnations[j]) for j in (self.cons.recv if self.cons else ())
+                                if j in self.incarnations)
             self.round = 1
             self._start_round(nbrs, peers)
             return None
-        q_new = placement.power_step(est, self.q)
+        q_new = placement.power_step(self._axis_part(est), self.q)
         choosing = cfg.candidates > 0 and board.ahead(self.epoch, CHOOSE - 1)
         if board.wants_more(self.epoch, self.round) and not choosing:
             self.q = q_new
             self.round += 1
             self._start_round(nbrs, peers)
             return None
-        return self._finalize(self.centre, q_new, nbrs, peers)
+        # the centroid of the robots still here: every round's offsets are from round 0's
+        # centroid (the same on every robot), so only the last round's drift counts
+        return self._finalize((self.centre[0] + est[2], self.centre[1] + est[3]), q_new, nbrs, peers)
 
     def _finalize(self, centre: tuple[float, float], axis: tuple[float, float], nbrs: list[int],
                   peers: Mapping[int, Peer], candidate: int | None = None) -> Placed | None:

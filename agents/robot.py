@@ -35,7 +35,7 @@ from formation.agents.bodies import SILENT_AFTER, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.epoch import Epoch
 from formation.agents.regroup import Regroup
-from formation.agents.team import Completion, Peer, heard
+from formation.agents.team import SEQ_BITS, Completion, Peer, heard
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -133,7 +133,7 @@ class Robot(Actor):
             return
         form = self._form()                       # (a new one after the switch)
         if self.phase == AGREE:
-            form.agreement.hear(s.sender, s.round, s.mass)
+            form.agreement.hear(s.sender, s.round, s.mass, s.seq >> SEQ_BITS)
         pl = s.placement
         if len(pl) == 4 and 0 <= s.placement_origin and (form.origin < 0 or s.placement_origin < form.origin):
             if self.phase in (AGREE, MOVE):

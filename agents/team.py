@@ -28,6 +28,7 @@ from formation.agents.board import Board
 from formation.agents.sequencing import PIEstimator
 from formation.transport import messages as m
 
+SEQ_BITS = 24           # a broadcast's seq is incarnation << SEQ_BITS plus its count
 MAX_AGE = 0.5           # s: a neighbour's broadcast is extrapolated over at most this age
 
 

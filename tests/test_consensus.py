@@ -87,6 +87,66 @@ def test_converges_with_delay_reordering_duplicates_and_async_start(seed: int) -
     assert worst_error(nodes, x0.mean(0)) < 1e-6
 
 
+def _run(nodes: list[RatioConsensus | None], links, rng: np.random.Generator, steps: int) -> None:
+    """``steps`` synchronous steps at 30 % loss; ``links(i)`` is node i's out-list now; a
+    None node is dead (it neither sends nor receives)."""
+    for _ in range(steps):
+        out = {i: nd.step(links(i)) for i, nd in enumerate(nodes) if nd is not None}
+        for i, msgs in out.items():
+            for j, (v, w) in msgs.items():
+                if nodes[j] is not None and rng.random() >= LOSS:
+                    nodes[j].receive(i, v, w)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_node_that_dies_midway_takes_no_mass_with_it(seed: int) -> None:
+    """A node dies after a random number of steps, its mass part mixed into the others';
+    its neighbours drop it from their out-lists (as the robot does, once it falls silent)
+    and the survivors converge to the exact mean of their own initial values."""
+    rng = np.random.default_rng(200 + seed)
+    nbrs, x0 = team(rng)
+    n = len(nbrs)
+    dead = int(rng.integers(0, n))
+    alive = [i for i in range(n) if i != dead]
+    sub = {i: [j for j in nbrs[i] if j != dead] for i in alive}
+    if not _connected(sub, alive):
+        pytest.skip("the survivors' graph is cut")
+    nodes: list[RatioConsensus | None] = [RatioConsensus(x0[i].tolist()) for i in range(n)]
+    _run(nodes, lambda i: nbrs[i], rng, int(rng.integers(3, 30)))
+    nodes[dead] = None
+    _run(nodes, lambda i: sub[i], rng, 1500)
+    survivors = [nodes[i] for i in alive]
+    assert worst_error(survivors, x0[alive].mean(0)) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_cut_that_heals_gives_the_whole_teams_mean(seed: int) -> None:
+    """Half the links cut for a while on one side only or on both (a partition, a one-way
+    radio fault), then back: the books of every link agree again, and every node converges
+    to the mean of every node's initial values."""
+    rng = np.random.default_rng(300 + seed)
+    nbrs, x0 = team(rng)
+    n = len(nbrs)
+    cut = {(i, j) for i in range(n) for j in nbrs[i] if rng.random() < 0.5}
+    one_way = seed % 2 == 1
+    during = [[j for j in nbrs[i] if (i, j) not in cut and (one_way or (j, i) not in cut)] for i in range(n)]
+    nodes: list[RatioConsensus | None] = [RatioConsensus(x0[i].tolist()) for i in range(n)]
+    _run(nodes, lambda i: nbrs[i], rng, int(rng.integers(3, 30)))
+    _run(nodes, lambda i: during[i], rng, 60)
+    _run(nodes, lambda i: nbrs[i], rng, 1500)
+    assert worst_error(nodes, x0.mean(0)) < 1e-6
+
+
+def _connected(adj: dict[int, list[int]], nodes: list[int]) -> bool:
+    seen, frontier = {nodes[0]}, [nodes[0]]
+    while frontier:
+        for j in adj[frontier.pop()]:
+            if j not in seen:
+                seen.add(j)
+                frontier.append(j)
+    return len(seen) == len(nodes)
+
+
 def test_naive_push_sum_that_drops_lost_packets_is_biased() -> None:
     """Contrast: sending the mass itself (not running sums) loses it with the packet; the
     ratio then settles on a wrong value, where ratio consensus is exact on the same graph."""
@@ -127,11 +187,13 @@ def test_step_splits_mass_and_returns_running_sums() -> None:
     assert m1[1] == ([1.0], 1 / 3)
     assert m1[2] == ([1.0], 1 / 3)
     assert c.value == [1.0] and c.weight == pytest.approx(1 / 3)
-    m2 = c.step([1])        # a link that is not used keeps its sum, and it is still sent
-    assert m2[1][0] == [pytest.approx(1.5)]
-    assert m2[1][1] == pytest.approx(1 / 3 + 1 / 6)
-    assert set(m2) == {1, 2} and m2[2] == ([1.0], pytest.approx(1 / 3))
-    assert c.resend()[2] == ([1.0], pytest.approx(1 / 3))
+    m2 = c.step([1])        # link 2 dropped out: parked, its 1/3 (nothing came back) taken back
+    assert set(m2) == {1} and set(c.resend()) == {1}
+    # 1/3 kept + 1/3 taken back = 2/3, split in two: 1/3 more on link 1, 1/3 kept
+    assert m2[1][0] == [pytest.approx(2.0)] and m2[1][1] == pytest.approx(2 / 3)
+    assert c.value == [pytest.approx(1.0)] and c.weight == pytest.approx(1 / 3)
+    m3 = c.step([1, 2])     # link 2 is back: the mass taken back is returned, its sum goes on
+    assert m3[2] == ([pytest.approx(1.0 + 0.0)], pytest.approx(1 / 3))
 
 
 def test_returned_sums_are_snapshots() -> None:
@@ -171,3 +233,24 @@ def test_malformed_sums_are_refused() -> None:
     assert (b.value, b.weight) == ([3.0, 1.0], 1.0)
     assert b.receive(0, [1.0, 1.0], 0.5) is True
     assert b.receive(0, [2.0], 1.0) is False        # wrong length after the first
+
+
+def test_a_node_that_restarts_as_a_new_process_joins_afresh() -> None:
+    """A node dies midway and comes back as a new process with a new value: its old
+    links' books are forgotten (``forget``: the old mass is gone, the links start from
+    zero), and every node converges to the mean of the survivors' initial values and the
+    new process's."""
+    rng = np.random.default_rng(7)
+    nbrs, x0 = team(rng)
+    n = len(nbrs)
+    nodes: list[RatioConsensus | None] = [RatioConsensus(x0[i].tolist()) for i in range(n)]
+    _run(nodes, lambda i: nbrs[i], rng, 20)
+    nodes[0] = None
+    _run(nodes, lambda i: [j for j in nbrs[i] if j != 0], rng, 10)
+    for j in nbrs[0]:
+        nodes[j].forget(0)
+    new = rng.normal(0.0, 5.0, x0.shape[1])
+    nodes[0] = RatioConsensus(new.tolist())
+    _run(nodes, lambda i: nbrs[i], rng, 1500)
+    want = (x0[1:].sum(0) + new) / n
+    assert worst_error(nodes, want) < 1e-6
