@@ -5,8 +5,7 @@ averages: round 0 the centroid; then, with ``method = "power"``, power iteration
 axis (eqs. 7-8, agents/placement.py), as many as the board's flags say; with
 ``"moments"`` the second moments at once.  A robot that dies mid-agreement takes no mass
 with it (agents/consensus.py), and the power iterations carry every robot's offset from
-round 0's centroid, so the survivors' centroid and axis come out of the last one (a
-process that came after round 0, a restart, takes no part: it adopts the team's).  With
+round 0's centroid, so the survivors' centroid and axis come out of the last one.  With
 ``candidates`` one more round (number CHOOSE) averages every robot's share of the cost of
 K turns of the agreed axis and picks the cheapest.  With the team view (``view =
 "team"``) every robot's start travels on the board: the candidates are then fitted alone,
@@ -102,8 +101,6 @@ class Agreement:
         self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
         self.last_step: float | None = None
         self.incarnations: dict[int, int] = {}    # robot -> the process its sums came from
-        self.members: dict[int, int] | None = None  # from round 1: the robots (and processes)
-                                                    # that can know round 0's centroid
 
     # ------------------------------------------------------------------ inputs
     def hear(self, sender: int, rnd: int, mass: m.Mass | None, incarnation: int = 0) -> None:
@@ -111,7 +108,7 @@ class Agreement:
         (kept until I start it)."""
         self._process(sender, incarnation)
         mine = unpack(mass, self.me) if mass is not None else None
-        if mine is None or not self._member(sender, incarnation):
+        if mine is None:
             return
         cons = self.cons
         if rnd == self.round and cons is not None:
@@ -130,13 +127,6 @@ class Agreement:
                 self.stash.pop(j, None)
                 if self.cons is not None:
                     self.cons.forget(j)
-
-    def _member(self, j: int, incarnation: int) -> bool:
-        """May robot ``j``'s process take part in my rounds?  In round 0 anyone may; from
-        round 1 on only the robots my board knew when round 0 ended, as the same processes:
-        the iterations' values are offsets from round 0's centroid, which a process that
-        came later (a restart) cannot know."""
-        return self.members is None or self.members.get(j) == incarnation
 
     def end(self) -> None:
         """The placement is known: nothing more to send or keep."""
@@ -168,8 +158,6 @@ class Agreement:
         for j in nbrs:
             if (p := peers.get(j)) is not None:
                 self._process(j, p.seq >> SEQ_BITS)
-        if self.members is not None:
-            nbrs = [j for j in nbrs if self._member(j, self.incarnations.get(j, -1))]
         if self.cons is None:
             self._start_round(nbrs, peers)
         cons = self.cons
@@ -195,10 +183,8 @@ class Agreement:
         elif self._settled_delta(est, self.stable_est) > 5.0:
             self.stable_est, self.mark_est = None, None        # withdraw: something arrived late
             board.set_own(stable=False, more=False)
-        # (a robot whose rounds nobody takes part in — one that came after round 0 — waits
-        # for the team's placement: it floods, robot.py's _adopt)
         if self.stable_est is not None and (board.all_settled(self.epoch, self.round) or self._team_moved_on()) \
-                and board.quorum() and (cons.recv or not board.entries):
+                and board.quorum():
             return self._end_round(est, nbrs, peers)
         return None
 
@@ -309,9 +295,6 @@ class Agreement:
         if self.round == 0:
             self.centre = (est[0], est[1])
             self.q = placement.Q0
-            self.members = {r: e.version >> SEQ_BITS for r, e in board.entries.items()}
-            self.members.update((j, self.incarnations[j]) for j in (self.cons.recv if self.cons else ())
-                                if j in self.incarnations)
             self.round = 1
             self._start_round(nbrs, peers)
             return None
