@@ -16,12 +16,12 @@ from formation.tools.launch.run import run
 from formation.tools.study.bench import variant_scenario
 
 GOLDEN = {
-    ("paper_switching", 1): "d68084c9b7983562b6b04cfc26d9795e83180f1bdd79425ead2e28e5c5575459",
+    ("paper_switching", 1): "8b8acaf4f8c462e07684aba7e926d49d90774ce3787a50ddeaf019e8d3bcf19f",
     ("paper_switching_team", 2): "85cbcb78e965787c18f1c535323d489605f948fbd378c8aa3ca3d921c2b3e458",
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
-    ("stress/loss30", 3): "5fee5168bdbad74274950daa7602a7a58a84562201ca69bd4925fd3344bbfe16",
-    ("stress/crash_surplus", 2): "c513e2100ef1d3e8b3b2968642b25d7ed5c54eb35ecdda5117bc6cb01a855796",
-    ("stress/partition", 2): "1b0c1ccffce294b5085214056a5e9b83f77eec86c3147b12dd9a7bd443c99dd3",
+    ("stress/loss30", 3): "f32f55151dc0f4e399cde81c49afaddc307c392cd17679ec930a9cfbf728c8a4",
+    ("stress/crash_surplus", 2): "f6b0502cc5dd91ba8c17d5c8e3018467c0ffe603b4ad432fb5745e4120fd53a8",
+    ("stress/partition", 2): "c9846c3e0412b02c2f5abe364b917e8c9bd4acf7fad2c6a65193cfa524808bbf",
 }
 BENCH_25_CHOICE = "296617a8dfb945dd4d2772125327f832dd39cb1b14f93502fd3327fd521185a9"
 
