@@ -17,11 +17,12 @@ SILENCE = 1.0       # s: a radio neighbour's broadcasts silent this long after i
 
 
 class GoneHints:
-    __slots__ = ("at", "stale_after")
+    __slots__ = ("at", "stale_after", "outlived")
 
     def __init__(self, stale_after: float) -> None:
         self.at: dict[int, float] = {}          # robot -> when liveliness last said "gone"
         self.stale_after = stale_after
+        self.outlived = 0                       # hints dropped: the robot plainly still there
 
     def gone(self, robot: int, now: float) -> None:
         self.at[robot] = now
@@ -49,4 +50,5 @@ class GoneHints:
                 drop.append(r)                  # its line outlived the pulse's window
         for r in out + drop:
             del self.at[r]
+        self.outlived += len(drop)
         return out

@@ -10,6 +10,7 @@ been silent for ``SILENCE`` since (a live robot commands at least every
 is up again when a command of its comes once it was down.  A forged token, declared or
 dropped, therefore never makes a ``fault`` event; a process that is stopped and goes on
 (SIGSTOP, SIGCONT) keeps its token and is never called dead either — it stalled.
+The silence rule is the robots' own (agents/hints.py, ``SILENCE``).
 """
 
 from __future__ import annotations
@@ -17,29 +18,36 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-SILENCE = 1.0       # s (the run's clock): commands silent this long after a "down" hint
+from formation.agents.hints import SILENCE, GoneHints
+
+__all__ = ["SILENCE", "Liveness"]
 
 
 class Liveness:
     """Which robots are up (``up``: the world's ``alive``, kept by ``fault(robot, kind,
-    **data)``, the world's record of what happened), from hints and commands."""
+    **data)``, the world's record of what happened), from hints and commands: the rule of
+    agents/hints.py, with the commands for the robot's word and every robot in reach."""
 
     def __init__(self, up: list[bool], fault: Callable[..., None]) -> None:
         self.n = len(up)
         self.up = up
         self.fault = fault
         self.heard = [-math.inf] * self.n       # its last command (the run's clock)
-        self.hinted: dict[int, float] = {}      # robot -> when liveliness last said "down"
-        self.forged = 0                         # down hints that its commands contradicted
+        self.hints = GoneHints(stale_after=math.inf)
+
+    @property
+    def forged(self) -> int:
+        """Down hints that its commands contradicted."""
+        return self.hints.outlived
 
     def hint(self, robot: int, up: bool, now: float) -> None:
         """Liveliness said robot ``robot``'s process is up (or gone)."""
         if not 0 <= robot < self.n:
             return
         if up:
-            self.hinted.pop(robot, None)
+            self.hints.back(robot)
         elif self.up[robot]:
-            self.hinted[robot] = now
+            self.hints.gone(robot, now)
 
     def command(self, robot: int, now: float) -> None:
         """An authenticated command of robot ``robot`` reached the world."""
@@ -50,11 +58,9 @@ class Liveness:
     def check(self, now: float) -> None:
         """Decide the hints that are due: down once the commands have been silent
         ``SILENCE`` since the hint; a hint that commands have outlived is dropped."""
-        for robot, at in list(self.hinted.items()):
-            last = self.heard[robot]
-            if now - max(at, last) >= SILENCE:
-                del self.hinted[robot]
-                self.fault(robot, "robot_down", source="liveliness, then silence")
-            elif last - at >= SILENCE:
-                del self.hinted[robot]          # it kept commanding: the hint was false
-                self.forged += 1
+        for robot in self.hints.due(now, self.heard.__getitem__, _always, _always):
+            self.fault(robot, "robot_down", source="liveliness, then silence")
+
+
+def _always(robot: int) -> bool:
+    return True
