@@ -33,7 +33,7 @@ logic is not run until I have listened to the team again.  While halted, every w
 command is v = 0, omega = 0.  Over a bus between processes, a robot I took for gone from
 its silence alone (a stalled process looks dead) that I hear again is back (``_back``);
 its process's liveliness is a hint, decided on the evidence of its broadcasts
-(``liveliness``, agents/hints.py).
+(``liveliness``, transport/hints.py).
 
 A robot's parts (agents/roles.py, bodies.py, stepaside.py) have no bus: what they have to
 say goes into ``out``, which publishes each report or radio message as it is put in — in
@@ -49,11 +49,11 @@ from collections.abc import Callable, Iterable
 from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.freshness import Freshness
-from formation.agents.hints import GoneHints
 from formation.agents.memo import remember
 from formation.agents.team import SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.bus import REJECTED, Bus, HandlingInbox, key, robot_of
+from formation.transport.hints import GoneHints
 
 _KEYS: dict[str, tuple[tuple[type, ...], int | None]] = {}    # key -> (kinds it may carry, robot it names)
 _DECODED: dict[bytes, m.Message] = {}                          # radio payload -> its decoded message
@@ -198,7 +198,7 @@ class Actor:
         token): up is a (new) process, down a process gone.  A token carries no team key,
         so this is a hint.  Up opens my board to the robot's lines again: it counts once
         they come, signed.  Down is decided on the evidence of its broadcasts
-        (agents/hints.py), at my next beats."""
+        (transport/hints.py), at my next beats."""
         if up:
             self._hints.back(rid)
             self.peer_up(rid)

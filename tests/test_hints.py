@@ -1,11 +1,11 @@
 """Liveliness is a hint: robots and the world call a robot gone, or back, on the evidence
-of its own signed traffic (agents/hints.py, world/liveness.py)."""
+of its own signed traffic (transport/hints.py, world/liveness.py)."""
 
 from __future__ import annotations
 
 import math
 
-from formation.agents.hints import SILENCE, GoneHints
+from formation.transport.hints import SILENCE, GoneHints
 from formation.world.liveness import SILENCE as WORLD_SILENCE
 from formation.world.liveness import Liveness
 

@@ -10,7 +10,7 @@ been silent for ``SILENCE`` since (a live robot commands at least every
 is up again when a command of its comes once it was down.  A forged token, declared or
 dropped, therefore never makes a ``fault`` event; a process that is stopped and goes on
 (SIGSTOP, SIGCONT) keeps its token and is never called dead either — it stalled.
-The silence rule is the robots' own (agents/hints.py, ``SILENCE``).
+The silence rule is the robots' own (transport/hints.py, ``SILENCE``).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from formation.agents.hints import SILENCE, GoneHints
+from formation.transport.hints import SILENCE, GoneHints
 
 __all__ = ["SILENCE", "Liveness"]
 
@@ -26,7 +26,7 @@ __all__ = ["SILENCE", "Liveness"]
 class Liveness:
     """Which robots are up (``up``: the world's ``alive``, kept by ``fault(robot, kind,
     **data)``, the world's record of what happened), from hints and commands: the rule of
-    agents/hints.py, with the commands for the robot's word and every robot in reach."""
+    transport/hints.py, with the commands for the robot's word and every robot in reach."""
 
     def __init__(self, up: list[bool], fault: Callable[..., None]) -> None:
         self.n = len(up)

@@ -1,5 +1,7 @@
 """Liveliness as a hint: a robot's process said to be gone is called gone on the evidence
-of its own signed broadcasts (agents/actor.py, ``liveliness``).
+of its own signed traffic.  The rule is shared by the robots (agents/actor.py,
+``liveliness``: evidence is its broadcasts) and the Zenoh world (world/liveness.py:
+evidence is its commands).
 
 A liveliness token carries no team key: anybody on the network can declare one on a
 robot's key, or declare one and drop it.  So "gone" is only a reason to look: a radio
