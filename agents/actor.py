@@ -344,7 +344,10 @@ class Actor:
                 return
             self._topology = frozenset(msg.ids)
             self._set_nbrs()
-        elif isinstance(msg, m.Control) and msg.kind == "stop":
+        elif isinstance(msg, m.Control) and msg.kind in ("stop", "estop"):
+            if msg.kind == "estop":        # zero on the wheels first, whatever was sent last
+                self._last_cmd = None
+                self._command(now, 0.0, 0.0)
             self.stopped = True
             self.inbox.close()
 

@@ -137,6 +137,8 @@ def check(sc: Scenario, source: str) -> None:
     _check_faults(sc, source)
     if sc.path is not None:
         _check_path(sc, source)
+    if sc.ros2 is not None:
+        _check_ros2(sc, source)
     for i, f in enumerate(sc.formations if sc.path is None else []):
         if f.points is None and f.offsets is not None:
             _fail(source, f"formations[{i}].offsets", f"formation '{f.name}' has offsets: they need a [path] section")
@@ -273,6 +275,42 @@ def build_path(spec: PathSpec):
     if spec.kind == "sine":
         return RefPath.sine(spec.amplitude, spec.wavelength, spec.length, spec.origin, spec.heading)
     return RefPath.figure8(spec.size, spec.laps, spec.origin, spec.heading)
+
+
+POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
+CMD_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist")
+_ROS_NAME = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def ros_topic(namespace: str, topic: str, robot: int) -> str:
+    """A robot's fully qualified ROS 2 topic name: ``namespace`` ("{id}" its id) + ``topic``
+    (an absolute topic, "/...", ignores the namespace)."""
+    if topic.startswith("/"):
+        return topic
+    ns = namespace.replace("{id}", str(robot)).strip("/")
+    return f"/{ns}/{topic}" if ns else f"/{topic}"
+
+
+def _check_ros2(sc: Scenario, source: str) -> None:
+    r = sc.ros2
+    if not 0 <= r.domain_id <= 232:
+        _fail(source, "ros2.domain_id", f"expected a ROS_DOMAIN_ID in 0..232, got {r.domain_id}")
+    for k, t, kinds in (("ros2.pose", r.pose, POSE_TYPES), ("ros2.cmd", r.cmd, CMD_TYPES)):
+        if t.type not in kinds:
+            _fail(source, f"{k}.type", f"expected one of {', '.join(kinds)}, got {t.type!r}")
+        names = {ros_topic(r.namespace, t.topic, i) for i in range(sc.robots.count)}
+        bad = [n for n in sorted(names) if not _ROS_NAME.fullmatch(n)]
+        if bad:
+            _fail(source, f"{k}.topic", f"expected a ROS 2 name (letters, digits, '_', '/'), got {bad[0]!r}")
+        if len(names) < sc.robots.count:
+            _fail(source, "ros2.namespace", f"every robot needs topics of its own: put \"{{id}}\" in the "
+                                            f"namespace (got {r.namespace!r}, topic {t.topic!r})")
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_/]*", r.frame_id):
+        _fail(source, "ros2.frame_id", f"expected a frame name, got {r.frame_id!r}")
+    if not re.fullmatch(r"(tcp|udp|tls|quic|ws|unixsock-stream)/\S+", r.router):
+        _fail(source, "ros2.router", f"expected a zenoh endpoint like tcp/127.0.0.1:7447, got {r.router!r}")
+    if not _finite(r.command_timeout) or r.command_timeout <= 0:
+        _fail(source, "ros2.command_timeout", f"expected a positive number, got {r.command_timeout}")
 
 
 def _check_path(sc: Scenario, source: str) -> None:

@@ -127,6 +127,37 @@ class Fault(_Strict, kw_only=True):
     groups: list[list[int]] | None = None          # partition: links between groups are cut
 
 
+class RosTopic(_Strict, kw_only=True):
+    topic: str                        # relative to the robot's namespace, or absolute ("/...")
+    type: str                         # "pkg/msg/Type" (transport/rmw.py, TYPES)
+
+
+class Ros2(_Strict, kw_only=True):
+    """[ros2]: a robot's pose source and command sink as ROS 2 topics (transport/ros2.py,
+    docs/ros2.md), over Zenoh with rmw_zenoh's conventions."""
+
+    domain_id: int = 0                # ROS_DOMAIN_ID
+    namespace: str = "/robot{id}"     # each robot's namespace, "{id}" its robot id
+    pose: RosTopic = msgspec.field(default_factory=lambda: RosTopic(topic="odom", type="nav_msgs/msg/Odometry"))
+    cmd: RosTopic = msgspec.field(default_factory=lambda: RosTopic(topic="cmd_vel",
+                                                                   type="geometry_msgs/msg/TwistStamped"))
+    frame_id: str = "odom"            # the header frame of the commands we send (TwistStamped)
+    router: str = "tcp/127.0.0.1:7447"   # the rmw_zenohd endpoint the ROS 2 side is reached at
+    distro: Literal["humble", "jazzy", "kilted"] = "jazzy"   # humble: no type hashes in the keys
+    origin: Literal["start", "world"] | None = None   # where a pose's (0, 0, 0) is: the robot's start
+                                      # in the scenario (odometry) or the world's origin (motion
+                                      # capture); default "start" for Odometry, "world" for PoseStamped
+    radio: Literal["range", "all"] = "range"   # the recorder's topology: radio.range over the poses,
+                                      # or every robot in range (the real radio is the filter)
+    command_timeout: float = 0.5      # s: the emulator's robot stops when its cmd_vel is this silent
+
+    @property
+    def pose_origin(self) -> str:
+        if self.origin is not None:
+            return self.origin
+        return "start" if self.pose.type == "nav_msgs/msg/Odometry" else "world"
+
+
 class Scenario(_Strict, kw_only=True):
     name: str
     seed: int = 0
@@ -143,6 +174,7 @@ class Scenario(_Strict, kw_only=True):
     formations: list[Formation]
     faults: list[Fault] = msgspec.field(default_factory=list)
     path: PathSpec | None = None      # present: a path-following scenario (offsets, not points)
+    ros2: Ros2 | None = None          # present: the robots' pose and commands as ROS 2 topics (--ros2)
 
     @property
     def omega_max(self) -> float:

@@ -255,7 +255,7 @@ def _ok(sq: float) -> bool:
 MAX_MESSAGE = 1200        # bytes: a robot's radio message fits one datagram whole
 MAX_SET_BYTES = 1024      # a pulse's set: robot ids up to 8191
 MAX_ROBOTS = 8 * MAX_SET_BYTES     # robot ids are 0 .. MAX_ROBOTS - 1
-CONTROL_KINDS = ("start", "stop")
+CONTROL_KINDS = ("start", "stop", "estop")   # estop: every robot commands zero now, and ends
 EVENT_FIELDS = frozenset({"type", "t", "robot", "kind", "epoch"})   # a trace event's own (world/trace.py)
 
 

@@ -84,7 +84,7 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
                          f"listen {opts.listen}): {exc}") from None
 
 
-class _Bridge:
+class Bridge:
     """Thread -> event loop hand-off for one subscriber, batched."""
 
     __slots__ = ("loop", "inbox", "items", "pending", "owner", "closed")
@@ -118,7 +118,7 @@ class _Bridge:
 
 
 class _Sub:
-    def __init__(self, bus: ZenohBus, sub: zenoh.Subscriber, bridge: _Bridge) -> None:
+    def __init__(self, bus: ZenohBus, sub: zenoh.Subscriber, bridge: Bridge) -> None:
         self.bus, self.sub, self.bridge = bus, sub, bridge
 
     def close(self) -> None:
@@ -145,7 +145,7 @@ class ZenohBus:
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._subs: list[_Sub] = []
         self._tokens: list[zenoh.LivelinessToken] = []
-        self._liveliness_subs: list[tuple[zenoh.Subscriber, _Bridge]] = []
+        self._liveliness_subs: list[tuple[zenoh.Subscriber, Bridge]] = []
         self._lock = threading.Lock()
         self._closed = False
 
@@ -167,7 +167,7 @@ class ZenohBus:
         pub.put(payload)
 
     def subscribe(self, pattern: str, inbox: Inbox, owner: int | None = None) -> _Sub:
-        bridge = _Bridge(self.loop, inbox, owner)
+        bridge = Bridge(self.loop, inbox, owner)
         sub = _Sub(self, self.session.declare_subscriber(pattern, bridge.callback), bridge)
         self._subs.append(sub)
         return sub
@@ -189,7 +189,7 @@ class ZenohBus:
                 pass
 
         sub = self.session.liveliness().declare_subscriber(pattern, cb, history=True)
-        self._liveliness_subs.append((sub, _Bridge(loop, Inbox(), None)))
+        self._liveliness_subs.append((sub, Bridge(loop, Inbox(), None)))
 
     def peers(self) -> int:
         return len(list(self.session.info.peers_zid()))

@@ -303,7 +303,12 @@ class World:
         """Integrate every robot from ``_t`` to ``end`` on its command; count contacts on
         the way (closest approach of each close pair over the interval)."""
         before = self.poses[:, :2]
-        self.poses = dynamics.step(self.poses, self.v, self.omega, end - self._t)
+        self._place(dynamics.step(self.poses, self.v, self.omega, end - self._t), end, before)
+
+    def _place(self, poses: np.ndarray, end: float, before: np.ndarray) -> None:
+        """The bodies are at ``poses`` at ``end``, having come from ``before`` ([x, y] each)
+        on straight enough paths: count the contacts on the way."""
+        self.poses = poses
         self._t = end
         self.in_range.moved()
         d = self.sc.robots.diameter
@@ -335,7 +340,7 @@ class World:
             self.bus.publish(self._pose_keys[i], m.encode(m.Pose(i, now, x, y, th, near[i])))
 
     def _publish_topology(self, now: float, force: bool = False) -> None:
-        nbrs = radio.neighbour_lists(self.poses[:, :2], self.sc.radio.range)
+        nbrs = self._neighbour_lists()
         cut = self._cut_now
         if cut is not None:
             nbrs = [[j for j in ids if not (i in cut and j in cut and cut[i] != cut[j])] for i, ids in enumerate(nbrs)]
@@ -346,6 +351,9 @@ class World:
         if refresh:
             self._nbr_sent_at = now
         self._nbrs = nbrs
+
+    def _neighbour_lists(self) -> list[list[int]]:
+        return radio.neighbour_lists(self.poses[:, :2], self.sc.radio.range)
 
     async def _read(self) -> None:
         async for k, payload in self.inbox:

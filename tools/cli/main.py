@@ -56,12 +56,12 @@ def positive_jobs(cmd: str, jobs: int | None) -> int | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from formation.tools.cli import runs, studies, verify, views
+    from formation.tools.cli import ros2, runs, studies, verify, views
 
     p = _Parser(prog="formation", description="Distributed multi-robot formation switching "
                                               "(formation COMMAND --help for each command).")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser, metavar="COMMAND")
-    for group in (runs, verify, views, studies):
+    for group in (runs, ros2, verify, views, studies):
         group.register(sub)
     return p
 

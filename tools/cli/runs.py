@@ -1,4 +1,5 @@
-"""``formation run | world | agent | scenarios``: running a scenario, in process or as processes."""
+"""``formation run | world | agent | scenarios``: running a scenario, in process or as processes
+(the ROS 2 processes: tools/cli/ros2.py)."""
 
 from __future__ import annotations
 
@@ -44,15 +45,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     sc = load(args.scenario)
     _caution(sc, "run")
-    if args.transport == "zenoh":
+    if args.transport != "memory":
         _distributed_only(sc, "run")
     if args.seed is not None and args.seed < 0:
         raise UsageError("formation run: --seed must be >= 0")
-    if args.procs is not None and args.transport != "zenoh":
-        raise UsageError("formation run: --procs is for --transport zenoh (agent processes)")
+    if args.procs is not None and args.transport == "memory":
+        raise UsageError("formation run: --procs is for --transport zenoh or ros2 (agent processes)")
     out = out_dir("run", args.out)
     key = _team_key(args)
-    if args.transport == "zenoh":
+    if args.transport != "memory":
         from formation.tools.launch.deploy import spawn_run
         from formation.tools.launch.ids import process_groups
 
@@ -62,10 +63,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise UsageError(f"formation run: {exc}") from None
         speed, why = _pace(args.speed, sc.robots.count, len(groups))
         code = spawn_run(Path(args.scenario), out, args.seed, speed, wait=args.wait, key_file=args.key_file,
-                         groups=groups)
+                         groups=groups, ros2=args.transport == "ros2")
         summary_path = out / "summary.json"
         if not summary_path.is_file():
-            raise UsageError(f"formation run: the world process wrote no summary (see {out / 'processes.log'})")
+            raise UsageError(f"formation run: the {'recorder' if args.transport == 'ros2' else 'world'} process "
+                             f"wrote no summary (see {out / 'processes.log'})")
         summary = json.loads(summary_path.read_text())
         if why is not None:
             from formation.world.trace import write_summary
@@ -202,7 +204,11 @@ def cmd_agent(args: argparse.Namespace) -> int:
             raise UsageError(f"formation agent: {exc}") from None
     else:
         ids = [args.id]
-    return _deploy(agent_main, sc, ids, _zenoh_options(args), args.speed, args.wait, _team_key(args))
+    ros2 = (args.ros2_router or "") if args.ros2 else None
+    if args.ros2_router is not None and not args.ros2:
+        raise UsageError("formation agent: --ros2-router goes with --ros2")
+    return _deploy(agent_main, sc, ids, _zenoh_options(args), args.speed, args.wait, _team_key(args), ros2,
+                   args.seed)
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -246,6 +252,11 @@ def _add_zenoh_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lease", type=int, default=None, metavar="MS", help="zenoh transport lease in ms")
 
 
+def add_ros2_router(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ros2-router", metavar="ENDPOINT", default=None,
+                   help="the ROS 2 side's zenoh endpoint (rmw_zenohd); default [ros2] router")
+
+
 SCENARIO_HELP = "scenario file (TOML), or a shipped scenario's name (formation scenarios)"
 
 
@@ -254,7 +265,9 @@ def register(sub) -> None:
     r.add_argument("scenario", type=scenario_arg, help=SCENARIO_HELP)
     r.add_argument("--out", required=True, help="folder for summary.json and trace.jsonl")
     r.add_argument("--seed", type=int, default=None, help="overrides the scenario's seed")
-    r.add_argument("--transport", choices=["memory", "zenoh"], default="memory")
+    r.add_argument("--transport", choices=["memory", "zenoh", "ros2"], default="memory",
+                   help="ros2: the agents drive the ROS 2 robot emulator (formation ros2-sim) through "
+                        "their ROS 2 adapter, and the recorder writes the run (docs/ros2.md)")
     r.add_argument("--quiet", action="store_true", help="no table on stdout")
     r.add_argument("--speed", type=_speed_arg, default=1.0, metavar="K|auto",
                    help="zenoh: run the wall clock K times faster; auto: as fast as this machine holds, "
@@ -283,6 +296,11 @@ def register(sub) -> None:
                                                     "(each its own actor; one zenoh session)")
     a.add_argument("--speed", type=float, default=1.0)
     a.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the world")
+    a.add_argument("--ros2", action="store_true",
+                   help="the robots' poses and commands are ROS 2 topics ([ros2] section, docs/ros2.md)")
+    add_ros2_router(a)
+    a.add_argument("--seed", type=int, default=None,
+                   help="with --ros2: the seed of the start poses odometry counts from (default the scenario's)")
     _add_zenoh_flags(a)
     _add_key_flag(a)
     a.set_defaults(func=cmd_agent)

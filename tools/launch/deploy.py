@@ -62,13 +62,22 @@ def _signals(loop: asyncio.AbstractEventLoop, on_signal) -> None:
 
 # ---------------------------------------------------------------------------- world
 async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,
-                 log=print, team_key: bytes | None = None) -> dict[str, Any]:
+                 log=print, team_key: bytes | None = None, ros2: str | None = None) -> dict[str, Any]:
+    """The world process; with ``ros2`` (the ROS 2 router, "" for the scenario's) the
+    recorder of a run on ROS 2 robots (tools/launch/ros2.py)."""
     loop = asyncio.get_running_loop()
     bus = secure(ZenohBus.open(opts, loop), team_key)    # all links signed (transport/auth.py)
     world: World | None = None
     liveness: Liveness | None = None
     interrupted = asyncio.Event()
     _signals(loop, interrupted.set)
+    ros = None
+    if ros2 is not None:
+        from formation.tools.launch.ros2 import RecorderSide
+
+        ros = RecorderSide(sc, seed, ros2 or None, bus, interrupted.set)
+    transport = "zenoh" if ros is None else "ros2"
+    name = "formation world" if ros is None else "formation record"
     n = sc.robots.count
     alive: dict[int, bool] = {}
     hello: dict[int, m.Hello] = {}
@@ -110,34 +119,45 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         last_note = 0.0
         while True:
             up = sorted(i for i in range(n) if alive.get(i) and i in hello)
+            if ros is not None:
+                up = sorted(set(up) - set(ros.missing()))       # and its pose has come
             wrong = [(i, h.speed) for i, h in sorted(hello.items()) if abs(h.speed - speed) > 1e-9]
             if wrong:
                 i, s = wrong[0]
-                raise DeployError(f"formation world: robot {i} runs at --speed {s:g}, the world at --speed {speed:g}; "
+                raise DeployError(f"{name}: robot {i} runs at --speed {s:g}, the world at --speed {speed:g}; "
                                   "start every process with the same --speed", code=2)
             if len(up) == n:
                 break
             if interrupted.is_set():
-                raise DeployError("formation world: interrupted while waiting for robots", code=1)
+                raise DeployError(f"{name}: interrupted while waiting for robots", code=1)
             if time.perf_counter() > deadline:
                 missing = [i for i in range(n) if i not in up]
-                raise DeployError(f"formation world: robots {missing} did not come up within {wait:g} s "
-                                  f"(listening on {opts.listen or opts.connect}){mac_hint(bus.counters)}", code=1)
+                poses = "" if ros is None else f"; no pose yet from {ros.missing()} on {ros2 or ros.cfg.router}"
+                raise DeployError(f"{name}: robots {missing} did not come up within {wait:g} s "
+                                  f"(listening on {opts.listen or opts.connect}{poses}){mac_hint(bus.counters)}",
+                                  code=1)
             if time.perf_counter() - last_note > 5.0:
                 last_note = time.perf_counter()
-                log(f"formation world: waiting for robots, {len(up)}/{n} up", file=sys.stderr)
+                log(f"{name}: waiting for robots, {len(up)}/{n} up", file=sys.stderr)
             changed.clear()
             try:
                 await asyncio.wait_for(changed.wait(), timeout=0.5 * speed)
             except TimeoutError:
                 pass
         hello_sub.close()
-        log(f"formation world: all {n} robots up, starting the clock", file=sys.stderr)
+        log(f"{name}: all {n} robots up, starting the clock", file=sys.stderr)
         bus.publish(key(sc.team, "control"), m.encode(m.Control("start", loop.time())))
         ss = np.random.SeedSequence(seed)
         world_ss, _ = ss.spawn(2)
-        world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out,
-                      warn=lambda line: log(line, file=sys.stderr))
+        warn = lambda line: log(line, file=sys.stderr)      # noqa: E731
+        if ros is None:
+            world = World(sc, bus, np.random.default_rng(world_ss), starts(sc, seed), out, warn=warn)
+        else:
+            from formation.world.observed import Recorder
+
+            world = Recorder(sc, bus, np.random.default_rng(world_ss), np.array(ros.poses()), out, warn=warn,
+                             all_in_range=ros.cfg.radio == "all")
+            ros.attach(world.observe)
         world.expect_stats = True
         liveness = Liveness(world.alive, world.fault)
         world.on_command = liveness.command
@@ -149,6 +169,9 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         checker = asyncio.create_task(_check_liveness(liveness, runner))
         await asyncio.wait({runner, stopper}, return_when=asyncio.FIRST_COMPLETED)
         if not runner.done():
+            if ros is not None:                 # a real robot: every one stops now
+                ros.estop()
+                world.fault(None, "estop")
             world.stop()
             await runner
         stopper.cancel()
@@ -181,7 +204,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
                     reasons[why] = reasons.get(why, 0) + int(v)
         msgs["sent"] = publications * (n - 1)
         msgs["dropped"] = max(0, msgs["sent"] - msgs["delivered"])
-        summary = build_summary(sc, seed, "zenoh", world, wall, msgs, reasons, air, air_max, agree)
+        summary = build_summary(sc, seed, transport, world, wall, msgs, reasons, air, air_max, agree)
         summary["radio_filtered"] = filtered
         summary["liveliness_refuted"] = liveness.forged    # "gone" tokens its commands outlived
         summary["radio_subscriptions"] = {"declared": declared, "undeclared": undeclared}
@@ -194,7 +217,7 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
     except DeployError:
         if world is None:
             # nothing ran: still leave a summary behind so that tools see what happened
-            write_summary(out / "summary.json", {"scenario": sc.name, "seed": seed, "transport": "zenoh",
+            write_summary(out / "summary.json", {"scenario": sc.name, "seed": seed, "transport": transport,
                                                  "completed": False, "sim_time": 0.0,
                                                  "wall_time": round(time.perf_counter() - wall0, 3),
                                                  "formations": [{"name": f.name, "completed_at": None,
@@ -205,6 +228,8 @@ async def _world(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: 
         await asyncio.gather(reader, return_exceptions=True)
         if world is not None:
             world.close_trace()
+        if ros is not None:
+            await ros.close()
         await bus.close()
 
 
@@ -217,15 +242,17 @@ async def _check_liveness(liveness: Liveness, runner: asyncio.Task) -> None:
 
 
 def world_main(sc: Scenario, seed: int, opts: ZenohOptions, out: Path, speed: float, wait: float,
-               team_key: bytes | None = None) -> int:
+               team_key: bytes | None = None, ros2: str | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
-    summary = clock.run(_world(sc, seed, opts, out, speed, wait, team_key=team_key), speed=speed)
+    summary = clock.run(_world(sc, seed, opts, out, speed, wait, team_key=team_key, ros2=ros2), speed=speed)
     return 0 if summary["completed"] else 1
 
 
 # ---------------------------------------------------------------------------- agent
 async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float, wait: float,
-                 team_key: bytes | None = None) -> int:
+                 team_key: bytes | None = None, ros2: str | None = None, seed: int | None = None) -> int:
+    """An agent process; with ``ros2`` (the ROS 2 router, "" for the scenario's) its robots'
+    poses and commands are ROS 2 topics (tools/launch/ros2.py)."""
     loop = asyncio.get_running_loop()
     net = secure(ZenohBus.open(opts, loop), team_key)    # same key and scope as the world's
     host = Host(net, sc.team, ids, tag_bytes=OVERHEAD if team_key is not None else 0, loop=loop,
@@ -233,14 +260,26 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
     # a restarted process is a new incarnation: its lines and broadcasts beat its old ones
     incarnation = time.time_ns() // 1_000_000 - 1_735_689_600_000       # ms since 2025-01-01
     make = robot_factory(sc)                              # Robot, or PathRobot for [path]
-    robots = [make(rid, host.bus(rid), incarnation=incarnation) for rid in ids]
+    buses = {rid: host.bus(rid) for rid in ids}
+    ros = None
+    if ros2 is not None:
+        from formation.tools.launch.ros2 import AgentSide
+
+        ros = AgentSide(sc, sc.seed if seed is None else seed, ros2 or None, buses, net)
+        buses = dict(ros.buses)
+    robots = [make(rid, buses[rid], incarnation=incarnation) for rid in ids]
     name = f"formation agent {ids_text(ids)}"
 
     def stop() -> None:
         for r in robots:
             r.stop()
 
-    _signals(loop, stop)
+    def interrupt() -> None:            # Ctrl-C, SIGTERM: on ROS 2 robots, an e-stop of the team
+        if ros is not None:
+            ros.estop()
+        stop()
+
+    _signals(loop, interrupt)
     tasks: list[asyncio.Task] = []
     ann: asyncio.Task | None = None
     try:
@@ -277,6 +316,8 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
         if ann is not None:
             ann.cancel()
             await asyncio.gather(ann, return_exceptions=True)
+        if ros is not None:
+            await ros.close()
         await host.close()
         await net.close()
 
@@ -291,13 +332,13 @@ def _on_peer(robots: list[Actor], k: str, up: bool) -> None:
 
 
 def agent_main(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float, wait: float,
-               team_key: bytes | None = None) -> int:
+               team_key: bytes | None = None, ros2: str | None = None, seed: int | None = None) -> int:
     """One agent process hosting robots ``ids`` (``tools.launch.ids.parse_ids``)."""
     bad = [i for i in ids if not 0 <= i < sc.robots.count]
     if not ids or bad:
         raise DeployError(f"formation agent: {'no robot ids' if not ids else f'robot {bad[0]}'} "
                           f"is not a robot of {sc.name} (0..{sc.robots.count - 1})", code=2)
-    return clock.run(_agent(sc, ids, opts, speed, wait, team_key=team_key), speed=speed)
+    return clock.run(_agent(sc, ids, opts, speed, wait, team_key=team_key, ros2=ros2, seed=seed), speed=speed)
 
 
 # ---------------------------------------------------------------------------- launcher
@@ -361,12 +402,14 @@ def _term_as_interrupt():
 
 def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: float = 60.0,
               extra_world: list[str] | None = None, quiet: bool = True, key_file: str | None = None,
-              groups: list[list[int]] | None = None) -> int:
+              groups: list[list[int]] | None = None, ros2: bool = False) -> int:
     """World + agent processes on this host, over zenoh on loopback; returns the world's
     exit code.  ``groups``: the robots of each agent process (``ids.process_groups``;
-    default one process per robot).  Every child is killed on the way out, whatever
-    happens.  ``key_file`` is handed to every child (a key from the environment is
-    inherited)."""
+    default one process per robot).  ``ros2``: the robot emulator (``formation
+    ros2-sim``, on a port of its own as the robots' router), the recorder for the world
+    and the agents with the ROS 2 adapter.  Every child is killed on the way out,
+    whatever happens.  ``key_file`` is handed to every child (a key from the environment
+    is inherited)."""
     from formation.scenarios.load import load
 
     sc = load(scenario)
@@ -386,19 +429,27 @@ def spawn_run(scenario: Path, out: Path, seed: int | None, speed: float, wait: f
     world_log_path = out / "world.log"
     world_log = open(world_log_path, "w")
 
+    ros_hub = f"tcp/127.0.0.1:{free_port()}" if ros2 else None
+    ros_args = ["--ros2", "--ros2-router", ros_hub] if ros_hub else []
+
     def agent(group: list[int]) -> subprocess.Popen:
         p = subprocess.Popen(py + ["agent", str(scenario), "--ids", ids_text(group), "--connect", hub,
-                                   "--listen", "tcp/127.0.0.1:0"] + common,
+                                   "--listen", "tcp/127.0.0.1:0"] + common + ros_args
+                             + (seed_args if ros2 else []),
                              env=env, stdout=logs, stderr=subprocess.STDOUT)
         children.append(p)
         return p
 
     restore_term = _term_as_interrupt()
     try:
-        world = subprocess.Popen(py + ["world", str(scenario), "--listen", hub, "--out", str(out)] + common
-                                 + seed_args + (extra_world or []), env=env, stdout=world_log,
-                                 stderr=subprocess.STDOUT)
+        world = subprocess.Popen(py + ["record" if ros2 else "world", str(scenario), "--listen", hub,
+                                       "--out", str(out)] + common + ros_args + seed_args + (extra_world or []),
+                                 env=env, stdout=world_log, stderr=subprocess.STDOUT)
         children.append(world)
+        if ros_hub is not None:
+            children.append(subprocess.Popen(py + ["ros2-sim", str(scenario), "--listen", ros_hub,
+                                                   "--speed", str(speed)] + seed_args,
+                                             env=env, stdout=logs, stderr=subprocess.STDOUT))
         agents = [agent(g) for g in groups]
         process_of = {i: j for j, g in enumerate(groups) for i in g}
         schedule = fault_schedule(sc)
