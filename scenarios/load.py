@@ -279,16 +279,14 @@ def build_path(spec: PathSpec):
 
 POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
 CMD_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist")
-_ROS_NAME = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 def ros_topic(namespace: str, topic: str, robot: int) -> str:
-    """A robot's fully qualified ROS 2 topic name: ``namespace`` ("{id}" its id) + ``topic``
-    (an absolute topic, "/...", ignores the namespace)."""
-    if topic.startswith("/"):
-        return topic
-    ns = namespace.replace("{id}", str(robot)).strip("/")
-    return f"/{ns}/{topic}" if ns else f"/{topic}"
+    """A robot's fully qualified ROS 2 topic: ``topic`` in ``namespace``, "{id}" in either its
+    robot id (an absolute topic, "/...", ignores the namespace); ValueError if not a ROS name."""
+    from formation.transport.rmw import fq_topic
+
+    return fq_topic(namespace.replace("{id}", str(robot)), topic.replace("{id}", str(robot)))
 
 
 def _check_ros2(sc: Scenario, source: str) -> None:
@@ -298,13 +296,13 @@ def _check_ros2(sc: Scenario, source: str) -> None:
     for k, t, kinds in (("ros2.pose", r.pose, POSE_TYPES), ("ros2.cmd", r.cmd, CMD_TYPES)):
         if t.type not in kinds:
             _fail(source, f"{k}.type", f"expected one of {', '.join(kinds)}, got {t.type!r}")
-        names = {ros_topic(r.namespace, t.topic, i) for i in range(sc.robots.count)}
-        bad = [n for n in sorted(names) if not _ROS_NAME.fullmatch(n)]
-        if bad:
-            _fail(source, f"{k}.topic", f"expected a ROS 2 name (letters, digits, '_', '/'), got {bad[0]!r}")
+        try:
+            names = {ros_topic(r.namespace, t.topic, i) for i in range(sc.robots.count)}
+        except ValueError as exc:
+            _fail(source, f"{k}.topic", f"expected ROS 2 names (letters, digits, '_', '/'): {exc}")
         if len(names) < sc.robots.count:
             _fail(source, "ros2.namespace", f"every robot needs topics of its own: put \"{{id}}\" in the "
-                                            f"namespace (got {r.namespace!r}, topic {t.topic!r})")
+                                            f"namespace or the topic (got {r.namespace!r}, topic {t.topic!r})")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_/]*", r.frame_id):
         _fail(source, "ros2.frame_id", f"expected a frame name, got {r.frame_id!r}")
     if not re.fullmatch(r"(tcp|udp|tls|quic|ws|unixsock-stream)/\S+", r.router):

@@ -16,13 +16,13 @@ from formation.scenarios.load import from_dict, load, ros_topic
 from formation.scenarios.schema import Ros2
 from formation.scenarios.shipped import shipped
 from formation.tools.launch.ros2sim import Emulator
-from formation.tools.view.verify import verify_run
+from formation.tools.view.verify import verify
 from formation.transport import messages as m
 from formation.transport import rmw, vtime
 from formation.transport.bus import Counters, Inbox, key
 from formation.transport.ros2 import Frames, LocalWire, Node, cmd_topic, pose_topic
 from formation.transport.ros2_robot import PoseFeed, RobotBus, adapt
-from tests.ros2_local import LocalRun, run_local
+from ros2_local import LocalRun, run_local
 
 PAPER = load(shipped()["paper_switching"])
 CFG = Ros2()
@@ -153,7 +153,8 @@ def test_the_emulators_robot_stops_when_its_cmd_vel_falls_silent() -> None:
 def test_the_paper_scenario_on_emulated_ros2_robots_completes_and_verifies(tmp_path: Path) -> None:
     run = run_local(PAPER, 1, tmp_path)
     assert run.world.completed and run.world.contacts == 0
-    assert verify_run(tmp_path).ok
+    report = verify(tmp_path)
+    assert report.ok, report.failures
     assert run.emulator.counts["over_limit"] == 0 and run.emulator.counts["bad"] == 0
     assert all(b.last == (0.0, 0.0) for b in run.buses.values())       # every robot left standing
 
@@ -227,4 +228,6 @@ def test_the_recorders_feed_sees_every_robot() -> None:
 
     latest, poses = vtime.run(go())
     for i, row in enumerate(poses.tolist()):
-        assert np.allclose(latest[i][:3], row, atol=1e-9)
+        noise = PAPER.sensing
+        assert math.dist(latest[i][:2], row[:2]) < 8 * noise.position_noise
+        assert abs(math.remainder(latest[i][2] - row[2], math.tau)) < 8 * noise.heading_noise

@@ -133,9 +133,8 @@ class LocalWire:
 
     def put(self, k: str, payload: bytes, attachment: bytes) -> None:
         self.puts.append((k, payload, attachment))
-        loop = asyncio.get_running_loop()
         for fn in self.subs.get(k, ()):
-            loop.call_soon(fn, payload)
+            asyncio.get_running_loop().call_soon(fn, payload)
 
     def subscribe(self, k: str, on_payload: Callable[[bytes], None]) -> Closer:
         self.subs.setdefault(k, []).append(on_payload)
@@ -192,8 +191,7 @@ class Node:
 
 
 def namespace_of(cfg: Ros2, robot: int) -> str:
-    ns = cfg.namespace.replace("{id}", str(robot)).strip("/")
-    return f"/{ns}" if ns else "/"
+    return rmw.fq_topic(cfg.namespace.replace("{id}", str(robot)), "x")[:-2] or "/"
 
 
 def pose_topic(cfg: Ros2, robot: int) -> str:
