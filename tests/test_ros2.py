@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ros2_local import LocalRun, run_local
 
 from formation.scenarios.load import from_dict, load, ros_topic
 from formation.scenarios.schema import Ros2
@@ -21,8 +22,7 @@ from formation.transport import messages as m
 from formation.transport import rmw, vtime
 from formation.transport.bus import Counters, Inbox, key
 from formation.transport.ros2 import Frames, LocalWire, Node, cmd_topic, pose_topic
-from formation.transport.ros2_robot import PoseFeed, RobotBus, adapt
-from ros2_local import LocalRun, run_local
+from formation.transport.ros2_robot import PoseFeed, adapt
 
 PAPER = load(shipped()["paper_switching"])
 CFG = Ros2()
@@ -212,7 +212,8 @@ def test_a_ros2_section_is_checked_with_one_line_errors() -> None:
             assert words in str(exc) and "\n" not in str(exc), (ros2, exc)
         else:
             raise AssertionError(f"accepted {ros2}")
-    sc = from_dict({**base, "ros2": {"pose": {"topic": "/mocap/robot{id}/pose", "type": "geometry_msgs/msg/PoseStamped"}}})
+    mocap = {"topic": "/mocap/robot{id}/pose", "type": "geometry_msgs/msg/PoseStamped"}
+    sc = from_dict({**base, "ros2": {"pose": mocap}})
     assert sc.ros2.pose_origin == "world" and ros_topic(sc.ros2.namespace, "cmd_vel", 1) == "/robot1/cmd_vel"
 
 
