@@ -5,27 +5,22 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from cluster import PY, ROOT, Cluster
 from mcap.reader import make_reader
 
 from formation.tools.cli.verify import text
-from formation.tools.launch.deploy import free_port
 from formation.tools.launch.ids import parse_ids
 from formation.tools.view.verify import verify
 from formation.transport import messages as m
 from formation.transport.bus import key
 from formation.transport.zenoh import ZenohOptions, open_session
-
-ROOT = Path(__file__).resolve().parents[1]
-PY = [sys.executable, "-m", "formation.tools.cli"]
 
 SMALL = """
 name = "small"
@@ -50,48 +45,6 @@ def scenario(tmp_path: Path) -> Path:
     p = tmp_path / "small.toml"
     p.write_text(SMALL.format(duration=120.0))
     return p
-
-
-class Cluster:
-    """World + agents as child processes; every one is killed at teardown."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.hub = f"tcp/127.0.0.1:{free_port()}"
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}.log", "w")
-        p = subprocess.Popen(PY + argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        log.close()
-        self.procs[name] = p
-        return p
-
-    def world(self, scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
-        return self.start("world", ["world", str(scenario), "--listen", self.hub, "--out", str(out), *extra])
-
-    def agent(self, scenario: Path, i: int, *extra: str) -> subprocess.Popen:
-        return self.start(f"agent{i}", ["agent", str(scenario), "--id", str(i), "--connect", self.hub,
-                                        "--listen", "tcp/127.0.0.1:0", *extra])
-
-    def log(self, name: str) -> str:
-        return (self.tmp / f"{name}.log").read_text()
-
-    def stop(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=10)
-
-
-@pytest.fixture
-def cluster(tmp_path: Path):
-    c = Cluster(tmp_path)
-    try:
-        yield c
-    finally:
-        c.stop()
 
 
 def _verify(run: Path) -> None:

@@ -275,6 +275,17 @@ class HandlingInbox(Inbox):
             self.close()
 
 
+class Handler:
+    """In place of an inbox, for a subscriber with no reader task: each message is handed
+    to ``handle(key, payload)`` as it arrives, on the event loop."""
+
+    def __init__(self, handle: Callable[[str, bytes], None]) -> None:
+        self.put = self.deliver = handle
+
+    def close(self) -> None:
+        pass
+
+
 class Subscription(Protocol):
     def close(self) -> None: ...
 

@@ -39,6 +39,7 @@ import zenoh
 from formation.scenarios.load import ros_topic
 from formation.scenarios.schema import Ros2
 from formation.transport import rmw
+from formation.transport.bus import Handler
 from formation.transport.zenoh import Bridge, ZenohOptions, open_session
 
 
@@ -78,7 +79,8 @@ class ZenohWire:
         pub.put(payload, attachment=attachment)
 
     def subscribe(self, k: str, on_payload: Callable[[bytes], None]) -> Closer:
-        bridge = Bridge(self.loop, _Calls(on_payload), None)     # batched to the loop (transport/zenoh.py)
+        # batched to the loop, as our bus's subscriptions are (transport/zenoh.py)
+        bridge = Bridge(self.loop, Handler(lambda k, p: on_payload(p)), None)
         sub = self.session.declare_subscriber(k, bridge.callback)
         self._decl.append(sub)
         return _Undeclare(sub, bridge)
@@ -96,16 +98,6 @@ class ZenohWire:
             except Exception:       # already undeclared
                 pass
         await asyncio.get_running_loop().run_in_executor(None, self.session.close)
-
-
-class _Calls:
-    """What a bridge hands a batch to: one call per payload."""
-
-    def __init__(self, fn: Callable[[bytes], None]) -> None:
-        self.fn = fn
-
-    def put(self, k: str, payload: bytes) -> None:
-        self.fn(payload)
 
 
 class _Undeclare:

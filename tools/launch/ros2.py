@@ -28,7 +28,7 @@ from formation.scenarios.schema import Ros2, Scenario
 from formation.transport import clock, rmw
 from formation.transport import messages as m
 from formation.transport.auth import secure
-from formation.transport.bus import Bus, HandlingInbox, key
+from formation.transport.bus import Bus, Handler, key
 from formation.transport.ros2 import Frames, Node, ZenohWire, cmd_topic, stamp_now
 from formation.transport.ros2_robot import PoseFeed, adapt
 from formation.transport.zenoh import ZenohBus, ZenohOptions
@@ -82,7 +82,7 @@ class RecorderSide:
         self.feed = PoseFeed(node, self.cfg, sc.team, frames, range(self.n), (), 0.0,
                              lambda rid, why: bus.counters.reject(why))
         self.on_estop = on_estop
-        self._control = HandlingInbox(self._on_control)
+        self._control = Handler(self._on_control)
         self._sub = bus.subscribe(key(sc.team, "control"), self._control)
 
     def _on_control(self, k: str, payload: bytes) -> None:
