@@ -1,8 +1,9 @@
 """The Bus contract (transport/bus.py), run against both transports.
 
 One parametrised fixture gives two "sides" A and B: the in-memory bus shared by both
-(no network faults), or two ZenohBus instances in this process, each with its own
-session (peer mode, multicast off, B connecting to A on loopback).  Every wait below is
+(no network faults), two ZenohBus instances in this process, each with its own
+session (peer mode, multicast off, B connecting to A on loopback), or two robots' buses
+with their poses and commands on ROS 2 over the in-memory bus (transport/ros2_robot.py).  Every wait below is
 a failure bound only (a test that passes never waits for it); nothing asserts on timing.
 
 Zenoh propagates subscriptions asynchronously, so before publishing a test first
@@ -25,8 +26,11 @@ from dataclasses import dataclass
 import pytest
 from livebus import BOUND, sync, wait_until, zenoh_pair
 
+from formation.scenarios.schema import Ros2
 from formation.transport.bus import Bus, Inbox
 from formation.transport.memory import MemoryBus
+from formation.transport.ros2 import Frames, LocalWire, Node
+from formation.transport.ros2_robot import RobotBus, adapt
 
 R2R = "formation/t/r2r/*"
 
@@ -47,13 +51,26 @@ def payloads(inbox: Inbox) -> list[bytes]:
     return [p for _, p in inbox.drain()]
 
 
-@pytest.fixture(params=["memory", "zenoh"])
+def _on_ros2(bus: MemoryBus, rid: int) -> RobotBus:
+    """Robot ``rid``'s bus with its pose and commands on ROS 2 (transport/ros2_robot.py):
+    everything else is its inner bus's, and keeps the contract."""
+    cfg = Ros2()
+    wire = LocalWire()
+    _, buses = adapt(Node(wire, cfg, "/", "contract"), cfg, "t", 4, Frames("world", [[0, 0, 0]] * 4), 0.0,
+                     {rid: bus}, 0.2, 3.0)
+    return buses[rid]
+
+
+@pytest.fixture(params=["memory", "zenoh", "ros2"])
 async def pair(request: pytest.FixtureRequest) -> AsyncIterator[Pair]:
     async with contextlib.AsyncExitStack() as stack:
-        if request.param == "memory":
+        if request.param in ("memory", "ros2"):
             bus = MemoryBus()
             stack.push_async_callback(bus.close)
-            yield Pair("memory", bus, bus)
+            if request.param == "ros2":
+                yield Pair("ros2", _on_ros2(bus, 0), _on_ros2(bus, 1))
+            else:
+                yield Pair("memory", bus, bus)
             return
         a, b = await stack.enter_async_context(zenoh_pair())
         yield Pair("zenoh", a, b)

@@ -20,11 +20,15 @@ from formation.tools.launch.ros2sim import Emulator
 from formation.tools.view.verify import verify
 from formation.transport import messages as m
 from formation.transport import rmw, vtime
-from formation.transport.bus import Counters, Inbox, key
+from formation.transport.bus import Counters, Handler, Inbox, key
+from formation.transport.memory import MemoryBus
 from formation.transport.ros2 import Frames, LocalWire, Node, cmd_topic, pose_topic
 from formation.transport.ros2_robot import PoseFeed, adapt
+from formation.world.observed import Recorder
 
 PAPER = load(shipped()["paper_switching"])
+THREE = from_dict({"name": "three", "robots": {"count": 3, "start": [[0, 0, 0], [0.3, 0, 0], [0.6, 0, 0]]},
+                   "formations": [{"name": "a", "points": [[0, 0], [0.3, 0], [0.6, 0]]}]})
 CFG = Ros2()
 
 
@@ -232,3 +236,22 @@ def test_the_recorders_feed_sees_every_robot() -> None:
         noise = PAPER.sensing
         assert math.dist(latest[i][:2], row[:2]) < 8 * noise.position_noise
         assert abs(math.remainder(latest[i][2] - row[2], math.tau)) < 8 * noise.heading_noise
+
+
+def test_the_recorder_takes_every_robot_in_range_when_the_real_radio_is_the_filter() -> None:
+    """``[ros2] radio = "all"``: the recorder's topology is everybody, however far apart the
+    poses say the robots are; by default it is radio.range over the observed poses."""
+    async def topologies(radio: str) -> dict[int, list[int]]:
+        bus = MemoryBus()
+        got: dict[int, list[int]] = {}
+        bus.subscribe("formation/team/nbrs/*", Handler(lambda k, p: got.__setitem__(m.decode(p).robot,
+                                                                                      m.decode(p).ids)))
+        far = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [9.0, 9.0, 0.0]])
+        world = Recorder(THREE, bus, np.random.default_rng(1), far, None, all_in_range=radio == "all")
+        world._publish_topology(0.0, force=True)
+        await asyncio.sleep(0.01)
+        await bus.close()
+        return got
+
+    assert vtime.run(topologies("all")) == {0: [1, 2], 1: [0, 2], 2: [0, 1]}
+    assert vtime.run(topologies("range")) == {0: [1], 1: [0], 2: []}
