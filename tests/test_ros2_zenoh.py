@@ -157,3 +157,22 @@ def test_ctrl_c_in_one_agent_stops_every_robot_and_ros2_tools_see_our_topics(tmp
             entity = f"/{kind}/%/%robot{i}/diff_drive_emulator/%robot{i}%{topic}/"
             assert any(entity in t for t in tokens), (kind, topic)
         assert any("/MP/" in t and f"%robot{i}%cmd_vel/{twist}/" in t for t in tokens)
+
+
+def test_unreachable_robots_and_missing_flags_are_one_clear_line(tmp_path: Path) -> None:
+    def run(*argv: str) -> subprocess.CompletedProcess:
+        return subprocess.run(PY + list(argv), cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+    nobody = f"tcp/127.0.0.1:{free_port()}"
+    agent = run("agent", "paper_switching", "--id", "0", "--ros2", "--ros2-router", nobody, "--connect", nobody,
+                "--wait", "2")
+    assert agent.returncode == 1 and "Traceback" not in agent.stderr
+    assert f"no pose from robot 0 on /robot0/odom (nav_msgs/msg/Odometry) via {nobody}" in agent.stderr
+    rec = run("record", "paper_switching", "--ros2", "--ros2-router", nobody, "--out", str(tmp_path / "r"),
+              "--wait", "2")
+    assert rec.returncode == 1 and "no pose yet from [0, 1, 2, 3, 4, 5]" in rec.stderr, rec.stderr
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["transport"] == "ros2"
+    bare = run("record", "paper_switching", "--out", str(tmp_path / "b"))
+    assert bare.returncode == 2 and bare.stderr.count("\n") == 1 and "--ros2" in bare.stderr
+    flag = run("agent", "paper_switching", "--id", "0", "--ros2-router", nobody)
+    assert flag.returncode == 2 and "--ros2-router goes with --ros2" in flag.stderr

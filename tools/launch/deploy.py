@@ -298,11 +298,15 @@ async def _agent(sc: Scenario, ids: list[int], opts: ZenohOptions, speed: float,
         tasks = [asyncio.create_task(r.run(), name=f"robot{r.id}") for r in robots]
         print(f"{name}: up, waiting for the world", file=sys.stderr, flush=True)
         t_end = time.perf_counter() + wait
-        while any(r.pose is None for r in robots) and not any(t.done() for t in tasks):
+        # up once the world is: its topology (and, on ROS 2 robots, each robot's own pose)
+        while any(r.pose is None or (ros is not None and r.nbrs is None) for r in robots) \
+                and not any(t.done() for t in tasks):
             if time.perf_counter() > t_end:
-                raise DeployError(f"{name}: no world within {wait:g} s "
+                world = "world" if ros is None else "recorder"
+                waits = [] if ros is None else ros.waiting([r.id for r in robots if r.pose is None])
+                raise DeployError(f"{name}: no {world} within {wait:g} s "
                                   f"(connect {opts.connect or 'none'}, listen {opts.listen or 'none'})"
-                                  f"{mac_hint(net.counters)}")
+                                  + "".join(f"; {w}" for w in waits) + mac_hint(net.counters))
             await asyncio.sleep(0.1 * speed)
         # a robot's bug ends its process loudly: the others stop, the error is raised
         done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)

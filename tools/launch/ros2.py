@@ -29,7 +29,7 @@ from formation.transport import clock, rmw
 from formation.transport import messages as m
 from formation.transport.auth import secure
 from formation.transport.bus import Bus, Handler, key
-from formation.transport.ros2 import Frames, Node, ZenohWire, cmd_topic, stamp_now
+from formation.transport.ros2 import Frames, Node, ZenohWire, cmd_topic, pose_topic, stamp_now
 from formation.transport.ros2_robot import PoseFeed, adapt
 from formation.transport.zenoh import ZenohBus, ZenohOptions
 
@@ -51,10 +51,15 @@ class AgentSide:
 
     def __init__(self, sc: Scenario, seed: int, router: str | None, buses: dict[int, Bus], net: Bus) -> None:
         self.cfg, self.wire, node = _side(sc, router, f"formation_agent_{min(buses)}")
-        self.team, self.net = sc.team, net
+        self.team, self.net, self.router = sc.team, net, router or self.cfg.router
         frames = Frames(self.cfg.pose_origin, starts(sc, seed))
         self.feed, self.buses = adapt(node, self.cfg, sc.team, sc.robots.count, frames, sc.sensing.proximity,
                                       buses, sc.robots.v_max, sc.omega_max)
+
+    def waiting(self, robots: list[int]) -> list[str]:
+        """What the robots without a pose wait for, one phrase each."""
+        return [f"no pose from robot {i} on {pose_topic(self.cfg, i)} ({self.cfg.pose.type}) via {self.router}"
+                for i in robots]
 
     def estop(self) -> None:
         """Ctrl-C: stop the whole team, now."""
