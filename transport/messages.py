@@ -25,8 +25,8 @@ class Entry(msgspec.Struct, frozen=True, array_like=True):
     ``start`` is written only by robots that assign roles from the whole team's view
     (``[placement] view = "team"``); None costs one byte on the wire."""
 
-    robot: int
-    version: int
+    robot: int            # the robot whose line this is (its only writer)
+    version: int          # the writer's count of its changes to the line
     epoch: int            # formation index the robot is on
     round: int            # consensus round it is in (0 = centroid, r >= 1 = power iteration r)
     stable: bool          # its estimate of that round has settled
@@ -50,9 +50,9 @@ class Pulse(msgspec.Struct, frozen=True, array_like=True):
 class Sums(msgspec.Struct, frozen=True, array_like=True):
     """Running sums of ratio consensus sent on the link to ``to`` (value vector, weight)."""
 
-    to: int
-    values: list[float]
-    weight: float
+    to: int                        # the receiving robot's id
+    values: list[float]            # running sum of the value vector
+    weight: float                  # running sum of the weight
 
 
 class Mass(msgspec.Struct, frozen=True, array_like=True):
@@ -62,22 +62,22 @@ class Mass(msgspec.Struct, frozen=True, array_like=True):
     some steps).  Every link used since the round began carries the same sums, so a
     broadcast costs a few bytes per neighbour, not a sum per neighbour."""
 
-    values: list[float]
-    weight: float
-    to: list[int]
-    off: list[Sums]
+    values: list[float]            # running sum of the value vector
+    weight: float                  # running sum of the weight
+    to: list[int]                  # ids of the robots these sums are for
+    off: list[Sums]                # robots with sums of their own instead
 
 
 class Header(msgspec.Struct, frozen=True, array_like=True):
     """What every periodic broadcast opens with (``State``, ``PathState``)."""
 
-    sender: int
-    team: str
-    epoch: int
+    sender: int                    # robot id, the one the key names
+    team: str                      # team name, the one the key names
+    epoch: int                     # formation index the sender is on
     seq: int                       # per-sender counter, increases by one per broadcast
     t: float                       # sender's clock when sent, s
     x: float                       # sender's own position estimate, world frame, m
-    y: float
+    y: float                       # world frame, m
     theta: float                   # heading, rad
     v: float                       # commanded forward speed, m/s
 
@@ -98,14 +98,14 @@ class State(Header, frozen=True, tag="state", array_like=True):
 class Negotiate(msgspec.Struct, frozen=True, tag="negotiate", array_like=True):
     """Algorithm 1: ``sender`` asks ``to`` to settle who keeps ``role``."""
 
-    sender: int
-    team: str
-    epoch: int
-    to: int
-    role: int
+    sender: int                    # robot id, the one the key names
+    team: str                      # team name
+    epoch: int                     # formation index
+    to: int                        # the robot asked
+    role: int                      # index into the formation's points
     d: float                       # sender's distance to the role's point, m
     done: bool                     # sender already stands at the point
-    nonce: int
+    nonce: int                     # the sender's count of its requests, echoed by the Verdict
 
 
 class Swap(msgspec.Struct, frozen=True, tag="swap", array_like=True):
@@ -114,37 +114,37 @@ class Swap(msgspec.Struct, frozen=True, tag="swap", array_like=True):
     d(sender, yours)^2, m^2 (agents/assignment.py, swap_gain).  Answered by a ``Verdict``
     on ``yours``: ``winner`` = the sender when the trade is made, -1 when not."""
 
-    sender: int
-    team: str
-    epoch: int
-    to: int
-    mine: int
-    yours: int
-    gain: float
-    nonce: int
+    sender: int                    # robot id, the one the key names
+    team: str                      # team name
+    epoch: int                     # formation index
+    to: int                        # the robot asked
+    mine: int                      # the sender's role, -1 = none
+    yours: int                     # the role of ``to``
+    gain: float                    # m^2
+    nonce: int                     # the sender's count of its requests, echoed by the Verdict
 
 
 class Verdict(msgspec.Struct, frozen=True, tag="verdict", array_like=True):
     """The answer to a ``Negotiate`` (``winner`` keeps ``role``; -1: no conflict) or to a
     ``Swap`` (``winner`` = the asker: traded)."""
 
-    sender: int
-    team: str
-    epoch: int
-    to: int
-    role: int
-    winner: int
-    nonce: int
+    sender: int                    # robot id, the one the key names
+    team: str                      # team name
+    epoch: int                     # formation index
+    to: int                        # the robot that asked
+    role: int                      # the role asked about (a Swap's ``yours``)
+    winner: int                    # robot id, or -1 (see above)
+    nonce: int                     # the request's nonce
 
 
 class Pose(msgspec.Struct, frozen=True, tag="pose", array_like=True):
     """World -> robot: one noisy observation of the robot's own pose (overhead camera)."""
 
-    robot: int
-    t: float
-    x: float
-    y: float
-    theta: float
+    robot: int                     # the robot observed, the one the key names
+    t: float                       # world's clock when taken, s
+    x: float                       # world frame, m
+    y: float                       # world frame, m
+    theta: float                   # heading, rad
     # proximity sensor: [x, y] of the other robots within sensing.proximity (world frame,
     # same noise as the pose) — it works without radio, so a robot sees a crashed or
     # cut-off robot that it cannot hear
@@ -154,16 +154,16 @@ class Pose(msgspec.Struct, frozen=True, tag="pose", array_like=True):
 class Neighbours(msgspec.Struct, frozen=True, tag="nbrs", array_like=True):
     """World -> robot: the robots within radio range of ``robot`` at ``t``."""
 
-    robot: int
-    t: float
-    ids: list[int]
+    robot: int                     # the one the key names
+    t: float                       # world's clock, s
+    ids: list[int]                 # the other robots in range, in increasing order
 
 
 class Command(msgspec.Struct, frozen=True, tag="cmd", array_like=True):
     """Robot -> world: wheel command, held until the next one (or the world's timeout)."""
 
-    sender: int
-    t: float
+    sender: int                    # robot id, the one the key names
+    t: float                       # sender's clock when sent, s
     v: float                       # m/s
     omega: float                   # rad/s
 
@@ -171,27 +171,27 @@ class Command(msgspec.Struct, frozen=True, tag="cmd", array_like=True):
 class Report(msgspec.Struct, frozen=True, tag="report", array_like=True):
     """Robot -> world: an event for the trace (role taken/lost, negotiation, switch, ...)."""
 
-    sender: int
-    t: float
-    kind: str
-    epoch: int
-    data: dict[str, int | float | str | bool | None] = {}
+    sender: int                    # robot id, the one the key names
+    t: float                       # sender's clock when sent, s
+    kind: str                      # the trace event's kind ("stats": the sender's counters, not traced)
+    epoch: int                     # formation index the sender is on
+    data: dict[str, int | float | str | bool | None] = {}   # the event's own fields
 
 
 class Hello(msgspec.Struct, frozen=True, tag="hello", array_like=True):
     """Robot process -> world, periodically: I am up, with this clock speed."""
 
-    sender: int
-    t: float
+    sender: int                    # robot id, the one the key names
+    t: float                       # sender's clock when sent, s
     speed: float                   # the process's clock runs this many times real time
-    pid: int
+    pid: int                       # the process's OS process id
 
 
 class Control(msgspec.Struct, frozen=True, tag="control", array_like=True):
     """World -> all robots: run-level control (``stop`` ends the robots' actors)."""
 
-    kind: str
-    t: float
+    kind: str                      # one of CONTROL_KINDS
+    t: float                       # world's clock when sent, s
 
 
 class PathState(Header, frozen=True, tag="path_state", array_like=True):
@@ -259,14 +259,17 @@ CONTROL_KINDS = ("start", "stop")
 EVENT_FIELDS = frozenset({"type", "t", "robot", "kind", "epoch"})   # a trace event's own (world/trace.py)
 
 
+MAX_PULSE = 16            # a pulse's digests, and its sets: at most this many of each
+
+
 def _pulse_ok(p: Pulse | None) -> bool:
-    return p is None or (len(p.digests) <= 16 and len(p.sets) <= 16
+    return p is None or (len(p.digests) <= MAX_PULSE and len(p.sets) <= MAX_PULSE
                          and all(len(b) <= MAX_SET_BYTES for _, b in p.sets))
 
 
 def _fits(s: State | PathState) -> bool:
-    """A broadcast's lists within what a team of up to 8192 robots sends."""
-    if isinstance(s, State) and s.mass is not None and (len(s.mass.to) > 8192 or len(s.mass.off) > 8192):
+    """A broadcast's lists within what a team of up to MAX_ROBOTS robots sends."""
+    if isinstance(s, State) and s.mass is not None and (len(s.mass.to) > MAX_ROBOTS or len(s.mass.off) > MAX_ROBOTS):
         return False
     return _pulse_ok(s.pulse)
 
