@@ -3,7 +3,7 @@
 Exit codes: 0 success (a run: every formation completed; verify: every check holds), 1 the run
 ended without completing (or a check failed), 2 bad input (one line on stderr, no traceback),
 130 interrupted.  Each group of subcommands lives in a module of its own (runs, views, studies,
-verify) that registers its parsers here; they import what they run only when they run it, so
+verify, wire) that registers its parsers here; they import what they run only when they run it, so
 that ``formation agent --help`` starts without scipy or matplotlib.
 """
 
@@ -56,12 +56,12 @@ def positive_jobs(cmd: str, jobs: int | None) -> int | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from formation.tools.cli import runs, studies, verify, views
+    from formation.tools.cli import runs, studies, verify, views, wire
 
     p = _Parser(prog="formation", description="Distributed multi-robot formation switching "
                                               "(formation COMMAND --help for each command).")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser, metavar="COMMAND")
-    for group in (runs, verify, views, studies):
+    for group in (runs, verify, views, studies, wire):
         group.register(sub)
     return p
 
