@@ -12,6 +12,24 @@ from formation.tools.launch.deploy import free_port
 ROOT = Path(__file__).resolve().parents[1]
 PY = [sys.executable, "-m", "formation.tools.cli"]
 
+# four robots, two formations: the live runs' scenario ({duration}: s of sim time allowed)
+SMALL = """
+name = "small"
+seed = 1
+duration = {duration}
+[robots]
+count = 4
+start = [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0], [0.7, 0.5, -1.0]]
+[sensing]
+position_noise = 0.002
+[[formations]]
+name = "triangle"
+points = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.35]]
+[[formations]]
+name = "pair"
+points = [[0.0, 0.0], [0.35, 0.0]]
+"""
+
 
 class Cluster:
     """World + agents as child processes; every one is killed at teardown."""

@@ -12,7 +12,7 @@ import threading
 import time
 from pathlib import Path
 
-from cluster import PY, ROOT, Cluster
+from cluster import PY, ROOT, SMALL, Cluster
 from rosbags.typesys import Stores, get_typestore
 
 from formation.tools.cli.verify import text
@@ -21,21 +21,7 @@ from formation.tools.view.verify import verify
 from formation.transport import rmw
 from formation.transport.zenoh import ZenohOptions, open_session
 
-SMALL = """
-name = "small-ros2"
-seed = 1
-duration = 120.0
-[robots]
-count = 4
-start = [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0], [0.7, 0.5, -1.0]]
-[sensing]
-position_noise = 0.002
-[[formations]]
-name = "triangle"
-points = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.35]]
-[[formations]]
-name = "pair"
-points = [[0.0, 0.0], [0.35, 0.0]]
+ROS2 = """
 [ros2]
 cmd = {{ topic = "cmd_vel", type = "{cmd}" }}
 """
@@ -91,7 +77,7 @@ def test_ctrl_c_in_one_agent_stops_every_robot_and_ros2_tools_see_our_topics(tmp
     limits, and every sample on the ROS 2 side carries rmw_zenoh's attachment and decodes
     with rosbags; the liveliness tokens list our topics as ``ros2 topic list`` would."""
     sc = tmp_path / "small.toml"
-    sc.write_text(SMALL.format(cmd="geometry_msgs/msg/Twist"))
+    sc.write_text(SMALL.format(duration=120.0) + ROS2.format(cmd="geometry_msgs/msg/Twist"))
     c = Cluster(tmp_path)
     ros = f"tcp/127.0.0.1:{free_port()}"
     watch: Watch | None = None

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from cluster import PY, ROOT, Cluster
+from cluster import PY, ROOT, SMALL, Cluster
 from mcap.reader import make_reader
 
 from formation.tools.cli.verify import text
@@ -21,23 +21,6 @@ from formation.tools.view.verify import verify
 from formation.transport import messages as m
 from formation.transport.bus import key
 from formation.transport.zenoh import ZenohOptions, open_session
-
-SMALL = """
-name = "small"
-seed = 1
-duration = {duration}
-[robots]
-count = 4
-start = [[0.0, 0.0, 0.0], [0.5, 0.1, 1.0], [0.2, 0.6, 2.0], [0.7, 0.5, -1.0]]
-[sensing]
-position_noise = 0.002
-[[formations]]
-name = "triangle"
-points = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.35]]
-[[formations]]
-name = "pair"
-points = [[0.0, 0.0], [0.35, 0.0]]
-"""
 
 
 @pytest.fixture

@@ -6,41 +6,26 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from formation.tools.cli.main import UsageError, out_dir, scenario_arg
+from formation.tools.cli.main import UsageError, scenario_arg
 from formation.tools.cli.runs import (
     SCENARIO_HELP,
     _add_key_flag,
     _add_record_flag,
     _add_zenoh_flags,
-    _caution,
     _check_speed,
     _deploy,
-    _distributed_only,
-    _record,
     _team_key,
     _zenoh_options,
     add_ros2_router,
+    cmd_world,
 )
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from formation.scenarios.load import load
-    from formation.tools.launch.deploy import world_main
-
     if not args.ros2:
         raise UsageError("formation record: say where the poses come from: --ros2 (the robots' pose topics); "
                          "a simulated run's world is `formation world`")
-    sc = load(args.scenario)
-    _caution(sc, "record")
-    _distributed_only(sc, "record")
-    _check_speed(args.speed)
-    seed = sc.seed if args.seed is None else args.seed
-    out = out_dir("record", args.out)
-    code = _deploy(world_main, sc, seed, _zenoh_options(args), out, args.speed, args.wait, _team_key(args),
-                   args.ros2_router or "")
-    if (out / "trace.jsonl").is_file():
-        _record(out, args.record, "record")
-    return code
+    return cmd_world(args, "record", args.ros2_router or "")
 
 
 def cmd_ros2_sim(args: argparse.Namespace) -> int:

@@ -173,19 +173,21 @@ def _deploy(fn, *fargs) -> int:
         return 2
 
 
-def cmd_world(args: argparse.Namespace) -> int:
+def cmd_world(args: argparse.Namespace, command: str = "world", ros2: str | None = None) -> int:
+    """The world process; ``formation record --ros2`` runs it with ``ros2`` (its router,
+    "" for the scenario's): the recorder of a run on ROS 2 robots."""
     from formation.scenarios.load import load
     from formation.tools.launch.deploy import world_main
 
     sc = load(args.scenario)
-    _caution(sc, "world")
-    _distributed_only(sc, "world")
+    _caution(sc, command)
+    _distributed_only(sc, command)
     _check_speed(args.speed)
     seed = sc.seed if args.seed is None else args.seed
-    out = out_dir("world", args.out)
-    code = _deploy(world_main, sc, seed, _zenoh_options(args), out, args.speed, args.wait, _team_key(args))
+    out = out_dir(command, args.out)
+    code = _deploy(world_main, sc, seed, _zenoh_options(args), out, args.speed, args.wait, _team_key(args), ros2)
     if (out / "trace.jsonl").is_file():
-        _record(out, args.record, "world")
+        _record(out, args.record, command)
     return code
 
 
