@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[viz,test]'
+	$(BIN)/pip install -q -e '.[viz,test,cluster]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 
 from formation.tools.cli.main import UsageError, out_dir, positive_jobs, scenario_arg
+from formation.tools.study.cluster import ClusterError
+
+SCHEDULER_HELP = ("run every case as a task on this Dask cluster's workers, the files back under --out "
+                  "(docs/cluster.md; pip install 'formation[cluster]')")
 
 
 def cmd_stress(args: argparse.Namespace) -> int:
@@ -14,8 +18,8 @@ def cmd_stress(args: argparse.Namespace) -> int:
     out = out_dir("stress", args.out)
     try:
         seeds = parse_seeds(args.seeds)
-        report = stress([str(s) for s in args.scenarios], seeds, out, jobs=jobs)
-    except ValueError as exc:
+        report = stress([str(s) for s in args.scenarios], seeds, out, jobs=jobs, scheduler=args.scheduler)
+    except (ValueError, ClusterError) as exc:
         raise UsageError(f"formation stress: {exc}") from None
     print(table(report["scenarios"]))
     print(f"{len(report['runs'])} runs ({len(seeds)} seeds, each also fault-free) in {report['wall_time']} s "
@@ -32,7 +36,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         cases = parse_cases(args.cases)
     except ValueError as exc:
         raise UsageError(f"formation campaign: {exc}") from None
-    report = campaign(cases, out, faults=args.faults, jobs=jobs, path=args.path)
+    try:
+        report = campaign(cases, out, faults=args.faults, jobs=jobs, path=args.path, scheduler=args.scheduler)
+    except ClusterError as exc:
+        raise UsageError(f"formation campaign: {exc}") from None
     failed = report["failed"]
     print(f"{report['passed']}/{len(cases)} cases passed in {report['wall_time']} s on {report['jobs']} workers"
           + (f"; failed: {', '.join(map(str, failed))}" if failed else "")
@@ -59,9 +66,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"formation bench: sizes {','.join(map(str, sizes))}, variants {','.join(variants)}, "
           f"{jobs} side by side", flush=True)
     every = bool(args.sizes) or args.quick        # the default command leaves the slow variants out at N = 250
-    report = bench.bench(out, sizes, variants, seed=args.seed, jobs=jobs,
-                         paper_repeats=repeats, duration=args.duration,
-                         log=lambda line: print(line, flush=True), every=every)
+    try:
+        report = bench.bench(out, sizes, variants, seed=args.seed, jobs=jobs,
+                             paper_repeats=repeats, duration=args.duration,
+                             log=lambda line: print(line, flush=True), every=every, scheduler=args.scheduler)
+    except ClusterError as exc:
+        raise UsageError(f"formation bench: {exc}") from None
     print(bench.report_text(report))
     print(f"results in {out / 'results.json'}, plots in {out / 'bench.png'}")
     return 0 if all(r.get("completed") for r in report["rows"]) else 1
@@ -87,6 +97,7 @@ def register(sub) -> None:
     st.add_argument("--seeds", default="1-20", help="e.g. 1-20 or 1,4,9 (default 1-20)")
     st.add_argument("--out", required=True, help="folder for every run, results.json and stress.png")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core, at most 2)")
+    st.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None, help=SCHEDULER_HELP)
     st.set_defaults(func=cmd_stress)
     ca = sub.add_parser("campaign", help="random scenarios nobody tuned for: run, check, list the failures")
     ca.add_argument("--cases", default="1-100", help="case numbers, e.g. 1-100 or 5,17 (each seeds one scenario)")
@@ -94,6 +105,7 @@ def register(sub) -> None:
     ca.add_argument("--path", action="store_true", help="coordinated path following (Section V) instead")
     ca.add_argument("--out", required=True, help="folder for every run and results.json")
     ca.add_argument("--jobs", type=int, default=None, help="worker processes (default: up to 2)")
+    ca.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None, help=SCHEDULER_HELP)
     ca.set_defaults(func=cmd_campaign)
     b = sub.add_parser("bench", help="scale and quality: sizes x variants against the optimum and the bound")
     b.add_argument("--out", required=True, help="folder for every run, results.json and bench.png")
@@ -106,6 +118,7 @@ def register(sub) -> None:
     b.add_argument("--duration", type=float, default=None, help="sim seconds allowed (default grows with N)")
     b.add_argument("--paper-repeats", type=int, default=None,
                    help="paper scenario runs timed (median; 0: none; default 3, 1 with --quick)")
+    b.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None, help=SCHEDULER_HELP)
     b.set_defaults(func=cmd_bench)
     fl = sub.add_parser("bench-floor", help="the speed floor: the same run with robots that think nothing")
     fl.add_argument("scenario", nargs="?", default="paper_switching",

@@ -1,7 +1,7 @@
 """``formation bench``: how the distributed method scales, and how far it is from the best.
 
     formation bench --out runs/bench [--quick] [--sizes 6,25,100,250] [--variants ...]
-                    [--seed 1] [--jobs 2] [--paper-repeats 3]
+                    [--seed 1] [--jobs 2 | --scheduler tcp://HOST:8786] [--paper-repeats 3]
 
 For each team size N a generated scenario (tools/study/scale.py: N robots, formations grid ->
 random (M < N) -> rings) is run by every variant, on the same starts (by default N = 6,
@@ -22,8 +22,9 @@ choice, optimal; ``--sizes`` runs every variant at every size given):
     nearest   baseline: the paper's placement, each robot heads for its nearest point,
               conflicts settled by id
 
-Each run is a fresh process (its peak memory is its own; ``--jobs`` run side by side)
-writing its run folder under OUT/runs/.  Measured per run: wall and sim time and their
+Each run is a fresh process (its peak memory is its own; ``--jobs`` run side by side, or
+with ``--scheduler`` on a Dask cluster's workers, tools/study/cluster.py) writing its run
+folder under OUT/runs/.  Measured per run: wall and sim time and their
 ratio, peak resident memory, radio messages delivered per robot per sim second; per
 formation: time to agree on the placement and its accuracy (centroid and axis against
 the true ones of where the robots stood), State broadcasts spent agreeing, completion
@@ -46,6 +47,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -148,6 +150,15 @@ def measure(run_dir: Path, agree_rate: float) -> dict[str, Any]:
 
 
 def _peak_mb() -> float:
+    """This process's peak resident memory.  Linux's VmHWM is the run's own; ru_maxrss also
+    counts the parent's size when it forked us (it survives exec), so a run started by a
+    large parent (a Dask worker) would read larger."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0                        # kB
+    except (OSError, ValueError, IndexError):
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0      # kB on Linux
 
 
@@ -287,27 +298,58 @@ def plan(sizes: list[int], variants: list[str], every: bool = True) -> list[tupl
     return [(n, v) for n in sorted(sizes, reverse=True) for v in variants if every or n <= LARGE or v in AT_LARGE]
 
 
+def case(work: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
+    """One (size, variant) run as a sweep's case: (label, {n, variant, duration}, seed, out)."""
+    _, spec, seed, out = work
+    return run_isolated(spec["n"], spec["variant"], seed, Path(out), spec["duration"])
+
+
 def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs: int = 2,
-          paper_repeats: int = 3, duration: float | None = None, log=print, every: bool = True) -> dict[str, Any]:
+          paper_repeats: int = 3, duration: float | None = None, log=print, every: bool = True,
+          scheduler: str | None = None) -> dict[str, Any]:
+    """Every (size, variant) run, ``jobs`` side by side here or on the workers of the Dask
+    cluster at ``scheduler`` (tools/study/cluster.py; the paper scenario is still timed
+    here).  Ctrl-C writes the runs done, marked ``"partial": true``, and raises on."""
     out.mkdir(parents=True, exist_ok=True)
-    tasks = plan(sizes, variants, every)
+    work = [(f"{v}-{n}", {"n": n, "variant": v, "duration": duration}, seed, str(out / "runs" / f"{v}-{n}"))
+            for n, v in plan(sizes, variants, every)]
 
-    def one(task: tuple[int, str]) -> dict[str, Any]:
-        n, v = task
-        r = run_isolated(n, v, seed, out / "runs" / f"{v}-{n}", duration)
-        log(f"  N={n:<4} {v:<8} " + (f"failed: {r['error']}" if "error" in r else
-                                     f"{r['formations_done']}/{r['formations_total']} in {r['wall']:.1f} s wall"))
-        return r
+    def local() -> Iterator[tuple[int, dict[str, Any]]]:
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+            yield from enumerate(pool.map(case, work))
 
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        runs = list(pool.map(one, tasks))
-    runs.sort(key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
+    if scheduler:
+        from formation.tools.study.cluster import connect
+
+        cluster = connect(scheduler, "bench")
+        jobs = cluster.workers
+        source = cluster.run(work, case)
+    else:
+        source = local()
+    done: dict[int, dict[str, Any]] = {}
+    partial = False
+    try:
+        for i, r in source:
+            done[i] = r
+            log(f"  N={r['n']:<4} {r['variant']:<8} " + (
+                f"failed: {r['error']}" if "error" in r else
+                f"{r['formations_done']}/{r['formations_total']} in {r['wall']:.1f} s wall"))
+    except KeyboardInterrupt:
+        partial = True
+    finally:
+        source.close()
+    runs = sorted(done.values(), key=lambda r: (r["n"], list(VARIANTS).index(r["variant"])))
+    if partial:
+        (out / "results.json").write_text(json.dumps({"machine": machine(), "seed": seed, "jobs": jobs,
+                                                      "partial": True, "runs": runs}, indent=1))
+        raise KeyboardInterrupt
     rows = summarise(runs)
     paper = paper_speed(paper_repeats) if paper_repeats > 0 else None
     if paper is not None:      # what the architecture allows there at all (tools/study/bench_floor.py)
         from formation.tools.study.bench_floor import floor
         paper["floor"] = [{"what": r["what"], "ratio": r["sim"] / r["wall"], "radio_messages": r["delivered"]}
                           for r in floor(str(PAPER), paper_repeats, sim=paper["sim"])]
+
     def exponents(v: str) -> tuple[float | None, float | None]:
         ok = [r for r in rows if "error" not in r and r["variant"] == v and r["sim"] > 0]
         return (fit_exponent([r["n"] for r in ok], [r["wall"] for r in ok]),
@@ -315,7 +357,8 @@ def bench(out: Path, sizes: list[int], variants: list[str], seed: int = 1, jobs:
 
     fits = {v: exponents(v) for v in variants}
     report = {
-        "machine": machine(), "seed": seed, "jobs": jobs, "sizes": sorted(sizes), "variants": variants,
+        "machine": machine(), "seed": seed, "jobs": jobs, **({"scheduler": scheduler} if scheduler else {}),
+        "partial": False, "sizes": sorted(sizes), "variants": variants,
         "rows": rows, "runs": runs, "paper_scenario": paper,
         "exponent_wall": fits[variants[0]][0],
         "exponent_wall_per_sim_s": fits[variants[0]][1],

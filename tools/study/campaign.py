@@ -42,7 +42,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from formation.tools.study.stress import default_jobs, run_jobs
+from formation.tools.study.stress import _job, default_jobs, local
 from formation.tools.view.verify import FIT_MARGIN, over_limits
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
@@ -249,8 +249,10 @@ def parse_cases(text: str) -> list[int]:
 
 
 def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None = None,
-             log=print, path: bool = False) -> dict[str, Any]:
-    """Run every case (``jobs`` worker processes), write out/results.json, return it."""
+             log=print, path: bool = False, scheduler: str | None = None) -> dict[str, Any]:
+    """Run every case (``jobs`` worker processes, or the workers of the Dask cluster at
+    ``scheduler``: tools/study/cluster.py), write out/results.json, return it.  Ctrl-C
+    writes the cases done, marked ``"partial": true``, and raises KeyboardInterrupt on."""
     from formation.scenarios.load import cautions, from_dict
 
     work, cautioned = [], []
@@ -261,28 +263,48 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
         case_dir.mkdir(parents=True, exist_ok=True)
         (case_dir / "scenario.json").write_text(json.dumps(data, indent=1) + "\n")
         work.append((f"case{c}", data, c, str(case_dir)))
-    jobs = default_jobs(jobs)
     t0 = time.perf_counter()
-    results = []
-    for i, (c, fig) in enumerate(zip(cases, run_jobs(work, jobs)), 1):
-        why = problems(fig)
-        first = first_formation(Path(work[i - 1][3])) if path and "error" not in fig else {}
-        results.append({"case": c, "robots": work[i - 1][1]["robots"]["count"], "passed": not why,
-                        "problems": why, "cautions": cautioned[i - 1],
-                        **{k: fig.get(k) for k in ("completed", "sim_time", "collisions", "max_error",
-                                                   "steady_state", "roles_unique", "wall")}, **first})
-        if why:
-            log(f"formation campaign: case {c}: " + "; ".join(why)
-                + (f" ({cautioned[i - 1]} caution(s) at load)" if cautioned[i - 1] else ""), file=sys.stderr)
-        if i % 20 == 0 or i == len(work):
-            log(f"formation campaign: {i}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    if scheduler:
+        from formation.tools.study.cluster import connect
+
+        cluster = connect(scheduler, "campaign", log)
+        jobs = cluster.workers
+        source = cluster.run(work, _job, failed=lambda fig: bool(problems(fig)))
+    else:
+        jobs = default_jobs(jobs)
+        source = local(work, jobs)
+    results: dict[int, dict[str, Any]] = {}
+    partial = False
+    try:
+        for n, (i, fig) in enumerate(source, 1):
+            c = cases[i]
+            why = problems(fig)
+            first = first_formation(Path(work[i][3])) if path and "error" not in fig else {}
+            results[i] = {"case": c, "robots": work[i][1]["robots"]["count"], "passed": not why,
+                          "problems": why, "cautions": cautioned[i],
+                          **{k: fig.get(k) for k in ("completed", "sim_time", "collisions", "max_error",
+                                                     "steady_state", "roles_unique", "wall")}, **first,
+                          **({"host": fig.get("host")} if scheduler else {})}
+            if why:
+                log(f"formation campaign: case {c}: " + "; ".join(why)
+                    + (f" ({cautioned[i]} caution(s) at load)" if cautioned[i] else ""), file=sys.stderr)
+            if not scheduler and (n % 20 == 0 or n == len(work)):
+                log(f"formation campaign: {n}/{len(work)} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    except KeyboardInterrupt:
+        partial = True
+    finally:
+        source.close()
+    rows = [results[i] for i in sorted(results)]
     report = {"cases": cases, "faults": faults, "path": path, "jobs": jobs,
+              **({"scheduler": scheduler} if scheduler else {}), "partial": partial,
               "wall_time": round(time.perf_counter() - t0, 1),
-              "passed": sum(r["passed"] for r in results), "failed": [r["case"] for r in results if not r["passed"]],
-              "results": results}
+              "passed": sum(r["passed"] for r in rows), "failed": [r["case"] for r in rows if not r["passed"]],
+              "results": rows}
     if path:       # the means over the cases whose first formation completed
-        report["first_completed_at_mean"] = _mean([r.get("first_completed_at") for r in results])
-        report["travel_to_first_mean"] = _mean([r.get("travel_to_first") for r in results])
+        report["first_completed_at_mean"] = _mean([r.get("first_completed_at") for r in rows])
+        report["travel_to_first_mean"] = _mean([r.get("travel_to_first") for r in rows])
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+    if partial:
+        raise KeyboardInterrupt
     return report

@@ -1,6 +1,6 @@
 """``formation stress``: run a matrix of scenarios x seeds and say where the team breaks.
 
-    formation stress scenarios/stress/ --seeds 1-20 --out runs/stress [--jobs 2]
+    formation stress scenarios/stress/ --seeds 1-20 --out runs/stress [--jobs 2 | --scheduler tcp://HOST:8786]
 
 A folder stands for its scenarios of up to 30 robots (the default matrix takes minutes);
 a larger one — ``scenarios/stress/channel100.toml``, minutes a run — runs when its file
@@ -9,7 +9,8 @@ is named.
 Each scenario runs for every seed, and once more per seed as its fault-free twin (no
 loss, delay, duplicates or faults; the same robots, shapes and sensing), so that "time
 to finish" can be given relative to the run the network did not disturb.  Runs go to a
-pool of worker processes (one per core by default).  Everything is judged from the
+pool of worker processes (one per core by default), or with ``--scheduler`` to a Dask
+cluster's workers (tools/study/cluster.py).  Everything is judged from the
 runs' files (tools/study/analysis.py).  Writes ``results.json`` and ``stress.png``
 (completion rate and finish time against loss rate), prints one row per scenario.
 """
@@ -146,6 +147,11 @@ def run_jobs(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Ite
         yield from pool.map(_job, work, chunksize=1)
 
 
+def local(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    """``run_jobs`` as (index in ``work``, figures), the shape of a cluster's results (tools/study/cluster.py)."""
+    yield from enumerate(run_jobs(work, jobs))
+
+
 def _agg(values: list[float | None], fn) -> float | None:
     vs = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
     return fn(vs) if vs else None
@@ -194,7 +200,10 @@ def table(rows: list[dict]) -> str:
 
 
 def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = None,
-           log=print) -> dict[str, Any]:
+           log=print, scheduler: str | None = None) -> dict[str, Any]:
+    """Run the matrix (``jobs`` worker processes, or the workers of the Dask cluster at
+    ``scheduler``: tools/study/cluster.py), write results.json and stress.png.  Ctrl-C
+    writes the runs done, marked ``"partial": true``, and raises KeyboardInterrupt on."""
     left: list[Path] = []
     files = scenario_files(paths, left)
     if left:
@@ -213,21 +222,39 @@ def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = Non
         for s in seeds:
             work.append((name, data, s, str(out / name / f"seed{s}")))
             work.append((f"{name}~base", fault_free(data), s, str(out / name / f"seed{s}-fault-free")))
-    jobs = default_jobs(jobs)
     t0 = time.perf_counter()
-    results: list[dict] = []
-    for i, r in enumerate(run_jobs(work, jobs), 1):
-        results.append(r)
-        if i % 10 == 0 or i == len(work):
-            log(f"formation stress: {i}/{len(work)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    if scheduler:
+        from formation.tools.study.cluster import connect
+
+        cluster = connect(scheduler, "stress", log)
+        jobs = cluster.workers
+        source = cluster.run(work, _job)
+    else:
+        jobs = default_jobs(jobs)
+        source = local(work, jobs)
+    done: dict[int, dict] = {}
+    partial = False
+    try:
+        for n, (i, r) in enumerate(source, 1):
+            done[i] = r
+            if not scheduler and (n % 10 == 0 or n == len(work)):
+                log(f"formation stress: {n}/{len(work)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    except KeyboardInterrupt:
+        partial = True
+    finally:
+        source.close()
+    results = [done[i] for i in sorted(done)]
     rows = []
     for name, data in specs:
         runs = [r for r in results if r["label"] == name]
         base = {r["seed"]: r for r in results if r["label"] == f"{name}~base" and "error" not in r}
-        rows.append(summarise(name, runs, base, float(data.get("network", {}).get("loss", 0.0))))
-    report = {"seeds": seeds, "jobs": jobs, "wall_time": round(time.perf_counter() - t0, 1),
-              "scenarios": rows, "runs": results}
+        if runs:
+            rows.append(summarise(name, runs, base, float(data.get("network", {}).get("loss", 0.0))))
+    report = {"seeds": seeds, "jobs": jobs, **({"scheduler": scheduler} if scheduler else {}), "partial": partial,
+              "wall_time": round(time.perf_counter() - t0, 1), "scenarios": rows, "runs": results}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+    if partial:
+        raise KeyboardInterrupt
     draw(stress_figure, rows, out / "stress.png")
     return report
