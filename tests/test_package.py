@@ -131,3 +131,12 @@ def test_a_study_without_the_extra_writes_its_results_and_skips_its_figure(monke
     assert not (tmp_path / "stress.png").exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "stress.png" in err[0] and "formation[viz]" in err[0]
+
+
+def test_a_cluster_sweep_without_the_extra_says_what_to_install(monkeypatch, capsys, tmp_path) -> None:
+    from formation.tools.cli import main
+
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    assert main(["campaign", "--cases", "1", "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:8786"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'formation[cluster]'" in err[0], err

@@ -64,7 +64,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = out_dir("bench", args.out)
     repeats = args.paper_repeats if args.paper_repeats is not None else (1 if args.quick else 3)
     print(f"formation bench: sizes {','.join(map(str, sizes))}, variants {','.join(variants)}, "
-          f"{jobs} side by side", flush=True)
+          + (f"on the cluster at {args.scheduler}" if args.scheduler else f"{jobs} side by side"), flush=True)
     every = bool(args.sizes) or args.quick        # the default command leaves the slow variants out at N = 250
     try:
         report = bench.bench(out, sizes, variants, seed=args.seed, jobs=jobs,
