@@ -201,6 +201,7 @@ def test_a_worker_killed_mid_sweep_loses_no_case(dask: Dask, tmp_path: Path) -> 
     assert [x["case"] for x in r["results"]] == list(range(21, 31))       # each once, in order
     assert not r["partial"] and not any("error" in " ".join(x["problems"]) for x in r["results"])
     assert "10/10 cases" in err
+    assert "Remove worker" in (dask.tmp / "scheduler.log").read_text()     # the scheduler saw it go
 
 
 def test_ctrl_c_cancels_and_leaves_a_partial_results_json(dask: Dask, tmp_path: Path) -> None:
