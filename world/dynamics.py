@@ -41,3 +41,18 @@ def position_at(x: float, y: float, th: float, v: float, omega: float, dt: float
     chord = v * dt if abs(dth) < 1e-9 else 2.0 * v / omega * math.sin(0.5 * dth)
     mid = th + 0.5 * dth
     return x + chord * math.cos(mid), y + chord * math.sin(mid)
+
+
+def held_until(t: float, now: float, v: np.ndarray, omega: np.ndarray, cmd_at: np.ndarray,
+               timeout: float) -> tuple[float, np.ndarray | None]:
+    """A command holds ``timeout`` s, then the robot stops (the physics process, the ROS 2
+    emulator): from ``t``, how far towards ``now`` every robot goes on its command — to
+    ``now``, or to the first moment a moving robot's command lapses — and, in that case,
+    which robots stop there (None: none before ``now``)."""
+    moving = (v != 0.0) | (omega != 0.0)
+    expiry = np.where(moving, cmd_at + timeout, math.inf)
+    first = float(expiry.min()) if len(v) else math.inf
+    if first >= now:
+        return now, None
+    end = max(first, t)
+    return end, expiry <= end

@@ -17,8 +17,6 @@ range of every other, and the robots' own radio decides what arrives.
 
 from __future__ import annotations
 
-import numpy as np
-
 from formation.world.world import World
 
 
@@ -53,7 +51,3 @@ class Recorder(World):
     def _header(self) -> dict:
         return {**super()._header(), "observed": True}
 
-
-def observed_poses(latest: dict[int, tuple[float, float, float]], n: int) -> np.ndarray:
-    """The bodies' poses as first observed, one row per robot (every robot's must be in)."""
-    return np.array([latest[i] for i in range(n)], dtype=float)

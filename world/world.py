@@ -265,14 +265,10 @@ class World:
         moment (a command holds ``command_timeout``, then the robot stops)."""
         timeout = self.sc.protocol.command_timeout
         while now > self._t:
-            moving = (self.v != 0.0) | (self.omega != 0.0)
-            expiry = np.where(moving, self.last_cmd + timeout, math.inf)
-            first = float(expiry.min()) if self.n else math.inf
-            end = now if first >= now else max(first, self._t)
+            end, stale = dynamics.held_until(self._t, now, self.v, self.omega, self.last_cmd, timeout)
             if end > self._t:
                 self._move(end)
-            if end < now:
-                stale = expiry <= end
+            if stale is not None:
                 self.v[stale] = 0.0
                 self.omega[stale] = 0.0
 

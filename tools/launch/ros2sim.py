@@ -75,14 +75,11 @@ class Emulator:
             self._t = now
         timeout = self.cfg.command_timeout
         while now > self._t:
-            moving = (self.v != 0.0) | (self.omega != 0.0)
-            expiry = np.where(moving, self.cmd_at + timeout, math.inf)
-            end = min(now, max(float(expiry.min()), self._t))
+            end, stale = dynamics.held_until(self._t, now, self.v, self.omega, self.cmd_at, timeout)
             if end > self._t:
                 self.poses = dynamics.step(self.poses, self.v, self.omega, end - self._t)
                 self._t = end
-            if end < now:
-                stale = expiry <= end
+            if stale is not None:
                 self.counts["timeouts"] += int(stale.sum())
                 self.v[stale] = 0.0
                 self.omega[stale] = 0.0

@@ -42,7 +42,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from formation.tools.study.stress import _job, default_jobs, local
+from formation.tools.study.stress import sweep
 from formation.tools.view.verify import FIT_MARGIN, over_limits
 
 SHAPES = ("ring", "line", "grid", "random", "vee")
@@ -264,15 +264,7 @@ def campaign(cases: list[int], out: Path, faults: bool = False, jobs: int | None
         (case_dir / "scenario.json").write_text(json.dumps(data, indent=1) + "\n")
         work.append((f"case{c}", data, c, str(case_dir)))
     t0 = time.perf_counter()
-    if scheduler:
-        from formation.tools.study.cluster import connect
-
-        cluster = connect(scheduler, "campaign", log)
-        jobs = cluster.workers
-        source = cluster.run(work, _job, failed=lambda fig: bool(problems(fig)))
-    else:
-        jobs = default_jobs(jobs)
-        source = local(work, jobs)
+    source, jobs = sweep(work, jobs, scheduler, "campaign", log, failed=lambda fig: bool(problems(fig)))
     results: dict[int, dict[str, Any]] = {}
     partial = False
     try:

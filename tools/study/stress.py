@@ -25,7 +25,7 @@ import statistics
 import sys
 import time
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -152,6 +152,22 @@ def local(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Iterat
     yield from enumerate(run_jobs(work, jobs))
 
 
+def sweep(work: list[tuple[str, dict[str, Any], int, str]], jobs: int | None, scheduler: str | None, what: str,
+          log=print, failed: Callable[[dict[str, Any]], bool] | None = None
+          ) -> tuple[Iterator[tuple[int, dict[str, Any]]], int]:
+    """``_job`` over ``work``: (index in ``work``, figures) as they finish, and how many
+    run at once — on this machine's pool, or with ``scheduler`` on a Dask cluster
+    (tools/study/cluster.py; ``failed`` counts a case's figures as a failure in its
+    progress line).  Close the source when done (a cluster's client, a pool)."""
+    if not scheduler:
+        jobs = default_jobs(jobs)
+        return local(work, jobs), jobs
+    from formation.tools.study.cluster import connect
+
+    cluster = connect(scheduler, what, log)
+    return (cluster.run(work, _job) if failed is None else cluster.run(work, _job, failed=failed)), cluster.workers
+
+
 def _agg(values: list[float | None], fn) -> float | None:
     vs = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
     return fn(vs) if vs else None
@@ -223,15 +239,7 @@ def stress(paths: list[str], seeds: list[int], out: Path, jobs: int | None = Non
             work.append((name, data, s, str(out / name / f"seed{s}")))
             work.append((f"{name}~base", fault_free(data), s, str(out / name / f"seed{s}-fault-free")))
     t0 = time.perf_counter()
-    if scheduler:
-        from formation.tools.study.cluster import connect
-
-        cluster = connect(scheduler, "stress", log)
-        jobs = cluster.workers
-        source = cluster.run(work, _job)
-    else:
-        jobs = default_jobs(jobs)
-        source = local(work, jobs)
+    source, jobs = sweep(work, jobs, scheduler, "stress", log)
     done: dict[int, dict] = {}
     partial = False
     try:
