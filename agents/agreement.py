@@ -156,7 +156,14 @@ class Agreement:
             self._start_round(nbrs, peers)
         cons = self.cons
         assert cons is not None
-        self.out_sums = cons.step(nbrs)
+        # A neighbour two rounds or more ahead (this part of the team fell behind: a
+        # partition healed, a stall) takes no part in this round any more and sends none of
+        # its sums: its link is parked, the mass on it taken back — sent on, my mass would
+        # drain into it step after step until the sums stop growing in floating point and
+        # no neighbour's sum counts as news (nobody settles: the team waits for ever).
+        # (Within a connected team robots are at most one round apart: nobody begins round
+        # r + 2 before every robot has settled round r + 1.)
+        self.out_sums = cons.step([j for j in nbrs if not self._gone_on(j)])
         est = cons.estimate
         # neighbours already past this round no longer send its sums
         waiting = [j for j in nbrs if j not in self.heard_round and not self._past_round(j)]
@@ -249,6 +256,10 @@ class Agreement:
         dx, dy = est[2], est[3]
         dq = dx * self.q[0] + dy * self.q[1]
         return [est[0] - dx * dq, est[1] - dy * dq]
+
+    def _gone_on(self, j: int) -> bool:
+        e = self.board.entries.get(j)
+        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round + 1))
 
     def _past_round(self, j: int) -> bool:
         e = self.board.entries.get(j)

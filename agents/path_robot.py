@@ -30,23 +30,24 @@ tail of a transient.
 
 Beyond the paper, for robots that start anywhere and for faults: robots far from their
 reference point avoid each other as the core does, and step aside when two block each
-other (agents/stepaside.py); a robot cut off coordinates with the team's dead-reckoned
-centre; the team slows in bends where a place on the outside would need more than v_max
-(``speed_tables``).  After the last formation the team goes on following the path in it.
+other (agents/stepaside.py); a robot that loses neighbours coordinates with where they
+should be, dead-reckoned (agents/ghosts.py); done is held, not latched (``_undo``); the
+team slows in bends where a place on the outside would need more than v_max
+(agents/bends.py).  After the last formation the team goes on following the path in it.
 (Or a fixed ``schedule``: formation k is complete at ``schedule[k]`` seconds after the
 start.)
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from enum import Enum
 
-from formation.agents import control, starts
+from formation.agents import bends, control, starts
 from formation.agents.actor import HEADER_BYTES, Actor
 from formation.agents.assignment import available, nearest, wins
 from formation.agents.config import PathConfig
+from formation.agents.ghosts import Ghosts
 from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, first_role, role_maps
 from formation.agents.roles import TEAM_GRACE
@@ -66,35 +67,7 @@ class Phase(Enum):
 WAIT, GATHER, FOLLOW, FINISHED = Phase.WAIT, Phase.GATHER, Phase.FOLLOW, Phase.FINISHED
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
-GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
-BEND_MARGIN = 0.9       # the team slows so that no place needs more than this share of v_max
-BEND_LOOK = 2.0         # s: ... looking this far ahead at v_d (the virtual vehicle's lag is 1 / k6)
-BEND_STEP = 0.05        # m of formation centre between the entries of the speed table
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (docs/design.md)
-
-
-@functools.lru_cache(maxsize=8)     # (a process runs one team; tests and benches run many)
-def speed_tables(cfg: PathConfig) -> list[tuple[float, list[float]] | None]:
-    """Per formation, the team's speed along the path at each formation centre s^ (from
-    s0, every BEND_STEP m), as (s0, speeds): v_d, or less where a place on the outside of
-    a bend — reference speed (1 - kappa l) v — would need more than BEND_MARGIN v_max,
-    looking BEND_LOOK s ahead.  None: v_d everywhere (every place keeps within v_max).
-    The same for every robot of a team: computed once per configuration."""
-    path, cap = cfg.path, BEND_MARGIN * cfg.v_max
-    out: list[tuple[float, list[float]] | None] = []
-    for _, offs in cfg.formations:
-        lo = -1.0 - max(abs(a) for a, _ in offs)
-        k = int((path.length + 1.0 - lo) / BEND_STEP) + 1
-        lim = []
-        for i in range(k):
-            g = max(1.0 - path.frame(lo + i * BEND_STEP + a).kappa * la for a, la in offs)
-            lim.append(cfg.speed if g * cfg.speed <= cap else cap / g)
-        if min(lim) >= cfg.speed:
-            out.append(None)
-            continue
-        ahead = max(1, math.ceil(cfg.speed * BEND_LOOK / BEND_STEP))
-        out.append((lo, [min(lim[i:i + ahead + 1]) for i in range(k)]))
-    return out
 
 
 class PathRobot(Actor):
@@ -124,24 +97,20 @@ class PathRobot(Actor):
         self.repulsion = Repulsion(cfg.reach)
         self.at_end = False
         self.last_err: tuple[float, float, float] | None = None    # (distance, heading, coordination)
+        self.ghosts = Ghosts()               # the neighbours lost, dead-reckoned
         self.nearby: list[tuple[float, float]] = []                # proximity sensor, last observation
         self._turn: float | None = None      # the detour taken at the last observation (control.detour)
         self.step_aside = StepAside(cfg, self.out)      # when two robots block each other
-        self._speeds = speed_tables(cfg)
+        self._speeds = bends.speed_tables(cfg)
         self._reset_epoch()
 
-    def _team_speed(self, now: float) -> float:
-        """v_d where the formation is now (the formations in force during a switch)."""
+    def _team_speed(self, now: float, s_hat: float | None = None) -> float:
+        """v_d where the formation is now, or with its centre at ``s_hat`` (the formations
+        in force during a switch)."""
         ks = {min(self.epoch, self.n_formations - 1)}
         if 0 < self.epoch < self.n_formations and now - self.started < self.cfg.transition:
             ks.add(self.epoch - 1)
-        v = self.cfg.speed
-        s_hat = self._centre()[0]
-        for k in ks:
-            if (entry := self._speeds[k]) is not None:
-                lo, table = entry
-                v = min(v, table[min(max(int((s_hat - lo) / BEND_STEP), 0), len(table) - 1)])
-        return v
+        return bends.speed(self._speeds, ks, self.cfg.speed, self._centre()[0] if s_hat is None else s_hat)
 
     def _reset_epoch(self) -> None:
         self.completion = Completion(self.cfg.k_z)
@@ -367,15 +336,19 @@ class PathRobot(Actor):
             coord += d
             rate += s_hat_dot - p.s_dot
             worst = max(worst, abs(d))
-        if not live:
-            # Cut off (left behind, or the others gone out of range): go on with where
-            # the team should be now — the centres last heard, moved on at their rate —
-            # so that a robot left behind catches up instead of drifting off for ever.
-            # (Not a test of done: alone, my coordination stays unknown.)
-            for p in self.peers.values():
-                if now - p.heard <= GHOST_FOR:
-                    coord += s_hat - (p.s + p.s_dot * max(now - p.t, 0.0))
-                    rate += s_hat_dot - p.s_dot
+        # Neighbours lost (cut off, or left behind): go on with where they should be now
+        # (agents/ghosts.py), so that parts apart do not drift apart along the path and a
+        # robot left behind catches up.  (Not a test of done: alone, my coordination
+        # stays unknown.)
+        ghosts = self.ghosts
+        peers = self.peers
+        ghosts.track(frozenset(j for j in self._nbr_set if (p := peers.get(j)) is not None
+                               and now - p.heard <= cfg.peer_timeout), now, self.board.is_live,
+                     self.done or self.settled_since is not None)
+        for gs, gs_dot in ghosts.now(peers, now, lambda s: self._team_speed(now, s), not live,
+                                     cfg.stale_after + cfg.peer_timeout):
+            coord += s_hat - gs
+            rate += s_hat_dot - gs_dot
         out = law(f, cfg.gains, self._team_speed(now), self.sigma_dot, self.off, x, y, th, coord, rate)
         self.s_ddot = out.s_ddot
         v = max(-cfg.v_max, min(cfg.v_max, out.v))
@@ -392,8 +365,11 @@ class PathRobot(Actor):
         self._command(now, v, w)
 
     def _on_state(self, s: m.PathState, now: float) -> None:
+        back = self.done and self.phase == FOLLOW and not self.board.is_live(s.sender)
         if not self._hear(s, heard_path(s, now)):
             return
+        if back:
+            self._undo(peer=s.sender)
         if self.phase in (WAIT, GATHER):
             return
         if s.epoch > self.epoch:
@@ -422,9 +398,13 @@ class PathRobot(Actor):
 
     def _check_done(self, now: float) -> None:
         cfg = self.cfg
-        if self.done or self.last_err is None:
+        if self.last_err is None:
             return
         dist, heading, coord = self.last_err
+        if self.done:
+            if dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
+                self._undo(d=dist, heading=heading, coordination=coord if coord < math.inf else None)   # (alone)
+            return
         moving = now - max(self.started, self.moved) < cfg.transition or not self.repulsion.idle
         if moving or dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
             self.settled_since = None
@@ -438,6 +418,18 @@ class PathRobot(Actor):
             self.done = True
             self.board.set_own(done=True)
             self.report("done", role=self.role, d=dist, heading=heading, coordination=coord)
+
+    def _undo(self, **why: float | None) -> None:
+        """My task is no longer done: my errors have left the tolerance (a robot's body in
+        my way, a push), or a robot the team had stopped counting is heard again (its line
+        stale on my board: a partition healed, a robot back) — my formation was not held
+        against it while nobody could hear it, and two groups apart drift apart along the
+        path.  Done means held: again for the hold (30 % of the interval so far), or the
+        team would complete a formation the record shows it did not hold.  (A robot at the
+        edge of my radio range, heard again, was counted all along: relayed.)"""
+        self.done, self.settled_since = False, None
+        self.board.set_own(done=False)
+        self.report("undone", role=self.role, **why)
 
     def _maybe_switch(self, now: float) -> None:
         cfg = self.cfg

@@ -88,6 +88,32 @@ def test_without_a_majority_a_round_never_ends() -> None:
     assert a.board.own.stable and a.round == 0
 
 
+def test_robots_left_rounds_behind_by_the_team_carry_on_with_each_other() -> None:
+    """A partition heals with one part rounds behind the other: the part ahead sends none
+    of the old round's sums.  The robots behind take their mass back from those links
+    instead of pouring it into them (their own sums would shrink below what floating point
+    can tell apart, and no neighbour's would ever count as news again): they settle the
+    round between them and go on, to catch the team up."""
+    robots = team(STARTS)
+    behind = robots[:2]
+    for a in behind:
+        a.board.merge([Entry(j, 1, 0, 2, False, False, -1, False) for j in (2, 3)])   # rounds ahead
+    links = {0: [1, 2, 3], 1: [0, 2, 3]}
+    least = 1.0
+    for _ in range(1500):
+        for a in behind:
+            a.tick(links[a.me], {})
+            if a.round == 0 and a.cons is not None:
+                least = min(least, a.cons.weight)
+        for a, b in (behind, behind[::-1]):
+            b.hear(a.me, a.round, pack(a.out_sums))
+            b.board.merge(a.board.lines())
+        if all(a.round >= 1 for a in behind):
+            break
+    assert all(a.round >= 1 for a in behind)
+    assert least > 0.1          # (poured into the links ahead, it halves at every step)
+
+
 def test_sums_that_come_before_their_round_wait_for_it() -> None:
     a = team(STARTS)[0]
     a.hear(1, 0, m.Mass([9.0, 9.0], 1.0, [0, 3], [m.Sums(0, [2.0, 0.4], 0.5)]))   # (the common sums: robot 3's)

@@ -278,6 +278,10 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (12, False, "a robot 0.69 m out on the outside of the bends needed 0.27 m/s: fell behind, never completed"),
     (16, True, "restarted far behind: a 100 s interval, whose last 30 % outgrew the 20 s the team had held it"),
     (193, False, "a robot backing onto its reference point, near it, backed into the robot behind: a contact"),
+    (7012, True, "two halves apart 31 s drifted 4 cm along the path, and completed the moment they met again"),
+    (7042, True, "a robot done before the one ahead of it died stayed done, stuck 9 cm behind its body"),
+    (7048, True, "two robots cut off together drifted 2.7 cm from the rest, who completed without them"),
+    (7051, True, "a robot cut off coordinated with robots last heard when the team gathered: 13.9 cm"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from formation.tools.study.campaign import path_scenario, problems
@@ -291,7 +295,7 @@ def test_the_team_slows_in_a_bend_only_where_a_place_needs_it() -> None:
     """The speed table: v_d where every place keeps within v_max (the paper's scenario:
     no table at all, so its runs are as before), less on the bends of a sine where the
     outer place of a wide line would need more."""
-    from formation.agents.path_robot import BEND_MARGIN, speed_tables
+    from formation.agents.bends import BEND_MARGIN, speed_tables
     from formation.tools.launch.run import agent_config
 
     sc = load(PAPER)

@@ -1,0 +1,92 @@
+"""The team dead-reckoned, for a path-following robot that has lost neighbours.
+
+A robot that can no longer hear some of the robots it coordinated with (a partition,
+a robot left behind by the team) still has to keep its place along the path with them,
+or the two parts drift apart — each part's virtual vehicles move at a rate set by its
+own robots' tracking errors (eq. 17) — and are found off when they meet again.  It goes
+on with where the lost neighbours should be now: each moved on from its last broadcast
+as the team moves, at the team's speed along the path (which slows in bends,
+agents/bends.py), scaled by how it moved against that speed when
+last heard.  A straight line at the last rate is wrong by centimetres in a bend.
+
+Which lost neighbours: alone, all those heard until I lost the last of them; with
+neighbours still heard, those lost while I held my place (the team moving as one, so
+their rate says where they go; one lost on the way to our places — a death, mostly — has
+no such rate) that the team has stopped counting too (their line stale on my board: cut
+off from us, or dead — nobody can tell) and nobody heard after I did.  A robot
+that merely went out of my radio range is still counted, relayed by the others, and the
+others coordinate with it; one heard long ago (when the team gathered, or passed) says
+nothing of where it is now.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+
+from formation.agents.team import PathPeer
+
+GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
+STEP = 0.1              # s: integration step of a ghost's motion
+SCALE = (0.5, 1.5)      # the bounds of a neighbour's rate against the team's speed
+
+
+class Ghosts:
+    """Lost neighbours (when I lost each, when the team last counted it) and their
+    dead-reckoned centres (seq of the broadcast each starts from, s, t, rate against the
+    team's speed)."""
+
+    __slots__ = ("was", "lost", "steady", "counted", "moved")
+
+    def __init__(self) -> None:
+        self.was: frozenset[int] = frozenset()
+        self.lost: dict[int, float] = {}
+        self.steady: set[int] = set()
+        self.counted: dict[int, float] = {}
+        self.moved: dict[int, tuple[int, float, float, float]] = {}
+
+    def track(self, live: frozenset[int], now: float, counted: Callable[[int], bool], steady: bool) -> None:
+        """One control step: ``live`` the neighbours heard now; ``counted(j)``: is robot
+        j's line still counted on my board?  ``steady``: I hold my place in the formation
+        (a neighbour lost now moved with the team, at the team's rate)."""
+        for j in self.was - live:
+            self.lost[j] = now
+            if steady:
+                self.steady.add(j)
+            else:
+                self.steady.discard(j)
+        for j in live & self.lost.keys():
+            del self.lost[j]
+        self.was = live
+        for j in self.lost:
+            if counted(j):
+                self.counted[j] = now
+
+    def now(self, peers: Mapping[int, PathPeer], now: float, speed: Callable[[float], float],
+            alone: bool, grace: float) -> Iterable[tuple[float, float]]:
+        """(s, s') now of every lost neighbour to coordinate with (see the module's
+        docstring; ``grace``: how long the team may count a robot nobody hears), moving as
+        ds/dt = scale * speed(s)."""
+        last = max(self.lost.values(), default=now)
+        for j, at in self.lost.items():
+            p = peers.get(j)
+            if p is None or now - p.heard > GHOST_FOR:
+                continue
+            if alone:
+                if at < last - grace:
+                    continue        # gone from my range long before I was cut off
+            elif j not in self.steady:
+                continue            # lost on the way to our places (a death, mostly): no rate to go on
+            elif (c := self.counted.get(j)) is not None and (c >= now or c > at + grace):
+                continue            # still counted (relayed: the others coordinate with it), or heard after me
+            g = self.moved.get(j)
+            if g is None or g[0] != p.seq:
+                v = speed(p.s)
+                scale = min(max(p.s_dot / v, SCALE[0]), SCALE[1]) if v > 0.0 else 1.0
+                g = (p.seq, p.s, p.t, scale)
+            seq, s, t, scale = g
+            while t < now:
+                h = min(STEP, now - t)
+                s += scale * speed(s) * h
+                t += h
+            self.moved[j] = (seq, s, t, scale)
+            yield s, scale * speed(s)
