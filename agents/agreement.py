@@ -258,8 +258,8 @@ class Agreement:
         return [est[0] - dx * dq, est[1] - dy * dq]
 
     def _gone_on(self, j: int) -> bool:
-        e = self.board.entries.get(j)
-        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round + 1))
+        e = self.board.entries.get(j)     # (the candidates' round, CHOOSE, may follow any round: never counted)
+        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and self.round + 1 < e.round < CHOOSE))
 
     def _past_round(self, j: int) -> bool:
         e = self.board.entries.get(j)
