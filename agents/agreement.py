@@ -163,7 +163,7 @@ class Agreement:
         # no neighbour's sum counts as news (nobody settles: the team waits for ever).
         # (Within a connected team robots are at most one round apart: nobody begins round
         # r + 2 before every robot has settled round r + 1.)
-        self.out_sums = cons.step([j for j in nbrs if not self._gone_on(j)])
+        self.out_sums = cons.step([j for j in nbrs if not self._past_round(j, by=1)])
         est = cons.estimate
         # neighbours already past this round no longer send its sums
         waiting = [j for j in nbrs if j not in self.heard_round and not self._past_round(j)]
@@ -257,13 +257,12 @@ class Agreement:
         dq = dx * self.q[0] + dy * self.q[1]
         return [est[0] - dx * dq, est[1] - dy * dq]
 
-    def _gone_on(self, j: int) -> bool:
-        e = self.board.entries.get(j)     # (the candidates' round, CHOOSE, may follow any round: never counted)
-        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and self.round + 1 < e.round < CHOOSE))
-
-    def _past_round(self, j: int) -> bool:
+    def _past_round(self, j: int, by: int = 0) -> bool:
+        """Is neighbour ``j`` on a later formation, or more than ``by`` rounds past mine?
+        (Counting rounds past, the candidates' round, CHOOSE, may follow any: never counted.)"""
         e = self.board.entries.get(j)
-        return e is not None and (e.epoch > self.epoch or (e.epoch == self.epoch and e.round > self.round))
+        return e is not None and (e.epoch > self.epoch or (
+            e.epoch == self.epoch and e.round > self.round + by and (by == 0 or e.round < CHOOSE)))
 
     def _team_moved_on(self) -> bool:
         return self.board.ahead(self.epoch, self.round)

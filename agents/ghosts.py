@@ -66,7 +66,7 @@ class Ghosts:
         """(s, s') now of every lost neighbour to coordinate with (see the module's
         docstring; ``grace``: how long the team may count a robot nobody hears), moving as
         ds/dt = scale * speed(s)."""
-        last = max(self.lost.values(), default=now)
+        last = max(self.lost.values(), default=now) if alone else now      # when I lost the last one
         for j, at in self.lost.items():
             p = peers.get(j)
             if p is None or now - p.heard > GHOST_FOR:

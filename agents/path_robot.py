@@ -153,9 +153,6 @@ class PathRobot(Actor):
     def _peers_live(self, now: float) -> list[PathPeer]:
         return self.peers.live(self._nbr_set, now, self.cfg.peer_timeout)
 
-    def _others(self, now: float) -> list[tuple[float, float]]:
-        return [where(p, now) for p in self._peers_live(now)]
-
     def _in_the_way(self, heard: list[tuple[float, float]]) -> list[tuple[float, float]]:
         """The robots to avoid: those heard (extrapolated), and those my proximity sensor
         sees that no broadcast explains (a message lost or late, a robot that died)."""
@@ -303,7 +300,9 @@ class PathRobot(Actor):
         f = self.path.frame(self.sigma)
         plan = self._planned(now)
         rep = self.repulsion
-        heard = self._others(now)
+        live_items = self.peers.live_items(self._nbr_set, now, cfg.peer_timeout)
+        live = [p for _, p in live_items]
+        heard = [where(p, now) for p in live]
         others = self._in_the_way(heard)     # and bodies: robots sensed that no broadcast explains
         ll = plan.lateral + rep.lateral
         ref = (f.x - ll * f.ty, f.y + ll * f.tx)
@@ -329,7 +328,6 @@ class PathRobot(Actor):
         s_hat, s_hat_dot = self._centre()
         coord = rate = 0.0
         # alone in a team (cut off, or every neighbour gone) my coordination is not known
-        live = self._peers_live(now)
         worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
         for p in live:
             d = s_hat - (p.s + p.s_dot * age(p, now))
@@ -341,11 +339,9 @@ class PathRobot(Actor):
         # robot left behind catches up.  (Not a test of done: alone, my coordination
         # stays unknown.)
         ghosts = self.ghosts
-        peers = self.peers
-        ghosts.track(frozenset(j for j in self._nbr_set if (p := peers.get(j)) is not None
-                               and now - p.heard <= cfg.peer_timeout), now, self.board.is_live,
+        ghosts.track(frozenset(j for j, _ in live_items), now, self.board.is_live,
                      self.done or self.settled_since is not None)
-        for gs, gs_dot in ghosts.now(peers, now, lambda s: self._team_speed(now, s), not live,
+        for gs, gs_dot in ghosts.now(self.peers, now, lambda s: self._team_speed(now, s), not live,
                                      cfg.stale_after + cfg.peer_timeout):
             coord += s_hat - gs
             rate += s_hat_dot - gs_dot
@@ -401,12 +397,13 @@ class PathRobot(Actor):
         if self.last_err is None:
             return
         dist, heading, coord = self.last_err
+        within = dist <= cfg.tolerance and heading <= cfg.heading_tolerance and coord <= cfg.tolerance
         if self.done:
-            if dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
+            if not within:
                 self._undo(d=dist, heading=heading, coordination=coord if coord < math.inf else None)   # (alone)
             return
         moving = now - max(self.started, self.moved) < cfg.transition or not self.repulsion.idle
-        if moving or dist > cfg.tolerance or heading > cfg.heading_tolerance or coord > cfg.tolerance:
+        if moving or not within:
             self.settled_since = None
             return
         if self.settled_since is None:

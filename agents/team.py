@@ -95,9 +95,12 @@ class Peers(dict[int, P]):
             self.rank[sender] = len(self.rank)
         self[sender] = peer
 
+    def live_items(self, among: frozenset[int], now: float, timeout: float) -> list[tuple[int, P]]:
+        """Those of ``among`` heard within ``timeout``, (robot, peer) in the order first heard."""
+        return [(j, p) for j, p in self.items() if j in among and now - p.heard <= timeout]
+
     def live(self, among: frozenset[int], now: float, timeout: float) -> list[P]:
-        """Those of ``among`` heard within ``timeout``, in the order first heard."""
-        return [p for j, p in self.items() if j in among and now - p.heard <= timeout]
+        return [p for _, p in self.live_items(among, now, timeout)]
 
 
 class Completion:
