@@ -455,8 +455,13 @@ class Actor:
             self.report("estimate_crossed", z=z, confirmed=self.board.all_done(self.epoch))
 
     def _maybe_switch(self, now: float) -> None:
-        if self.completion.due(self._threshold, self._confirm, self.board, self.epoch):
+        if self.completion.due(self._threshold, self._confirm, self.board, self.epoch,
+                               lambda: self._roles_filled(now)):
             self._switch(self.epoch + 1, now, by="estimate")
+
+    def _roles_filled(self, now: float) -> bool:
+        """Does the team I count hold my formation's roles (agents/team.py, roles_filled)?"""
+        raise NotImplementedError
 
     def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
         """Leave my formation for formation ``to`` (``by`` the estimate, or following robot

@@ -520,6 +520,13 @@ class Board:
                     out[r] = e.role
         return out
 
+    def idle(self, epoch: int) -> int:
+        """Robots I count on formation ``epoch`` that hold no role on it (-1: one of them
+        has gone on past it — the team has seen it complete)."""
+        if any(ep > epoch for ep in self._epochs):
+            return -1
+        return self._epochs.get(epoch, 0) - len(self._claims.get(epoch, ()))
+
     def stale_robots(self) -> frozenset[int]:
         """Robots whose line is on the board but no longer counted."""
         return frozenset(self._stale)

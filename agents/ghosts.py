@@ -6,8 +6,13 @@ or the two parts drift apart — each part's virtual vehicles move at a rate set
 own robots' tracking errors (eq. 17) — and are found off when they meet again.  It goes
 on with where the lost neighbours should be now: each moved on from its last broadcast
 as the team moves, at the team's speed along the path (which slows in bends,
-agents/bends.py), scaled by how it moved against that speed when
-last heard.  A straight line at the last rate is wrong by centimetres in a bend.
+agents/bends.py), scaled by how it moved against that speed when last heard: a robot
+held back (behind a body, in a crowd) goes on slower, and the team's part still heard
+waits for it.  A straight line at the last rate is wrong by centimetres in a bend.  A
+rate within SETTLING of the team's speed is taken as that speed: robots holding their
+places run a few per cent off it for a while (the camera's delay feeds their tracking
+errors), and a part cut off that went on at such a moment's rate would drift from the
+rest for as long as the cut lasts.
 
 Which lost neighbours: alone, all those heard until I lost the last of them; with
 neighbours still heard, those lost while I held my place (the team moving as one, so
@@ -21,6 +26,7 @@ nothing of where it is now.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping
 
 from formation.agents.team import PathPeer
@@ -28,6 +34,7 @@ from formation.agents.team import PathPeer
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
 STEP = 0.1              # s: integration step of a ghost's motion
 SCALE = (0.5, 1.5)      # the bounds of a neighbour's rate against the team's speed
+SETTLING = 0.05         # how far off the team's speed a robot holding its place may run
 
 
 class Ghosts:
@@ -81,7 +88,7 @@ class Ghosts:
             g = self.moved.get(j)
             if g is None or g[0] != p.seq:
                 v = speed(p.s)
-                scale = min(max(p.s_dot / v, SCALE[0]), SCALE[1]) if v > 0.0 else 1.0
+                scale = rate_against(p.s_dot, v)
                 g = (p.seq, p.s, p.t, scale)
             seq, s, t, scale = g
             while t < now:
@@ -90,3 +97,13 @@ class Ghosts:
                 t += h
             self.moved[j] = (seq, s, t, scale)
             yield s, scale * speed(s)
+
+
+def rate_against(s_dot: float, speed: float) -> float:
+    """A neighbour's rate against the team's ``speed``: within SETTLING of 1 it is 1,
+    beyond it that much nearer 1, and within SCALE."""
+    if speed <= 0.0:
+        return 1.0
+    off = s_dot / speed - 1.0
+    off = math.copysign(max(abs(off) - SETTLING, 0.0), off)
+    return min(max(1.0 + off, SCALE[0]), SCALE[1])

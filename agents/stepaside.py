@@ -18,6 +18,7 @@ from formation.agents.team import Outbox, Report
 YIELD_AFTER = 2.0       # s held still by the guard, wanting to move: step aside
 YIELD_FOR = 3.0         # s the step aside lasts (at most)
 STEP_K_C = 2.0          # eq. 10's k_c for the step aside
+ASIDE_BACK = math.radians(25.0)   # how far back of straight across a step aside goes
 GUARD_TOUCH = 1.2       # diameters within which no motion closes a gap (the core's 1.1 leaves 1 cm:
                         # at 25 Hz a robot at v_max closes 8 mm a frame, and 3 mm noise on both)
 
@@ -64,9 +65,13 @@ class StepAside:
         d = max(math.hypot(ox - x, oy - y), 1e-9)
         ux, uy = (ox - x) / d, (oy - y) / d
         # left first; the other side after a step aside that left me held still again
-        # (or when the left is taken): a body or a wall of robots there
-        sides = [(x - 2.0 * cfg.diameter * uy, y + 2.0 * cfg.diameter * ux),
-                 (x + 2.0 * cfg.diameter * uy, y - 2.0 * cfg.diameter * ux)]
+        # (or when the left is taken): a body or a wall of robots there.  A little back
+        # too: straight across, the guard holds a robot within its touch of the nearest
+        # (a body it came up against) still for ever, at the first sign of closing in
+        r = 2.0 * cfg.diameter
+        across, back = r * math.cos(ASIDE_BACK), r * math.sin(ASIDE_BACK)
+        sides = [(x - across * uy - back * ux, y + across * ux - back * uy),
+                 (x + across * uy - back * ux, y - across * ux - back * uy)]
         if self.asides % 2:
             sides.reverse()
         free = [q for q in sides if all(math.hypot(q[0] - a, q[1] - b) >= 1.5 * cfg.diameter for a, b in others)]

@@ -20,7 +20,7 @@ agents/actor.py.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, TypeVar
 
@@ -133,14 +133,27 @@ class Completion:
         self.crossed = True
         return True
 
-    def due(self, threshold: float, confirm: bool, board: Board, epoch: int) -> bool:
+    def due(self, threshold: float, confirm: bool, board: Board, epoch: int,
+            filled: Callable[[], bool]) -> bool:
         """Switch to the next formation?  z_i under the threshold and, with ``confirm``,
-        every robot I still count done — and I count a majority: a robot that died stops
-        counting after the board's stale window, and of two sides of a partition only one
-        goes on."""
+        every robot I still count done, ``filled`` (``roles_filled``) — and I count a
+        majority: a robot that died stops counting after the board's stale window, and of
+        two sides of a partition only one goes on."""
         if self.estimator.z >= threshold:
             return False
-        return not confirm or (board.all_done(epoch) and board.quorum())
+        return not confirm or (board.all_done(epoch) and board.quorum() and filled())
+
+
+def roles_filled(claims: Mapping[int, int], idle: int, roles: int) -> bool:
+    """Is every role of a formation of ``roles`` held once (``claims``: holder -> role),
+    or none free while a robot is ``idle`` (counted on it without a role; -1: the team
+    has gone on past it)?  "Every robot done" alone is not that: a robot without a role
+    is done at once, and one that takes the role of a robot it stopped counting is done
+    on the others' boards until its new line reaches them."""
+    if idle < 0:
+        return True
+    held = set(claims.values())
+    return len(held) == len(claims) and (idle == 0 or len(held) >= roles)
 
 
 class Report(NamedTuple):

@@ -6,7 +6,18 @@ from __future__ import annotations
 import pytest
 
 from formation.agents.board import Board
-from formation.agents.team import MAX_AGE, Completion, PathPeer, Peer, Peers, age, heard, heard_path, where
+from formation.agents.team import (
+    MAX_AGE,
+    Completion,
+    PathPeer,
+    Peer,
+    Peers,
+    age,
+    heard,
+    heard_path,
+    roles_filled,
+    where,
+)
 from formation.transport import messages as m
 from formation.transport.messages import Entry
 
@@ -62,17 +73,40 @@ def test_the_estimate_falls_once_my_task_is_done_and_crosses_the_threshold_once(
     assert c2.step(5.0, False, [peer(1, z=1.0)]) == pytest.approx(1.0)     # nobody done: it stays
 
 
+def yes() -> bool:
+    return True
+
+
 def test_the_switch_is_due_under_the_threshold_and_with_the_board_s_word() -> None:
     board = Board(0, stale_after=4.0)
     board.merge([Entry(1, 1, 0, 0, False, False, 0, False), Entry(2, 1, 0, 0, False, False, 1, True)])
     c = Completion(0.5)
     c.estimator.z = 0.05
-    assert c.due(0.1, False, board, 0)                    # without confirm: the estimate alone
-    assert not c.due(0.1, True, board, 0)                 # robots 0 and 1 are not done
+    assert c.due(0.1, False, board, 0, yes)                    # without confirm: the estimate alone
+    assert not c.due(0.1, True, board, 0, yes)                 # robots 0 and 1 are not done
     board.set_own(done=True)
     board.merge([Entry(1, 2, 0, 0, False, False, 0, True)])
-    assert c.due(0.1, True, board, 0)
+    assert c.due(0.1, True, board, 0, yes)
     board.tick(10.0)                                      # 1 and 2 stale: every counted robot done, no majority
-    assert board.all_done(0) and not board.quorum() and not c.due(0.1, True, board, 0)
+    assert board.all_done(0) and not board.quorum() and not c.due(0.1, True, board, 0, yes)
     c.estimator.z = 0.2
-    assert not c.due(0.1, False, board, 0)
+    assert not c.due(0.1, False, board, 0, yes)
+
+
+def test_every_robot_done_is_not_enough_while_a_role_is_free_or_held_twice() -> None:
+    """Robot 0 has no role (done at once); its team of three holds two of the three roles:
+    the one of a robot no longer counted is free until 0 takes it and its line says so."""
+    board = Board(0, stale_after=4.0)
+    board.set_own(done=True)
+    board.merge([Entry(1, 1, 0, 0, False, False, 0, True), Entry(2, 1, 0, 0, False, False, 1, True)])
+    assert board.idle(0) == 1
+    assert not roles_filled(board.claims(0), board.idle(0), 3)     # three roles: one free
+    assert roles_filled(board.claims(0), board.idle(0), 2)         # two: 0 is a surplus robot
+    c = Completion(0.5)
+    c.estimator.z = 0.05
+    assert board.all_done(0) and board.quorum()
+    assert not c.due(0.1, True, board, 0, lambda: roles_filled(board.claims(0), board.idle(0), 3))
+    board.merge([Entry(2, 2, 0, 0, False, False, 0, True)])      # 2 claims 1's role too
+    assert board.all_done(0) and not roles_filled(board.claims(0), board.idle(0), 2)
+    board.merge([Entry(1, 2, 1, 0, False, False, 0, False)])     # 1 has gone on to the next formation
+    assert board.idle(0) == -1 and roles_filled(board.claims(0), board.idle(0), 2)
