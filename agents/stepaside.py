@@ -2,9 +2,11 @@
 
 Two robots each in the other's way — one to pass the other, which must back into it —
 wait for each other for ever.  After YIELD_AFTER s held still by the guard while wanting
-to move, a robot steps aside: two diameters to the left of the way to the nearest robot,
-so that two robots stepping aside at once part; to the right when the left is taken or
-the last step aside left it held still again — then it goes on.
+to move, a robot steps aside: two diameters to the left of the way to the nearest robot
+and ASIDE_BACK back from straight across (away from it: a robot up against a body is let
+through by the guard only going away from it), so that two robots stepping aside at once
+part; to the right when the left is taken or the last step aside left it held still
+again — then it goes on.
 """
 
 from __future__ import annotations

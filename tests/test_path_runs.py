@@ -282,6 +282,8 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (7042, True, "a robot done before the one ahead of it died stayed done, stuck 9 cm behind its body"),
     (7048, True, "two robots cut off together drifted 2.7 cm from the rest, who completed without them"),
     (7051, True, "a robot cut off coordinated with robots last heard when the team gathered: 13.9 cm"),
+    (8004, True, "a column's robot up against a dead robot's body, stepping straight across, was held still for ever"),
+    (8027, True, "a robot cut off went on at the team's speed, its team at the robot's rate of that moment: 3 cm"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from formation.tools.study.campaign import path_scenario, problems

@@ -168,6 +168,18 @@ def test_no_role_is_held_twice_when_robots_lose_touch(tmp_path: Path, name: str)
     assert verify(tmp_path).startswith("ok")
 
 
+def test_a_side_that_counts_the_other_back_completes_only_with_every_role_held_once(tmp_path: Path) -> None:
+    """Campaign case 8005 (8 robots, 6 roles, a 3 | 5 partition for 8.6 s): as it healed,
+    the stale window ran out, a surplus robot of the 3 took the role of a robot of the 5,
+    and a robot of the 3 that counted 5 robots done again switched on its board's word:
+    a role empty, another held twice, a robot 63.8 cm off its point."""
+    from formation.tools.study.campaign import problems, scenario
+    from formation.tools.study.stress import _job
+
+    fig = _job(("case8005", scenario(8005, faults=True), 8005, str(tmp_path)))
+    assert problems(fig) == []
+
+
 def test_scenario_files_all_run(tmp_path: Path) -> None:
     """Every shipped scenario loads and runs (briefly) without error."""
     files = sorted((ROOT / "scenarios").rglob("*.toml"))
