@@ -6,13 +6,12 @@ or the two parts drift apart — each part's virtual vehicles move at a rate set
 own robots' tracking errors (eq. 17) — and are found off when they meet again.  It goes
 on with where the lost neighbours should be now: each moved on from its last broadcast
 as the team moves, at the team's speed along the path (which slows in bends,
-agents/bends.py), scaled by how it moved against that speed when last heard: a robot
-held back (behind a body, in a crowd) goes on slower, and the team's part still heard
-waits for it.  A straight line at the last rate is wrong by centimetres in a bend.  A
-rate within SETTLING of the team's speed is taken as that speed: robots holding their
-places run a few per cent off it for a while (the camera's delay feeds their tracking
-errors), and a part cut off that went on at such a moment's rate would drift from the
-rest for as long as the cut lasts.
+agents/bends.py).  A straight line at the last rate is wrong by centimetres in a bend;
+and the rate a neighbour last sent is a moment's (a team still speeding up to the path's
+speed, robots settling into their places a few per cent off it): a part cut off that
+went on at it would drift from the rest for as long as the cut lasts, 2.5 cm a second
+for a cut made while the team sped up.  At the team's speed every part moves its lost
+neighbours by one rule.
 
 Which lost neighbours: alone, all those heard until I lost the last of them; with
 neighbours still heard, those lost while I held my place (the team moving as one, so
@@ -26,21 +25,17 @@ nothing of where it is now.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Mapping
 
 from formation.agents.team import PathPeer
 
 GHOST_FOR = 60.0        # s: a robot no longer heard is coordinated with, dead-reckoned, this long
 STEP = 0.1              # s: integration step of a ghost's motion
-SCALE = (0.5, 1.5)      # the bounds of a neighbour's rate against the team's speed
-SETTLING = 0.05         # how far off the team's speed a robot holding its place may run
 
 
 class Ghosts:
     """Lost neighbours (when I lost each, when the team last counted it) and their
-    dead-reckoned centres (seq of the broadcast each starts from, s, t, rate against the
-    team's speed)."""
+    dead-reckoned centres (seq of the broadcast each starts from, s, t)."""
 
     __slots__ = ("was", "lost", "steady", "counted", "moved")
 
@@ -49,7 +44,7 @@ class Ghosts:
         self.lost: dict[int, float] = {}
         self.steady: set[int] = set()
         self.counted: dict[int, float] = {}
-        self.moved: dict[int, tuple[int, float, float, float]] = {}
+        self.moved: dict[int, tuple[int, float, float]] = {}
 
     def track(self, live: frozenset[int], now: float, counted: Callable[[int], bool], steady: bool) -> None:
         """One control step: ``live`` the neighbours heard now; ``counted(j)``: is robot
@@ -72,7 +67,7 @@ class Ghosts:
             alone: bool, grace: float) -> Iterable[tuple[float, float]]:
         """(s, s') now of every lost neighbour to coordinate with (see the module's
         docstring; ``grace``: how long the team may count a robot nobody hears), moving as
-        ds/dt = scale * speed(s)."""
+        ds/dt = speed(s)."""
         last = max(self.lost.values(), default=now) if alone else now      # when I lost the last one
         for j, at in self.lost.items():
             p = peers.get(j)
@@ -87,23 +82,11 @@ class Ghosts:
                 continue            # still counted (relayed: the others coordinate with it), or heard after me
             g = self.moved.get(j)
             if g is None or g[0] != p.seq:
-                v = speed(p.s)
-                scale = rate_against(p.s_dot, v)
-                g = (p.seq, p.s, p.t, scale)
-            seq, s, t, scale = g
+                g = (p.seq, p.s, p.t)
+            seq, s, t = g
             while t < now:
                 h = min(STEP, now - t)
-                s += scale * speed(s) * h
+                s += speed(s) * h
                 t += h
-            self.moved[j] = (seq, s, t, scale)
-            yield s, scale * speed(s)
-
-
-def rate_against(s_dot: float, speed: float) -> float:
-    """A neighbour's rate against the team's ``speed``: within SETTLING of 1 it is 1,
-    beyond it that much nearer 1, and within SCALE."""
-    if speed <= 0.0:
-        return 1.0
-    off = s_dot / speed - 1.0
-    off = math.copysign(max(abs(off) - SETTLING, 0.0), off)
-    return min(max(1.0 + off, SCALE[0]), SCALE[1])
+            self.moved[j] = (seq, s, t)
+            yield s, speed(s)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from formation.agents.ghosts import GHOST_FOR, SETTLING, Ghosts
+from formation.agents.ghosts import GHOST_FOR, Ghosts
 from formation.agents.team import PathPeer
 
 GRACE = 5.0
@@ -30,22 +30,13 @@ def lose(g: Ghosts, at: float, *, was: set[int], now: set[int] = frozenset(), co
     g.track(frozenset(now), at, counted, steady)
 
 
-def test_a_neighbour_held_back_goes_on_slower_than_the_team() -> None:
-    """20 % slow when last heard: 15 % slow (SETTLING of it is taken as settling)."""
+def test_a_neighbour_goes_on_at_the_team_s_speed_not_at_the_rate_it_last_sent() -> None:
+    """The rate a robot last sent is a moment's (the team speeding up, 20 % slow): a part
+    cut off that went on at it would drift 20 cm from the rest in 10 s."""
     g = Ghosts()
     lose(g, 10.0, was={1})
     [(s, s_dot)] = g.now({1: peer(1.0, 0.08, t=10.0)}, 20.0, flat, alone=True, grace=GRACE)
-    assert s == pytest.approx(1.0 + 10 * 0.1 * (0.8 + SETTLING)) and s_dot == pytest.approx(0.1 * (0.8 + SETTLING))
-
-
-def test_a_neighbour_a_few_per_cent_off_the_team_s_speed_goes_on_at_it() -> None:
-    """Robots settling into their places run a few per cent off the team's speed for a
-    while: a part cut off that went on at such a moment's rate would drift 3 cm from the
-    rest in 30 s."""
-    g = Ghosts()
-    lose(g, 10.0, was={1})
-    [(s, s_dot)] = g.now({1: peer(1.0, 0.098, t=10.0)}, 40.0, flat, alone=True, grace=GRACE)
-    assert s == pytest.approx(4.0) and s_dot == pytest.approx(0.1)
+    assert s == pytest.approx(2.0) and s_dot == pytest.approx(0.1)
 
 
 def test_in_a_bend_the_ghost_slows_as_the_team_does() -> None:
@@ -101,14 +92,6 @@ def test_a_robot_heard_again_is_no_ghost_and_a_new_loss_starts_afresh() -> None:
     lose(g, 30.0, was={1})
     [(s, _)] = g.now({1: peer(5.0, 0.1, t=30.0, seq=3)}, 31.0, flat, alone=True, grace=GRACE)
     assert s == pytest.approx(5.1)
-
-
-def test_a_rate_far_off_the_team_s_is_bounded() -> None:
-    """A neighbour caught mid-sprint (catching up) is not extrapolated at its sprint."""
-    g = Ghosts()
-    lose(g, 0.0, was={1})
-    [(_, s_dot)] = g.now({1: peer(1.0, 0.5, t=0.0)}, 1.0, flat, alone=True, grace=GRACE)
-    assert s_dot == pytest.approx(0.15)
 
 
 def test_with_neighbours_still_heard_one_lost_on_the_way_to_our_places_is_not_dead_reckoned() -> None:
