@@ -15,12 +15,15 @@ neighbours by one rule.
 
 Which lost neighbours: alone, all those heard until I lost the last of them; with
 neighbours still heard, those lost while I held my place (the team moving as one, so
-their rate says where they go; one lost on the way to our places — a death, mostly — has
-no such rate) that the team has stopped counting too (their line stale on my board: cut
-off from us, or dead — nobody can tell) and nobody heard after I did.  A robot
-that merely went out of my radio range is still counted, relayed by the others, and the
-others coordinate with it; one heard long ago (when the team gathered, or passed) says
-nothing of where it is now.
+where they were says where they go; one lost on the way to our places — a death, mostly
+— would pull me back to where it died) that the team has stopped counting too (their
+line stale on my board: cut off from us, or dead — nobody can tell) and nobody heard
+after I did.  A robot that merely went out of my radio range is still counted, relayed
+by the others, and the others coordinate with it; one heard long ago (when the team
+gathered, or passed) says nothing of where it is now.  Without a majority, those lost on
+the way to our places too: the team completes nothing until its parts meet again (a
+column cut in two by a dead robot's body, the part behind it held up while the part
+ahead went on out of range: neither part a majority, for ever).
 """
 
 from __future__ import annotations
@@ -64,10 +67,11 @@ class Ghosts:
                 self.counted[j] = now
 
     def now(self, peers: Mapping[int, PathPeer], now: float, speed: Callable[[float], float],
-            alone: bool, grace: float) -> Iterable[tuple[float, float]]:
+            alone: bool, grace: float, regroup: bool = False) -> Iterable[tuple[float, float]]:
         """(s, s') now of every lost neighbour to coordinate with (see the module's
-        docstring; ``grace``: how long the team may count a robot nobody hears), moving as
-        ds/dt = speed(s)."""
+        docstring; ``grace``: how long the team may count a robot nobody hears; ``regroup``:
+        I count no majority, so nothing completes until the parts meet again: those lost on
+        the way to our places too), moving as ds/dt = speed(s)."""
         last = max(self.lost.values(), default=now) if alone else now      # when I lost the last one
         for j, at in self.lost.items():
             p = peers.get(j)
@@ -76,8 +80,9 @@ class Ghosts:
             if alone:
                 if at < last - grace:
                     continue        # gone from my range long before I was cut off
-            elif j not in self.steady:
-                continue            # lost on the way to our places (a death, mostly): no rate to go on
+            elif j not in self.steady and not regroup:
+                continue            # lost on the way to our places (a death, mostly): where it
+                                    # was says nothing of where the team will be
             elif (c := self.counted.get(j)) is not None and (c >= now or c > at + grace):
                 continue            # still counted (relayed: the others coordinate with it), or heard after me
             g = self.moved.get(j)

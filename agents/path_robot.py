@@ -342,7 +342,7 @@ class PathRobot(Actor):
         ghosts.track(frozenset(j for j, _ in live_items), now, self.board.is_live,
                      self.done or self.settled_since is not None)
         for gs, gs_dot in ghosts.now(self.peers, now, lambda s: self._team_speed(now, s), not live,
-                                     cfg.stale_after + cfg.peer_timeout):
+                                     cfg.stale_after + cfg.peer_timeout, not self.board.quorum()):
             coord += s_hat - gs
             rate += s_hat_dot - gs_dot
         out = law(f, cfg.gains, self._team_speed(now), self.sigma_dot, self.off, x, y, th, coord, rate)

@@ -102,3 +102,14 @@ def test_with_neighbours_still_heard_one_lost_on_the_way_to_our_places_is_not_de
     lose(g, 5.0, was={1, 3}, now={3}, steady=False)
     assert list(g.now(nbs, 12.0, flat, alone=False, grace=GRACE)) == []
     assert len(list(g.now(nbs, 12.0, flat, alone=True, grace=GRACE))) == 1      # alone: the only word
+
+
+def test_without_a_majority_one_lost_on_the_way_to_our_places_is_dead_reckoned_too() -> None:
+    """A column cut in two by a body: the part ahead lost the part held up behind it
+    before either held its places; neither is a majority, so nothing completes until
+    they meet again, and the part ahead must wait for where the rest should be."""
+    nbs = {1: peer(3.0, 0.14, t=4.96)}
+    g = Ghosts()
+    lose(g, 5.0, was={1, 3}, now={3}, steady=False)
+    [(s, _)] = g.now(nbs, 12.0, flat, alone=False, grace=GRACE, regroup=True)
+    assert s == pytest.approx(3.0 + 0.1 * (12.0 - 4.96))

@@ -284,6 +284,7 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (7051, True, "a robot cut off coordinated with robots last heard when the team gathered: 13.9 cm"),
     (8004, True, "a column's robot up against a dead robot's body, stepping straight across, was held still for ever"),
     (8027, True, "a robot cut off went on at the team's speed, its team at the robot's rate of that moment: 3 cm"),
+    (56, True, "a column cut in two by a body, the part ahead gone on out of range: neither a majority, for ever"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from formation.tools.study.campaign import path_scenario, problems
