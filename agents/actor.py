@@ -50,7 +50,7 @@ from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.freshness import Freshness
 from formation.agents.memo import remember
-from formation.agents.team import SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report
+from formation.agents.team import SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report, roles_filled
 from formation.transport import messages as m
 from formation.transport.bus import REJECTED, Bus, HandlingInbox, key, robot_of
 from formation.transport.hints import GoneHints
@@ -115,6 +115,7 @@ class Actor:
         self.team = team = cfg.team
         self.bus = bus
         self.n_formations = len(cfg.formations)
+        self._roles = [len(points) for _, points in cfg.formations]     # roles per formation
         self.board = Board(rid, incarnation, stale_after=cfg.stale_after)
         self.inbox = HandlingInbox(self._dispatch)     # (a "stop" closes the inbox)
         self._subs = [
@@ -461,7 +462,11 @@ class Actor:
 
     def _roles_filled(self, now: float) -> bool:
         """Does the team I count hold my formation's roles (agents/team.py, roles_filled)?"""
-        raise NotImplementedError
+        return roles_filled(self._claims(now), self.board.idle(self.epoch), self._roles[self.epoch])
+
+    def _claims(self, now: float) -> dict[int, int]:
+        """holder -> role on my formation: the board's claims (the core adds bodies)."""
+        return self.board.claims(self.epoch)
 
     def _switch(self, to: int, now: float, by: str, via: int | None = None, at: float | None = None) -> None:
         """Leave my formation for formation ``to`` (``by`` the estimate, or following robot

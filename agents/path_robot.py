@@ -52,7 +52,7 @@ from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, first_role, role_maps
 from formation.agents.roles import TEAM_GRACE
 from formation.agents.stepaside import GUARD_TOUCH, StepAside
-from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, roles_filled, where
+from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -436,10 +436,6 @@ class PathRobot(Actor):
                 self._switch(self.epoch + 1, now, by="schedule", at=due)
             return
         super()._maybe_switch(now)      # eq. 11 and the board (agents/team.py, Completion.due)
-
-    def _roles_filled(self, now: float) -> bool:
-        return roles_filled(self.board.claims(self.epoch), self.board.idle(self.epoch),
-                            len(self.cfg.formations[self.epoch][1]))
 
     def _finish(self, now: float) -> None:
         # the last formation is complete: the team goes on following the path in it

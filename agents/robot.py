@@ -35,7 +35,7 @@ from formation.agents.bodies import SILENT_AFTER, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.epoch import Epoch
 from formation.agents.regroup import Regroup
-from formation.agents.team import SEQ_BITS, Completion, Peer, heard, roles_filled
+from formation.agents.team import SEQ_BITS, Completion, Peer, heard
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -281,10 +281,9 @@ class Robot(Actor):
         roles.step(now, pos, peers)
 
     # -- the switch (agents/actor.py) --
-    def _roles_filled(self, now: float) -> bool:
-        # the roles' claims: the board's, and bodies on their points (agents/roles.py)
-        return roles_filled(self._form().roles.claims(now), self.board.idle(self.epoch),
-                            len(self.cfg.formations[self.epoch][1]))
+    def _claims(self, now: float) -> dict[int, int]:
+        # the board's, and bodies on their points (agents/roles.py)
+        return self._form().roles.claims(now)
 
     def _finish(self, now: float) -> None:
         # the last formation is complete: hold the place, keep telling neighbours
