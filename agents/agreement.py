@@ -156,17 +156,19 @@ class Agreement:
             self._start_round(nbrs, peers)
         cons = self.cons
         assert cons is not None
-        # A neighbour two rounds or more ahead (this part of the team fell behind: a
-        # partition healed, a stall) takes no part in this round any more and sends none of
-        # its sums: its link is parked, the mass on it taken back — sent on, my mass would
-        # drain into it step after step until the sums stop growing in floating point and
-        # no neighbour's sum counts as news (nobody settles: the team waits for ever).
-        # (Within a connected team robots are at most one round apart: nobody begins round
-        # r + 2 before every robot has settled round r + 1.)
-        self.out_sums = cons.step([j for j in nbrs if not self._past_round(j, by=1)])
+        # A neighbour past my round (a later round or formation) has finished with this
+        # round's sums and took what is on our link with it: the link is held, neither fed
+        # nor taken back.  Fed on, my mass would sit unread: a part of the team left behind
+        # (a partition healed mid-agreement, a stall) would drain its mass into the part
+        # ahead step after step, until its sums stop growing in floating point, no
+        # neighbour's sum counts as news, and it never settles the round.  (A neighbour not
+        # yet in my round is fed: it keeps the sums until it begins the round, ``hear``.)
+        past = [j for j in nbrs if self._past(j)]
+        out = [j for j in nbrs if j not in past] if past else nbrs
+        self.out_sums = cons.step(out, past)
         est = cons.estimate
         # neighbours already past this round no longer send its sums
-        waiting = [j for j in nbrs if j not in self.heard_round and not self._past_round(j)]
+        waiting = [j for j in nbrs if j not in self.heard_round and j not in past]
         board = self.board
         if self.stable_est is None:
             if self.mark_est is None:
@@ -257,12 +259,10 @@ class Agreement:
         dq = dx * self.q[0] + dy * self.q[1]
         return [est[0] - dx * dq, est[1] - dy * dq]
 
-    def _past_round(self, j: int, by: int = 0) -> bool:
-        """Is neighbour ``j`` on a later formation, or more than ``by`` rounds past mine?
-        (Counting rounds past, the candidates' round, CHOOSE, may follow any: never counted.)"""
+    def _past(self, j: int) -> bool:
+        """Is neighbour ``j`` past my round, by its board line: on a later round or formation?"""
         e = self.board.entries.get(j)
-        return e is not None and (e.epoch > self.epoch or (
-            e.epoch == self.epoch and e.round > self.round + by and (by == 0 or e.round < CHOOSE)))
+        return e is not None and (e.epoch, e.round) > (self.epoch, self.round)
 
     def _team_moved_on(self) -> bool:
         return self.board.ahead(self.epoch, self.round)

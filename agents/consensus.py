@@ -22,6 +22,8 @@ and each side holds its own values until the cut heals.
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 
 class RatioConsensus:
     __slots__ = ("value", "weight", "sent", "recv", "parked", "steps")
@@ -41,16 +43,17 @@ class RatioConsensus:
             return [0.0] * len(self.value)
         return [v / w for v in self.value]
 
-    def step(self, out: list[int]) -> dict[int, tuple[list[float], float]]:
+    def step(self, out: list[int], hold: Collection[int] = ()) -> dict[int, tuple[list[float], float]]:
         """One consensus step: split the mass over ``out`` and return the running sums
-        to transmit, ``{j: (values, weight)}`` — for every link used in this run, not only
-        ``out``: mass parked on a link that was cut (a partition, a robot that went
-        quiet) reaches its receiver when the link comes back."""
+        to transmit, ``{j: (values, weight)}``, one per link in ``out``.  A link not in
+        ``out`` is parked, unless it is in ``hold``: its receiver has finished with these
+        sums and took the mass on the link with it, so the link is left as it stands —
+        neither fed nor taken back, and not sent."""
         self.steps += 1
         sent = self.sent
         if len(sent) > len(out) or self.parked:
             keep = set(out)
-            for j in [j for j in sent if j not in keep]:
+            for j in [j for j in sent if j not in keep and j not in hold]:
                 self._park(j)
             for j in [j for j in self.parked if j in keep]:
                 self._restore(j)
@@ -65,7 +68,6 @@ class RatioConsensus:
             for k, p in enumerate(part):
                 s[k] += p
             s[-1] += wpart
-        for j, s in sent.items():
             msgs[j] = (s[:-1], s[-1])
         self.value = part
         self.weight = wpart

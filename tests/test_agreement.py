@@ -88,16 +88,17 @@ def test_without_a_majority_a_round_never_ends() -> None:
     assert a.board.own.stable and a.round == 0
 
 
-def test_robots_left_rounds_behind_by_the_team_carry_on_with_each_other() -> None:
-    """A partition heals with one part rounds behind the other: the part ahead sends none
-    of the old round's sums.  The robots behind take their mass back from those links
-    instead of pouring it into them (their own sums would shrink below what floating point
-    can tell apart, and no neighbour's would ever count as news again): they settle the
-    round between them and go on, to catch the team up."""
+@pytest.mark.parametrize("ahead", [1, 2])
+def test_robots_left_rounds_behind_by_the_team_carry_on_with_each_other(ahead: int) -> None:
+    """A partition heals with one part a round or more behind the other: the part ahead
+    has finished with the old round's sums and sends none of them.  The robots behind send
+    none of theirs to it either (poured into links nobody reads, their own sums would
+    shrink below what floating point can tell apart, and no neighbour's would ever count as
+    news again): they settle the round between them and go on, to catch the team up."""
     robots = team(STARTS)
     behind = robots[:2]
     for a in behind:
-        a.board.merge([Entry(j, 1, 0, 2, False, False, -1, False) for j in (2, 3)])   # rounds ahead
+        a.board.merge([Entry(j, 1, 0, ahead, False, False, -1, False) for j in (2, 3)])
     links = {0: [1, 2, 3], 1: [0, 2, 3]}
     least = 1.0
     for _ in range(1500):
@@ -105,6 +106,7 @@ def test_robots_left_rounds_behind_by_the_team_carry_on_with_each_other() -> Non
             a.tick(links[a.me], {})
             if a.round == 0 and a.cons is not None:
                 least = min(least, a.cons.weight)
+                assert not {2, 3} & a.out_sums.keys()
         for a, b in (behind, behind[::-1]):
             b.hear(a.me, a.round, pack(a.out_sums))
             b.board.merge(a.board.lines())

@@ -196,6 +196,20 @@ def test_step_splits_mass_and_returns_running_sums() -> None:
     assert m3[2] == ([pytest.approx(1.0 + 0.0)], pytest.approx(1 / 3))
 
 
+def test_a_held_link_is_neither_fed_nor_taken_back() -> None:
+    """A receiver that has finished with these sums (gone on to its next round) took the
+    mass on our link with it: the link is held — no more mass into it, none of it back,
+    and no sum sent on it — so the mass left stays with the links still in use."""
+    c = RatioConsensus([3.0])
+    c.step([1, 2])
+    m2 = c.step([1], hold=[2])
+    assert set(m2) == {1} and c.sent[2] == [1.0, pytest.approx(1 / 3)] and 2 not in c.parked
+    # of the 1/3 kept, half goes on link 1: nothing came back from link 2
+    assert m2[1][1] == pytest.approx(1 / 3 + 1 / 6) and c.weight == pytest.approx(1 / 6)
+    c.step([1], hold=[2])
+    assert c.sent[2] == [1.0, pytest.approx(1 / 3)]
+
+
 def test_returned_sums_are_snapshots() -> None:
     """A message already handed to the bus must not change when the node steps again."""
     c = RatioConsensus([3.0])

@@ -16,12 +16,12 @@ from formation.tools.launch.run import run
 from formation.tools.study.bench import variant_scenario
 
 GOLDEN = {
-    ("paper_switching", 1): "8b8acaf4f8c462e07684aba7e926d49d90774ce3787a50ddeaf019e8d3bcf19f",
+    ("paper_switching", 1): "0128233e16223a99ac1b49ef6ed2e14d8215781f592f1bc7f486074fec1bbcca",
     ("paper_switching_team", 2): "85cbcb78e965787c18f1c535323d489605f948fbd378c8aa3ca3d921c2b3e458",
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
-    ("stress/loss30", 3): "f32f55151dc0f4e399cde81c49afaddc307c392cd17679ec930a9cfbf728c8a4",
-    ("stress/crash_surplus", 2): "f6b0502cc5dd91ba8c17d5c8e3018467c0ffe603b4ad432fb5745e4120fd53a8",
-    ("stress/partition", 2): "c9846c3e0412b02c2f5abe364b917e8c9bd4acf7fad2c6a65193cfa524808bbf",
+    ("stress/loss30", 3): "cc92a53e65b01a00012f8ee42552341d0baaceed8d391ee6080c34c98067e472",
+    ("stress/crash_surplus", 2): "c6a635d29971a101d1fff6e2e5f4c3242f851fa1195bf4e42f8cbd6dc222104c",
+    ("stress/partition", 2): "02d9ef76a771467daf9540e96af7fbd13b41ef19e99f26d90f844ec8b5da5c36",
 }
 BENCH_25_CHOICE = "296617a8dfb945dd4d2772125327f832dd39cb1b14f93502fd3327fd521185a9"
 
