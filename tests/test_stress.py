@@ -5,6 +5,11 @@ The whole matrix (20 seeds, each with its fault-free twin) is `formation stress`
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -133,3 +138,51 @@ def test_a_folder_stands_for_its_small_team_scenarios(tmp_path: Path) -> None:
     (big / "channel100.toml").write_text((STRESS / "channel100.toml").read_text())
     with pytest.raises(ValueError, match="name the file of a larger one"):
         scenario_files([str(big)])
+
+
+_SWEEP = """
+import multiprocessing as mp, os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+from formation.tools.study.stress import die_with_parent
+if __name__ == "__main__":
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as pool:
+        print(pool.submit(os.getpid).result(), flush=True)
+        pool.submit(time.sleep, 600)
+        time.sleep(600)
+"""
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_a_sweep_killed_outright_takes_its_workers_with_it(tmp_path: Path) -> None:
+    """A sweep's workers (the pool of ``formation stress`` and ``campaign``) end when the
+    sweep's process is killed, SIGKILL included, instead of running their cases on."""
+    script = tmp_path / "sweep.py"
+    script.write_text(_SWEEP)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    worker = None
+    try:
+        assert parent.stdout is not None
+        worker = int(parent.stdout.readline())
+        assert _running(worker)
+        parent.kill()
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while _running(worker) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _running(worker)
+    finally:
+        parent.kill()
+        parent.wait(timeout=30)
+        if parent.stdout is not None:
+            parent.stdout.close()
+        if worker is not None and _running(worker):
+            os.kill(worker, signal.SIGKILL)

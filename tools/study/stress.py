@@ -143,8 +143,25 @@ def default_jobs(jobs: int | None) -> int:
 
 def run_jobs(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Iterator[dict[str, Any]]:
     """``_job`` over ``work`` in ``jobs`` fresh (spawned) processes; results in order."""
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         yield from pool.map(_job, work, chunksize=1)
+
+
+def die_with_parent(parent: int) -> None:
+    """In a worker: end when the sweep's process ends, however it ends.  Ctrl-C reaches
+    the workers too, but a sweep killed by SIGTERM or SIGKILL would leave them running
+    their cases to the end, each a core's worth of work nobody reads (Linux: the kernel
+    sends the worker SIGTERM when its parent goes; elsewhere nothing is done)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, 15)                 # PR_SET_PDEATHSIG, SIGTERM
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:           # (gone before the line above took effect)
+        os._exit(1)
 
 
 def local(work: list[tuple[str, dict[str, Any], int, str]], jobs: int) -> Iterator[tuple[int, dict[str, Any]]]:
