@@ -101,6 +101,8 @@ class Agreement:
         self.agreed: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)   # centroid and axis
         self.last_step: float | None = None
         self.incarnations: dict[int, int] = {}    # robot -> the process its sums came from
+        self.late = False             # the team's rounds went on without me: I place nothing myself
+        self.relay = False            # ... nor did I agree its centroid: I pass mass on, hold none
 
     # ------------------------------------------------------------------ inputs
     def hear(self, sender: int, rnd: int, mass: m.Mass | None, incarnation: int = 0) -> None:
@@ -152,6 +154,8 @@ class Agreement:
         for j in nbrs:
             if (p := peers.get(j)) is not None:
                 self._process(j, p.seq >> SEQ_BITS)
+        if (ahead := self._left_behind(nbrs)) is not None:
+            self._join(ahead)
         if self.cons is None:
             self._start_round(nbrs, peers)
         cons = self.cons
@@ -208,6 +212,40 @@ class Agreement:
             return self._finalize(*placement.axis_from_moments(moments), nbrs, peers)
         return None
 
+    def _left_behind(self, nbrs: list[int]) -> int | None:
+        """The round my neighbours are in, if the team went on without me: a neighbour on
+        my formation past my round whose sums never reached me in it — our link was cut
+        (a partition) or I began agreeing after the team had (a restart, a robot that
+        followed the team late).  My estimate of this round is then my part's, not the
+        team's; None while my round is the team's."""
+        recv = self.cons.recv if self.cons is not None else {}
+        ahead = None
+        for j in nbrs:
+            e = self.board.entries.get(j)
+            if e is not None and e.epoch == self.epoch and e.round > self.round and j not in recv:
+                ahead = e.round if ahead is None else max(ahead, e.round)
+        return ahead
+
+    def _join(self, rnd: int) -> None:
+        """Join the team's round ``rnd``; from now on I place nothing myself but adopt the
+        team's placement (agents/robot.py).  Past round 0 the centroid I hold is the team's,
+        and I take part with my mass (my own values of round ``rnd``: my offset from that
+        centroid exact, my axis a few iterations old), so the placement is still every
+        robot's.  Left behind in round 0 (a restart, a robot that followed the team late) or
+        in the candidates' round, with no agreed centroid or axis of my own, I join as a
+        relay: no mass, my neighbours' sums passed on, and the placement is that of the
+        robots whose rounds they were (as after a death).  A part left behind that went on
+        with its own rounds would bring its own estimate of the rounds it missed (its own
+        centroid, its own axis) into the team's."""
+        if rnd != self.round + 1:
+            self.stash = {}                  # (kept for the round after mine: not this one)
+        self.late = True
+        self.relay = self.relay or self.round == 0 or rnd == CHOOSE
+        self.last_step = None                # (my last step is of a round the team did without me)
+        self.round = rnd
+        self.choosing = rnd == CHOOSE
+        self.cons = None
+
     def _round_values(self, nbrs: list[int], peers: Mapping[int, Peer]) -> list[float]:
         sx, sy = self.snapshot
         if self.choosing:          # (with the team view a robot chooses alone: _finalize)
@@ -227,7 +265,8 @@ class Agreement:
         return [*placement.power_input(sx, sy, cx, cy, self.q), sx - cx, sy - cy]
 
     def _start_round(self, nbrs: list[int], peers: Mapping[int, Peer]) -> None:
-        self.cons = cons = RatioConsensus(self._round_values(nbrs, peers))
+        values = self._round_values(nbrs, peers)
+        self.cons = cons = RatioConsensus([0.0] * len(values), 0.0) if self.relay else RatioConsensus(values)
         self.out_sums = {}          # the last round's sums must not go out labelled with this one
         self.heard_round = set()
         for j, (v, w) in sorted(self.stash.items()):
@@ -328,6 +367,8 @@ class Agreement:
             self.round = CHOOSE
             self._start_round(nbrs, peers)
             return None
+        if self.late:
+            return None                 # (the team's placement comes from a robot that took part)
         ax, ay = placement.canonical(*axis) if candidate is None else axis
         extra: dict[str, int | float | str | bool | None] = {}
         if candidate is not None:      # what the consensus agreed, before the choice

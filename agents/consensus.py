@@ -28,9 +28,9 @@ from collections.abc import Collection
 class RatioConsensus:
     __slots__ = ("value", "weight", "sent", "recv", "parked", "steps")
 
-    def __init__(self, values: list[float]) -> None:
+    def __init__(self, values: list[float], weight: float = 1.0) -> None:
         self.value = [float(v) for v in values]
-        self.weight = 1.0
+        self.weight = weight
         self.sent: dict[int, list[float]] = {}     # sigma_{me->j}: value sums + [weight sum]
         self.recv: dict[int, list[float]] = {}     # last sigma_{j->me} received
         self.parked: dict[int, tuple[list[float], list[float] | None]] = {}   # cut links' books

@@ -88,32 +88,71 @@ def test_without_a_majority_a_round_never_ends() -> None:
     assert a.board.own.stable and a.round == 0
 
 
-@pytest.mark.parametrize("ahead", [1, 2])
-def test_robots_left_rounds_behind_by_the_team_carry_on_with_each_other(ahead: int) -> None:
-    """A partition heals with one part a round or more behind the other: the part ahead
-    has finished with the old round's sums and sends none of them.  The robots behind send
-    none of theirs to it either (poured into links nobody reads, their own sums would
-    shrink below what floating point can tell apart, and no neighbour's would ever count as
-    news again): they settle the round between them and go on, to catch the team up."""
+@pytest.mark.parametrize("ahead", [1, 2, CHOOSE])
+def test_robots_the_team_went_on_without_join_its_round_holding_no_mass(ahead: int) -> None:
+    """A partition heals with one part behind the other, or a robot begins agreeing after
+    the team did: neighbours past my round whose sums never reached me in it.  My estimate
+    of the round is my part's, so I join the team's round at once as a relay — no mass of
+    my own, passing on what my neighbours send — and send none to robots past my round
+    (poured into links nobody reads, my sums would stop growing in floating point and no
+    neighbour's would ever count as news again)."""
+    robots = team(STARTS, candidates=4 if ahead == CHOOSE else 0)
+    a = robots[0]
+    a.board.merge([Entry(j, 1, 0, ahead, False, False, -1, False) for j in (2, 3)])
+    assert a.tick([1, 2, 3], {}) is None
+    assert a.relay and a.round == ahead and a.choosing == (ahead == CHOOSE)
+    assert a.cons is not None and a.cons.weight == 0.0 and not any(a.cons.value)
+    assert all(w == 0.0 for _, w in a.out_sums.values())
+    # what a neighbour in the round sends is passed on: the relay's estimate is theirs
+    n = len(a.cons.value)
+    a.hear(2, ahead, m.Mass([1.0] * n, 0.5, [0], []))
+    a.tick([1, 2, 3], {})
+    assert a.cons.estimate == pytest.approx([2.0] * n)
+    assert all(w > 0.0 for _, w in a.out_sums.values())
+
+
+def test_a_robot_left_behind_past_round_0_joins_the_team_s_round_with_its_mass() -> None:
+    """Past round 0 the centroid a robot left behind holds is the team's: it joins the
+    team's round with its own values of that round (its offset from the centroid exact),
+    so the placement is still every robot's — but it places nothing itself."""
+    a = team(STARTS)[0]
+    a.round, a.centre = 1, (1.5, 0.75)
+    a.board.merge([Entry(j, 1, 0, 3, False, False, -1, False) for j in (2, 3)])
+    a.tick([1, 2, 3], {})
+    assert a.late and not a.relay and a.round == 3 and set(a.out_sums) == {1, 2, 3}
+    assert a.cons is not None and a.cons.estimate[2:] == pytest.approx([0.0 - 1.5, 0.0 - 0.75])
+
+
+def test_a_robot_that_comes_late_places_the_team_s_formation_not_its_own() -> None:
+    """Robots 1-3 agree without robot 0, which comes into range mid-agreement: it takes
+    part in the rounds left as a relay, every robot's placement is the centroid and axis
+    of the robots whose rounds they were (1-3), and robot 0 places nothing itself — it
+    adopts the team's (agents/robot.py)."""
     robots = team(STARTS)
-    behind = robots[:2]
-    for a in behind:
-        a.board.merge([Entry(j, 1, 0, ahead, False, False, -1, False) for j in (2, 3)])
-    links = {0: [1, 2, 3], 1: [0, 2, 3]}
-    least = 1.0
-    for _ in range(1500):
-        for a in behind:
-            a.tick(links[a.me], {})
-            if a.round == 0 and a.cons is not None:
-                least = min(least, a.cons.weight)
-                assert not {2, 3} & a.out_sums.keys()
-        for a, b in (behind, behind[::-1]):
-            b.hear(a.me, a.round, pack(a.out_sums))
-            b.board.merge(a.board.lines())
-        if all(a.round >= 1 for a in behind):
+    early = {1: [2], 2: [1, 3], 3: [2]}
+    late = {0: [1, 3], 1: [0, 2], 2: [1, 3], 3: [2, 0]}
+    placed: dict[int, Placed] = {}
+    for t in range(3000):
+        links = early if t < 40 else late
+        for a in robots:
+            if a.me in links and a.me not in placed and (got := a.tick(links[a.me], {})) is not None:
+                placed[a.me] = got
+                a.end()
+        for a in robots:
+            mass = pack(a.out_sums)
+            for j in links.get(a.me, []):
+                robots[j].hear(a.me, a.round, mass)
+                robots[j].board.merge(a.board.lines())
+        if t == 39:
+            assert robots[1].round >= 1 and robots[0].cons is None     # the team is past round 0
+        if {1, 2, 3} <= placed.keys():
             break
-    assert all(a.round >= 1 for a in behind)
-    assert least > 0.1          # (poured into the links ahead, it halves at every step)
+    assert robots[0].relay and 0 not in placed
+    pts = np.array(STARTS[1:])
+    cx, cy = pts.mean(axis=0)
+    for p in placed.values():
+        assert math.hypot(p.placement[0] - cx, p.placement[1] - cy) < 1e-4
+        assert placement.angle_between_lines(p.placement[2:], placement.principal_axis(pts)) < 2e-3
 
 
 def test_sums_that_come_before_their_round_wait_for_it() -> None:
