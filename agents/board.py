@@ -388,18 +388,13 @@ class Board:
         cost = line_bytes(entries[me])
         pick = {me: None}
         if len(entries) - len(stale) <= GOSSIP_FULL:
-            for r, e in entries.items():
-                if r != me and r not in stale:
-                    c = line_bytes(e)
-                    if cost + c > room:
-                        break
-                    cost += c
-                    pick[r] = None
-            for r in pick:
-                news.pop(r, None)
-            if len(pick) == len(entries) - len(stale):
+            whole = [r for r in entries if r != me and r not in stale]
+            if cost + sum(line_bytes(entries[r]) for r in whole) <= room:
                 news.clear()
-            return [entries[r] for r in pick]
+                return [entries[me], *(entries[r] for r in whole)]
+            # (the whole board does not fit: news first and the rest in rotation, as a
+            # large board goes — cut at the room in the board's own order, the same lines
+            # would be left out of every broadcast, and their news would never leave)
         new = self._new
         cutoff = self.clock - GOSSIP_NEW_FOR
         while new:

@@ -241,6 +241,20 @@ def test_gossip_fits_its_room_and_what_does_not_fit_stays_news() -> None:
     assert sent == set(range(60))
 
 
+def test_a_small_board_that_does_not_fit_its_room_still_sends_every_line() -> None:
+    """A board small enough to go whole, whose lines do not all fit (start lines, a
+    broadcast full of consensus sums): every line still goes out, and a line that
+    changes goes out as news — not always the same first few lines of the board."""
+    b = Board(0, stale_after=4.0)
+    b.merge([line(r, 1, role=r) for r in range(1, 20)])
+    sent: set[int] = set()
+    for _ in range(10):
+        sent |= {e.robot for e in b.gossip(room=10 * 20)}
+    assert sent == set(range(20))
+    b.merge([line(19, 2, role=5)])                 # the board's last line changes
+    assert 19 in {e.robot for e in b.gossip(room=10 * 20)}
+
+
 def test_a_line_is_not_sent_again_because_time_passed() -> None:
     """No heartbeat floods: a team that agrees is quiet."""
     b = Board(0, stale_after=4.0)
