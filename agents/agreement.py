@@ -154,8 +154,10 @@ class Agreement:
         for j in nbrs:
             if (p := peers.get(j)) is not None:
                 self._process(j, p.seq >> SEQ_BITS)
-        if (ahead := self._left_behind(nbrs)) is not None:
+        past = [j for j in nbrs if self._past(j)]
+        if past and (ahead := self._left_behind(past)) is not None:
             self._join(ahead)
+            past = [j for j in nbrs if self._past(j)]
         if self.cons is None:
             self._start_round(nbrs, peers)
         cons = self.cons
@@ -167,7 +169,6 @@ class Agreement:
         # ahead step after step, until its sums stop growing in floating point, no
         # neighbour's sum counts as news, and it never settles the round.  (A neighbour not
         # yet in my round is fed: it keeps the sums until it begins the round, ``hear``.)
-        past = [j for j in nbrs if self._past(j)]
         out = [j for j in nbrs if j not in past] if past else nbrs
         self.out_sums = cons.step(out, past)
         est = cons.estimate
@@ -212,19 +213,16 @@ class Agreement:
             return self._finalize(*placement.axis_from_moments(moments), nbrs, peers)
         return None
 
-    def _left_behind(self, nbrs: list[int]) -> int | None:
+    def _left_behind(self, past: list[int]) -> int | None:
         """The round my neighbours are in, if the team went on without me: a neighbour on
-        my formation past my round whose sums never reached me in it — our link was cut
-        (a partition) or I began agreeing after the team had (a restart, a robot that
-        followed the team late).  My estimate of this round is then my part's, not the
-        team's; None while my round is the team's."""
+        my formation past my round (of ``past``, the neighbours past it) whose sums never
+        reached me in it — our link was cut (a partition) or I began agreeing after the
+        team had (a restart, a robot that followed the team late).  My estimate of this
+        round is then my part's, not the team's; None while my round is the team's."""
         recv = self.cons.recv if self.cons is not None else {}
-        ahead = None
-        for j in nbrs:
-            e = self.board.entries.get(j)
-            if e is not None and e.epoch == self.epoch and e.round > self.round and j not in recv:
-                ahead = e.round if ahead is None else max(ahead, e.round)
-        return ahead
+        entries = self.board.entries
+        ahead = [entries[j].round for j in past if entries[j].epoch == self.epoch and j not in recv]
+        return max(ahead) if ahead else None
 
     def _join(self, rnd: int) -> None:
         """Join the team's round ``rnd``; from now on I place nothing myself but adopt the

@@ -21,6 +21,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import statistics
 import sys
 import time
@@ -157,7 +158,7 @@ def die_with_parent(parent: int) -> None:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, 15)                 # PR_SET_PDEATHSIG, SIGTERM
+        libc.prctl(1, signal.SIGTERM)     # 1: PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         return
     if os.getppid() != parent:           # (gone before the line above took effect)
