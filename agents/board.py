@@ -13,17 +13,13 @@ It answers the questions that need the whole team and no central node:
 * has every robot finished formation k?  (the confirmation a switch needs besides eq. 11);
 * which roles are taken?  (I^t of Algorithm 1, and the available set I^a).
 
-Who the team is — the pulse.  Time is cut into periods of ``PULSE`` seconds of the robots'
-clocks (one clock: the virtual one in process, the epoch-aligned wall clock over Zenoh).
-In each period every robot sets its own bit in that period's set; sets merge by OR and
-travel hop by hop.  A robot is *live* while its bit is in one of the last ``K`` periods'
-sets (K = stale_after / PULSE - 1): a crashed robot, or one cut off by a partition,
-stops counting after about ``stale_after``, whoever is heard directly.  Each broadcast
-carries a 16-bit digest of every period's set it keeps, and the sets themselves only
-when they changed since I last sent them, or where a neighbour's last digest differed
-from mine (anti-entropy with digests: a lost set is made up): once the neighbourhood
-agrees on a period, nobody sends it again.  A set is N/8 bytes, so the
-pulse costs a few bytes per robot per period, not a line per robot per second.
+Who the team is — the pulse (agents/pulse.py).  In each period of ``PULSE`` seconds
+every robot sets its own bit in that period's set; sets merge by OR and travel hop by
+hop, with digests so that a set the neighbourhood agrees on is not sent again.  A robot
+is *live* while its bit is in one of the last K periods' sets (K = stale_after / PULSE
+- 1): a crashed robot, or one cut off by a partition, stops counting after about
+``stale_after``, whoever is heard directly.  A set is N/8 bytes, so the pulse costs a
+few bytes per robot per period, not a line per robot per second.
 
 Why "every robot counted" means every robot: every robot of a connected team sets its
 bit each period, and a bit crosses one hop per broadcast until every digest agrees; so
@@ -51,17 +47,12 @@ from __future__ import annotations
 
 import math
 
+from formation.agents.pulse import PULSE, Liveness, bits
 from formation.transport.messages import Entry, Pulse
 
-PULSE = 1.0                # s: a period of the pulse (each robot marks itself live once a period)
 GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole, room permitting
 GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
 GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
-DIGEST = 65521             # the largest prime under 2^16: a period's digest is its set modulo it
-                           # (a team of up to 16 robots sends its sets as they are).  Two sets
-                           # with one digest leave a neighbour short of a bit of that period
-                           # only: liveness needs one of the last K periods
-NEIGHBOUR_FOR = 1.5        # s: what a neighbour lacked, heard longer ago than this, is forgotten
 LINE_BYTES = 20            # upper bounds of an encoded line (robot ids < 65536, versions < 2^32)
 START_LINE_BYTES = 40      # ... with a start (team view)
 
@@ -76,14 +67,6 @@ def _bump(census: dict, k: object, by: int) -> None:
         del census[k]
 
 
-def _bits(x: int):
-    """The robot ids of a set."""
-    while x:
-        low = x & -x
-        yield low.bit_length() - 1
-        x ^= low
-
-
 def line_bytes(e: Entry) -> int:
     return LINE_BYTES if e.start is None else START_LINE_BYTES
 
@@ -92,8 +75,7 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_k", "_period", "_sets", "_last", "_by_period", "_unlined", "_lack", "_fresh", "_digests",
-                 "_healed_at")
+                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -101,7 +83,9 @@ class Board:
         self._version = incarnation << 24
         self.gone: set[int] = set()
         self.clock = 0.0
-        self._k: int | None = None                # periods a robot counts without a pulse
+        self._pulse = Liveness(me, self.clock)
+        self._exclude = 1 << me                   # me and the robots gone: the pulse marks them not
+        self.keys_version = 0                     # changes when which lines are on the board, or counted, does
         self.stale_after = stale_after            # s without a pulse: no longer counted
         self.entries: dict[int, Entry] = {}
         self.ever: set[int] = {me}                # every robot heard of and not known dead
@@ -121,15 +105,7 @@ class Board:
         self._ring: list[int] = []
         self._in_ring: set[int] = set()
         self._cursor = 0
-        # the pulse
-        self._period = math.floor(self.clock / PULSE)
-        self._sets: dict[int, int] = {self._period: 1 << me}   # period -> set of robots live in it
-        self._last: dict[int, int] = {}                    # robot -> latest period it was live in
-        self._by_period: dict[int, set[int]] = {}          # period -> robots whose latest it is
         self._unlined: set[int] = set()                    # live robots whose line I lack
-        self._lack: dict[int, tuple[float, list[int]]] = {}   # neighbour -> (heard, periods it lacks)
-        self._fresh: set[int] = {self._period}             # periods whose set changed since I sent it
-        self._digests: list[int] | None = None             # mine, until a set changes
         self._healed_at = -math.inf
         own = Entry(me, self._version, 0, 0, False, False, -1, False)
         self.entries[me] = own
@@ -142,7 +118,7 @@ class Board:
     @stale_after.setter
     def stale_after(self, s: float | None) -> None:
         self._stale_after = s
-        self._k = max(1, math.ceil(s / PULSE) - 1) if s is not None else None
+        self._pulse.k = max(1, math.ceil(s / PULSE) - 1) if s is not None else None
 
     # -- the census --
     def _count(self, e: Entry, by: int) -> None:
@@ -201,48 +177,25 @@ class Board:
         the last K periods stop counting."""
         self.clock = now
         p = math.floor(now / PULSE)
-        if p <= self._period:
+        if p <= self._pulse.period:
             return
-        self._period = p
-        sets = self._sets
-        sets[p] = sets.get(p, 0) | (1 << self.me)
-        self._fresh.add(p)
-        self._digests = None
-        lo = p - (self._k if self._k is not None else 1) - 1
-        for q in [q for q in sets if q < lo]:
-            del sets[q]
-        if self._k is None:
-            return
-        cut = p - self._k
-        for q in sorted(q for q in self._by_period if q < cut):
-            for r in self._by_period.pop(q):
-                self._lapse(r)
+        for r in bits(self._pulse.advance(p)):
+            self._lapse(r)
 
     def _lapse(self, r: int) -> None:
         """Robot ``r`` was not live in the last K periods: its line stops counting."""
-        del self._last[r]
         self._unlined.discard(r)
         if r in self.entries and r not in self._stale:
             self._stale.add(r)
+            self.keys_version += 1
             self._count(self.entries[r], -1)
             self.changed = True
 
-    def _live_in(self, r: int, q: int) -> None:
-        """Robot ``r`` (not me, not gone) was live in period ``q``."""
-        last = self._last.get(r)
-        if last is not None and last >= q:
-            return
-        if self._k is not None and q < self._period - self._k:
-            return                              # too old to count
-        if last is not None:
-            self._by_period[last].discard(r)
-        self._last[r] = q
-        self._by_period.setdefault(q, set()).add(r)
-        if last is not None:
-            return
-        # live again, or for the first time
+    def _came(self, r: int) -> None:
+        """Robot ``r`` (not me, not gone) is live again, or for the first time."""
         if r in self._stale:
             self._stale.discard(r)
+            self.keys_version += 1
             self._count(self.entries[r], 1)
             self._heal()
         elif r not in self.entries:
@@ -263,75 +216,40 @@ class Board:
 
     def digests(self) -> list[int]:
         """Digests of my sets, newest period first (``Pulse.digests``)."""
-        d = self._digests
-        if d is None:
-            p, sets = self._period, self._sets
-            n = (self._k if self._k is not None else 1) + 2
-            d = self._digests = [sets.get(p - i, 0) % DIGEST for i in range(n)]
-        return d
+        return self._pulse.digests()
 
     def pulse(self) -> Pulse:
-        """The pulse my broadcast carries: my digests, and the sets that changed since I
-        last sent them or that a neighbour heard lately lacks (its digest of that period
-        differed from mine)."""
-        p, sets = self._period, self._sets
-        send = self._fresh
-        self._fresh = set()
-        if self._lack:
-            cutoff = self.clock - NEIGHBOUR_FOR
-            for j, (heard, qs) in list(self._lack.items()):
-                if heard < cutoff:
-                    del self._lack[j]
-                else:
-                    send.update(qs)
-        out = [(q, sets[q].to_bytes((sets[q].bit_length() + 7) // 8, "little"))
-               for q in sorted(send, reverse=True) if sets.get(q)]
-        return Pulse(p, self.digests(), out)
+        """The pulse my broadcast carries (agents/pulse.py)."""
+        return self._pulse.pulse(self.clock)
 
     def merge_pulse(self, sender: int, pulse: Pulse) -> None:
-        """A neighbour's pulse: its sets merged into mine, and the periods of mine it
-        lacks (its digests against mine) noted for my next broadcast."""
+        """A neighbour's pulse: its sets merged into mine, the robots live by them counted,
+        and the periods of mine it lacks noted for my next broadcast."""
         if sender in self.gone:
             return
-        p, sets, me, gone = self._period, self._sets, self.me, self.gone
-        lo = p - (self._k if self._k is not None else 1) - 1
-        for q, raw in pulse.sets:
-            if not lo <= q <= p + 1:
-                continue
-            cur = sets.get(q, 0)
-            new = int.from_bytes(raw, "little") & ~cur
-            if not new:
-                continue
-            sets[q] = cur | new
-            self._fresh.add(q)
-            self._digests = None
-            for r in _bits(new):
-                if r != me and r not in gone:
-                    self._live_in(r, min(q, p))
-        self._live_in(sender, p)
-        theirs, q0, mine = pulse.digests, pulse.period, self.digests()
-        if q0 == p and theirs == mine:          # (the common case: we agree on every period)
-            self._lack.pop(sender, None)
-            return
-        lack = [p - i for i, d in enumerate(mine)
-                if (theirs[k] if 0 <= (k := q0 - p + i) < len(theirs) else 0) != d]
-        if lack:
-            self._lack[sender] = (self.clock, lack)
-        else:
-            self._lack.pop(sender, None)
+        live = self._pulse
+        for came in live.merge(pulse, self._exclude):
+            for r in bits(came):
+                self._came(r)
+        if live.mark(1 << sender, live.period):
+            self._came(sender)
+        live.compare(sender, pulse, self.clock)
 
     # -- lines --
     def merge(self, lines: list[Entry]) -> None:
-        entries, me = self.entries, self.me
-        for e in lines:
+        entries, me, get = self.entries, self.me, self.entries.get
+        # (most lines are not news: a comprehension finds the few that are)
+        news = [e for e in lines if (c := get(e.robot)) is None or e.version > c.version]
+        for e in news:
             r = e.robot
             cur = entries.get(r)
             if cur is not None and e.version <= cur.version:
-                continue                   # not news (my own line is always newest here)
+                continue                   # (a line twice in one broadcast)
             if r == me or r in self.gone:
                 continue
             counted = cur is not None and r not in self._stale
             if cur is None:
+                self.keys_version += 1
                 self.ever.add(r)
                 self._new[r] = self.clock
                 self._unlined.discard(r)
@@ -340,14 +258,10 @@ class Board:
                     self._ring.append(r)
             elif not counted:
                 self._stale.discard(r)     # heard of again: counted again
+                self.keys_version += 1
             self._replace(cur, e, counted)
             # a line that advanced is word from its robot: live in this period
-            last = self._last.get(r)
-            if last is None or last < self._period:
-                if last is not None:
-                    self._by_period[last].discard(r)
-                self._last[r] = self._period
-                self._by_period.setdefault(self._period, set()).add(r)
+            self._pulse.mark(1 << r, self._pulse.period)
             self._news[r] = None
             self.changed = True
 
@@ -363,11 +277,11 @@ class Board:
                 else:
                     self._count(e, -1)
                 _bump(self._others, (e.epoch, e.round), -1)
-            last = self._last.pop(robot, None)
-            if last is not None:
-                self._by_period[last].discard(robot)
+            self.keys_version += 1
+            self._pulse.drop(robot)
+            self._exclude |= 1 << robot
             self._unlined.discard(robot)
-            self._lack.pop(robot, None)
+            self._pulse.lack.pop(robot, None)
             self._news.pop(robot, None)
             self._new.pop(robot, None)
             self.changed = True
@@ -375,6 +289,7 @@ class Board:
     def readmit(self, robot: int) -> None:
         """A gone robot is back (a new process): take its lines again, any version."""
         self.gone.discard(robot)
+        self._exclude &= ~(1 << robot)
 
     def lines(self) -> list[Entry]:
         """My line and every line still counted (stale ones die out)."""

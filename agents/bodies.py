@@ -37,6 +37,15 @@ class Bodies:
         self.nearby: list[tuple[float, float]] = []     # proximity sensor, latest observation
         self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
         self.unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
+        self._silent: tuple[tuple[int, int], frozenset[int]] = ((-1, -1), frozenset())
+
+    def silent(self) -> frozenset[int]:
+        """The robots I have heard whose line is not counted (usually none); worked out
+        again only when the robots heard, or the lines on the board, change."""
+        key = (self.peers.version, self.board.keys_version)
+        if self._silent[0] != key:
+            self._silent = (key, frozenset(self.board.not_live(self.peers.keys()) - {self.me}))
+        return self._silent[1]
 
     def absence_trusted(self, now: float) -> bool:
         """May a stale line mean its robot is gone — its claim void, its body in the way?
@@ -58,12 +67,12 @@ class Bodies:
         reach = self.cfg.tolerance + self.cfg.diameter
         out: dict[int, int] = {}
         peers = self.peers
-        silent = self.board.not_live(peers.keys()) - {self.me}          # (usually none)
+        silent = self.silent()
         if not silent and not self.ghosts:
             return out
         stale = self.board.stale_robots() & silent
         if stale and not (self.absence_trusted(now) if trusted is None else trusted):
-            silent -= stale
+            silent = silent - stale
         for j in sorted(silent):
             p = peers[j]
             for k, (tx, ty) in enumerate(targets):

@@ -78,22 +78,31 @@ P = TypeVar("P", bound=Peer)
 
 class Peers(dict[int, P]):
     """robot -> its latest broadcast, in the order first heard; ``rank``: that order (a
-    robot forgotten and heard again keeps its place)."""
+    robot forgotten and heard again keeps its place); ``version`` changes when the robots
+    in it do."""
 
-    __slots__ = ("rank",)
+    __slots__ = ("rank", "version")
 
     def __init__(self) -> None:
         super().__init__()
         self.rank: dict[int, int] = {}
+        self.version = 0
 
     def is_news(self, sender: int, seq: int) -> bool:
         p = self.get(sender)
         return p is None or seq > p.seq
 
     def put(self, sender: int, peer: P) -> None:
-        if sender not in self.rank:
-            self.rank[sender] = len(self.rank)
+        if sender not in self:
+            self.version += 1
+            if sender not in self.rank:
+                self.rank[sender] = len(self.rank)
         self[sender] = peer
+
+    def pop(self, robot: int, *default: P | None) -> P | None:
+        if robot in self:
+            self.version += 1
+        return super().pop(robot, *default)
 
     def live_items(self, among: frozenset[int], now: float, timeout: float) -> list[tuple[int, P]]:
         """Those of ``among`` heard within ``timeout``, (robot, peer) in the order first heard."""
