@@ -197,13 +197,11 @@ class Actor:
     def liveliness(self, rid: int, up: bool) -> None:
         """The transport's word on robot ``rid``'s process (over Zenoh, its liveliness
         token): up is a (new) process, down a process gone.  A token carries no team key,
-        so this is a hint.  Up opens my board to the robot's lines again: it counts once
-        they come, signed.  Down is decided on the evidence of its broadcasts
-        (transport/hints.py), at my next beats."""
-        if up:
-            self._hints.back(rid)
-            self.peer_up(rid)
-        elif rid != self.id and rid not in self.board.gone:
+        so either is only a hint.  Down is decided on the evidence of its broadcasts
+        (transport/hints.py), at my next beats.  Up decides nothing: a robot I took for
+        gone is taken back when its own signed broadcast reaches me (``_back``), and a
+        hint of "gone" that it outlives is dropped on the same evidence."""
+        if not up and rid != self.id and rid not in self.board.gone:
             self._hints.gone(rid, self.board.clock)
 
     def peer_down(self, rid: int) -> None:

@@ -43,13 +43,6 @@ def test_a_robot_further_away_is_gone_when_its_line_leaves_the_pulse() -> None:
     assert h.at == {}
 
 
-def test_an_up_hint_cancels_a_pending_gone_hint() -> None:
-    h = GoneHints(stale_after=4.0)
-    h.gone(2, 1.0)
-    h.back(2)
-    assert _due(h, 9.0, {}, {2}, set()) == []
-
-
 class _World:
     def __init__(self, n: int) -> None:
         self.alive = [True] * n
@@ -88,3 +81,19 @@ def test_a_forged_token_makes_no_fault() -> None:
     lv.hint(7, False, 2.0)                             # and for one the team does not have
     lv.check(9.0)
     assert w.events == [] and lv.forged == 1
+
+
+def test_a_forged_up_token_after_a_real_death_does_not_keep_it_from_being_recorded() -> None:
+    """The token went with the process; an outsider declares one on its key at once.  Its
+    commands stay silent, so the world records the death all the same."""
+    w = _World(3)
+    lv = Liveness(w.alive, w.fault)
+    for k in range(10):
+        lv.command(2, 0.2 * k)
+    lv.hint(2, False, 1.9)
+    lv.hint(2, True, 2.0)                              # forged: no command comes with it
+    lv.check(1.9 + WORLD_SILENCE)
+    assert w.events == [(2, "robot_down")]
+    lv.hint(2, True, 4.0)                              # nor does a token bring it back
+    lv.check(5.0)
+    assert w.events == [(2, "robot_down")]

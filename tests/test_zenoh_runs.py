@@ -439,8 +439,8 @@ def test_a_forged_liveliness_token_makes_no_fault(tmp_path: Path, scenario: Path
     """An outside session declares liveliness tokens on the robots' keys: for robot 3 after
     it was killed (a forged "up"), and for live robot 1, declared and dropped again and
     again (a forged "gone").  Tokens carry no key, so they are hints: the world's only
-    ``fault`` is robot 3's real death, nobody takes robot 1 for gone, and the run completes
-    and verifies."""
+    ``fault`` is robot 3's real death, nobody takes robot 1 for gone, nobody takes dead
+    robot 3 back, and the run completes and verifies."""
     out = tmp_path / "run"
     world = cluster.world(scenario, out, "--speed", "2", "--wait", "60")
     agents = [cluster.agent(scenario, i, "--speed", "2", "--wait", "60") for i in range(4)]
@@ -470,6 +470,7 @@ def test_a_forged_liveliness_token_makes_no_fault(tmp_path: Path, scenario: Path
     faults = [(e["robot"], e["fault"]) for e in events if e["kind"] == "fault"]
     assert faults == [(3, "robot_down")], faults
     assert not [e for e in events if e["kind"] == "peer_down" and e["peer"] == 1]
+    assert not [e for e in events if e["kind"] == "peer_up" and e["peer"] == 3]
     assert s["completed"], s
     _verify(out)
 def test_a_scenario_stall_stops_and_continues_the_robots_process(tmp_path: Path) -> None:

@@ -29,9 +29,6 @@ class GoneHints:
     def gone(self, robot: int, now: float) -> None:
         self.at[robot] = now
 
-    def back(self, robot: int) -> None:
-        self.at.pop(robot, None)
-
     def due(self, now: float, heard: Callable[[int], float], in_range: Callable[[int], bool],
             live: Callable[[int], bool]) -> list[int]:
         """The hinted robots the evidence now calls gone (their hints dropped, as are

@@ -8,7 +8,7 @@ The evidence is the robot's own commands to the world, which the team key signs
 been silent for ``SILENCE`` since (a live robot commands at least every
 ``command_refresh``, 0.2 s, and the world stops one silent for ``command_timeout``); it
 is up again when a command of its comes once it was down.  A forged token, declared or
-dropped, therefore never makes a ``fault`` event; a process that is stopped and goes on
+dropped, therefore never makes a ``fault`` event, nor keeps one from being made; a process that is stopped and goes on
 (SIGSTOP, SIGCONT) keeps its token and is never called dead either — it stalled.
 The silence rule is the robots' own (transport/hints.py, ``SILENCE``).
 """
@@ -41,12 +41,9 @@ class Liveness:
         return self.hints.outlived
 
     def hint(self, robot: int, up: bool, now: float) -> None:
-        """Liveliness said robot ``robot``'s process is up (or gone)."""
-        if not 0 <= robot < self.n:
-            return
-        if up:
-            self.hints.back(robot)
-        elif self.up[robot]:
+        """Liveliness said robot ``robot``'s process is gone (or up: that decides nothing,
+        its commands do — a forged "up" cannot cancel a robot's real death)."""
+        if 0 <= robot < self.n and not up and self.up[robot]:
             self.hints.gone(robot, now)
 
     def command(self, robot: int, now: float) -> None:
