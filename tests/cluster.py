@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = [sys.executable, "-m", "formation.tools.cli"]

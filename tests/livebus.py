@@ -9,7 +9,7 @@ import contextlib
 import itertools
 from collections.abc import AsyncIterator, Callable
 
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 from formation.transport.bus import Bus, Inbox
 from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
 

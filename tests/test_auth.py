@@ -23,8 +23,8 @@ from livebus import sync, wait_until, zenoh_pair
 
 from formation.agents.robot import Robot
 from formation.scenarios.load import from_dict, load
-from formation.tools.launch.deploy import free_port
 from formation.tools.launch.run import agent_config, run
+from formation.tools.launch.spawn import free_port
 from formation.transport import messages as m
 from formation.transport.auth import (
     CTR_LEN,

@@ -16,7 +16,7 @@ from cluster import PY, ROOT, SMALL, Cluster
 from rosbags.typesys import Stores, get_typestore
 
 from formation.tools.cli.verify import text
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 from formation.tools.view.verify import verify
 from formation.transport import rmw
 from formation.transport.zenoh import ZenohOptions, open_session

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 from formation.tools.study.cluster import identity, run_remote
 from formation.tools.study.stress import _job
 

@@ -22,8 +22,8 @@ from livebus import sync, wait_until
 
 from formation.agents.robot import Robot
 from formation.scenarios.load import from_dict
-from formation.tools.launch.deploy import free_port
 from formation.tools.launch.run import agent_config
+from formation.tools.launch.spawn import free_port
 from formation.transport import messages as m
 from formation.transport.auth import AuthBus
 from formation.transport.bus import Bus, Inbox, key

@@ -20,7 +20,7 @@ import msgspec
 import pytest
 from test_wire_doc import DOC, tree
 
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 from formation.tools.view import wiredoc
 from formation.transport import messages as m
 from formation.transport.auth import AuthBus, load_team_key

@@ -54,8 +54,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = out_dir("run", args.out)
     key = _team_key(args)
     if args.transport != "memory":
-        from formation.tools.launch.deploy import spawn_run
         from formation.tools.launch.ids import process_groups
+        from formation.tools.launch.spawn import spawn_run
 
         try:
             groups = process_groups(sc, args.seed, args.procs)

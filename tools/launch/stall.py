@@ -1,6 +1,6 @@
 """A stalled robot process, in process: a ``[[faults]]`` stall on the virtual clock.
 
-Over Zenoh a stall is SIGSTOP / SIGCONT of the robot's agent process (tools/launch/deploy.py).
+Over Zenoh a stall is SIGSTOP / SIGCONT of the robot's agent process (tools/launch/spawn.py).
 Here it is what that does to the robot's actor, and nothing else:
 
 * its code does not run: its ticker's timer is taken off the loop and put back, still

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import zenoh
 
-from formation.tools.launch.deploy import free_port
+from formation.tools.launch.spawn import free_port
 from formation.transport import messages as m
 from formation.transport.bus import Inbox
 from formation.transport.zenoh import ZenohBus, ZenohOptions, open_session
