@@ -35,12 +35,12 @@ def min_sq_assignment(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndar
     return rows, cols, float(cost[rows, cols].sum())
 
 
-def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
-                    targets: list[tuple[float, float]]) -> int | None:
-    """Role for ``me`` from the optimal assignment of the known robots (squared
-    distance); None if ``me`` is left out (more known robots than roles).  The assignment
-    is memoised on its exact inputs: robots of one process with the same view (the team
-    view, agents/agreement.py) solve it once."""
+def optimal_roles(positions: dict[int, tuple[float, float]],
+                  targets: list[tuple[float, float]]) -> dict[int, int]:
+    """robot -> role of the optimal assignment of the known robots (squared distance);
+    robots left out (more robots than roles) are not in it.  Memoised on its exact
+    inputs: robots of one process with the same view (the team view,
+    agents/agreement.py) solve it once.  Not to be changed: it is shared."""
     ids = sorted(positions)
     memo_key = (tuple((i, positions[i]) for i in ids), tuple(targets))
     roles = _MEMO.get(memo_key)
@@ -49,7 +49,14 @@ def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
                                           np.array(targets, dtype=float))
         roles = remember(_MEMO, memo_key, {ids[r]: int(c) for r, c in zip(rows.tolist(), cols.tolist())},
                          _MEMO_MAX)
-    return roles.get(me)
+    return roles
+
+
+def local_hungarian(me: int, positions: dict[int, tuple[float, float]],
+                    targets: list[tuple[float, float]]) -> int | None:
+    """Role for ``me`` from the optimal assignment of the known robots; None if ``me`` is
+    left out (more known robots than roles)."""
+    return optimal_roles(positions, targets).get(me)
 
 
 def nearest(pos: tuple[float, float], targets: list[tuple[float, float]],

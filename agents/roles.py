@@ -32,6 +32,9 @@ TRADE_GRACE = 1.0           # s after a trade in which the two do not negotiate 
 TEAM_GRACE = 2.0            # s a robot the team view leaves without a role waits before taking a
                             # point the board shows free (the others' claims are still on their
                             # way); and at most this long for every start before its Hungarian
+RESERVE_FOR = 20.0          # s at most that such a robot leaves a point to the robot the team's
+                            # assignment gave it, while that robot's line claims nothing (a
+                            # robot that decided on another view may never claim it)
 BODY = -1000                # claims[BODY - k]: point k is held by a dead robot's body
 
 Pos = tuple[float, float]
@@ -52,6 +55,7 @@ class Roles:
         self.arrived = False                          # at my goal (within the tolerance's hysteresis)
         self.goal: Pos | None = None                  # where to stand without a role
         self.surplus_since = -math.inf    # when the team view left me without a role
+        self.planned: dict[int, int] = {}     # role -> robot: the team view's assignment, when it left me out
         self.moving_since: float | None = None   # first move tick of this formation
         self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
@@ -130,6 +134,7 @@ class Roles:
         if self.role is not None:
             self.set_role(None, "regroup")
             self.surplus_since = now
+            self.planned = {}
 
     def check_taken_by_done(self, now: float, pos: Pos) -> None:
         """The board shows another robot done on my role: a robot that is done always wins
@@ -166,12 +171,14 @@ class Roles:
             known = team if team is not None else {j: (p.x, p.y) for j, p in peers.items()}
             if team is None:
                 known[self.me] = pos
-            role = assignment.local_hungarian(self.me, known, self.targets)
+            plan = assignment.optimal_roles(known, self.targets)
+            role = plan.get(self.me)
             if role is not None:
                 self.set_role(role, "hungarian")
             elif team is not None:
                 self.set_role(None, "surplus")       # left out of the team's assignment
                 self.surplus_since = now
+                self.planned = {k: j for j, k in plan.items()}
             else:
                 self.set_role(assignment.nearest(pos, self.targets), "nearest")
         return True
@@ -187,7 +194,8 @@ class Roles:
                 self.lose(self.role, body, now, pos)
         if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
                 and self.board.quorum():          # (a minority cut off decides nothing)
-            free = assignment.available(len(targets), self.claims(now), self.me)
+            free = [k for k in assignment.available(len(targets), self.claims(now), self.me)
+                    if not self._planned_for_another(k, now)]
             if free:
                 self.set_role(assignment.nearest(pos, targets, free), "available")
         if rule == "negotiate":
@@ -198,6 +206,18 @@ class Roles:
                                              self._keep_radius(), standing=self.bodies.standing(now),
                                              room=2.0 * cfg.diameter)
         self._check_done(now, pos, peers)
+
+    def _planned_for_another(self, k: int, now: float) -> bool:
+        """Is point ``k`` left to the robot the team's assignment gave it?  While that robot
+        counts on my board and its line claims nothing yet, its claim is on its way: in a
+        large team claims take longer than ``TEAM_GRACE`` to cross it (500 robots: 2-4 s),
+        and a robot left out that took such a point as free contested it with its holder,
+        and their losers others' points, in a cascade of negotiations and trades."""
+        j = self.planned.get(k)
+        if j is None or j == self.me or now - self.surplus_since > RESERVE_FOR:
+            return False
+        e = self.board.entries.get(j)
+        return e is not None and self.board.is_live(j) and (e.epoch < self.epoch or e.role < 0)
 
     def _keep_radius(self) -> float:
         cx, cy = self.centre

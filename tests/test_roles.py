@@ -9,7 +9,7 @@ import pytest
 from formation.agents.board import Board
 from formation.agents.bodies import UNHEARD, Bodies
 from formation.agents.config import RobotConfig
-from formation.agents.roles import BODY, NEGOTIATE_RETRY, Roles
+from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, TEAM_GRACE, Roles
 from formation.agents.team import Out, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.messages import Entry
@@ -182,3 +182,31 @@ def test_a_crossed_pair_trades_when_it_saves_enough() -> None:
     assert said == Report("role", {"role": 1, "reason": "traded", "to": 1, "gave": 0})
     r1.on_verdict(verdict, 1.2, pos1)
     assert r1.role == 0 and r1.offer is None and r1.traded.keys() == {0}
+
+
+def test_a_robot_the_team_view_leaves_out_takes_no_point_whose_robot_has_not_claimed_yet() -> None:
+    """Three robots, two points, the whole team in view: robot 2 is left out.  The points'
+    robots have not claimed them on its board yet (their claims are on their way: in a
+    large team they take longer than TEAM_GRACE), so it takes neither, however long it
+    has waited — until a point's robot claims another, or RESERVE_FOR has passed."""
+    r = roles_of(2, view="team")
+    where = {0: (-0.1, 0.0), 1: (1.1, 0.0), 2: (0.9, 0.3)}       # 2 is nearer point 1 than 0 is
+    for j in (0, 1):
+        r.board.merge([Entry(j, 1, 0, 0, True, False, -1, False)])
+    assert not r.assign(0.0, where[2], {}, lambda: where)      # the starts: wait a while
+    assert r.assign(TEAM_GRACE, where[2], {}, lambda: where) and r.role is None
+    outbox(r)
+    r.step(TEAM_GRACE + 3.0, where[2], {})
+    assert r.role is None and outbox(r) == []                  # both points still on their way
+    claim(r, 1, 0, version=2)                                  # robot 1 took point 0 after all
+    r.step(TEAM_GRACE + 3.5, where[2], {})
+    assert r.role == 1                                         # point 1 is free: nobody is coming
+    r2 = roles_of(2, view="team")
+    for j in (0, 1):
+        r2.board.merge([Entry(j, 1, 0, 0, True, False, -1, False)])
+    r2.assign(0.0, where[2], {}, lambda: where)
+    r2.assign(TEAM_GRACE, where[2], {}, lambda: where)
+    r2.step(TEAM_GRACE + RESERVE_FOR - 1.0, where[2], {})
+    assert r2.role is None
+    r2.step(TEAM_GRACE + RESERVE_FOR + 1.0, where[2], {})
+    assert r2.role == 1                                        # (the nearer of the two)
