@@ -86,6 +86,8 @@ class Liveness:
         if self.k is not None and q < self.period - self.k:
             return 0                            # too old to count
         at = self.at
+        if not robots & ~at.get(q, 0):
+            return 0                            # (the common case: a neighbour heard again)
         later = 0
         for q2, s in at.items():
             if q2 >= q:
