@@ -55,7 +55,8 @@ class Roles:
         self.arrived = False                          # at my goal (within the tolerance's hysteresis)
         self.goal: Pos | None = None                  # where to stand without a role
         self.surplus_since = -math.inf    # when the team view left me without a role
-        self.planned: dict[int, int] = {}     # role -> robot: the team view's assignment, when it left me out
+        self.planned: dict[int, tuple[int, int]] = {}  # role -> (robot, its line's version then): the
+                                              # team view's assignment, when it left me out
         self.moving_since: float | None = None   # first move tick of this formation
         self.pending: dict[int, tuple[int, float]] = {}   # robot -> (nonce, sent at)
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
@@ -178,7 +179,9 @@ class Roles:
             elif team is not None:
                 self.set_role(None, "surplus")       # left out of the team's assignment
                 self.surplus_since = now
-                self.planned = {k: j for j, k in plan.items()}
+                entries = self.board.entries
+                self.planned = {k: (j, e.version if (e := entries.get(j)) is not None else -1)
+                                for j, k in plan.items()}
             else:
                 self.set_role(assignment.nearest(pos, self.targets), "nearest")
         return True
@@ -209,15 +212,17 @@ class Roles:
 
     def _planned_for_another(self, k: int, now: float) -> bool:
         """Is point ``k`` left to the robot the team's assignment gave it?  While that robot
-        counts on my board and its line claims nothing yet, its claim is on its way: in a
-        large team claims take longer than ``TEAM_GRACE`` to cross it (500 robots: 2-4 s),
-        and a robot left out that took such a point as free contested it with its holder,
-        and their losers others' points, in a cascade of negotiations and trades."""
-        j = self.planned.get(k)
-        if j is None or j == self.me or now - self.surplus_since > RESERVE_FOR:
+        counts on my board and its line is still the one I saw when I was left out, without
+        a claim, its claim is on its way: in a large team claims take longer than
+        ``TEAM_GRACE`` to cross it (500 robots: 2-4 s), and a robot left out that took such
+        a point as free contested it with its holder, and their losers others' points, in a
+        cascade of negotiations and trades.  Once its line has changed, what it says holds."""
+        planned = self.planned.get(k)
+        if planned is None or planned[0] == self.me or now - self.surplus_since > RESERVE_FOR:
             return False
+        j, version = planned
         e = self.board.entries.get(j)
-        return e is not None and self.board.is_live(j) and (e.epoch < self.epoch or e.role < 0)
+        return e is not None and e.version == version and e.role < 0 and self.board.is_live(j)
 
     def _keep_radius(self) -> float:
         cx, cy = self.centre
