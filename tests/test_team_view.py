@@ -15,7 +15,7 @@ from scipy.optimize import linear_sum_assignment
 from formation.agents.config import RobotConfig
 from formation.agents.placement import place
 from formation.agents.robot import AGREE, MOVE, Robot
-from formation.agents.roles import TEAM_GRACE, Roles
+from formation.agents.roles import RESERVE_FOR, TEAM_GRACE, Roles
 from formation.scenarios.load import ScenarioError, from_dict
 from formation.tools.launch.run import run
 from formation.tools.study.analysis import frame_at, load
@@ -118,8 +118,18 @@ def test_left_out_by_the_team_a_robot_waits_before_taking_a_free_point(robot_at)
     assert roles(r).role is None and roles(r).assigned
     r.move_tick(5.0 + 0.5 * TEAM_GRACE)             # their claims are not on the board yet: it waits
     assert roles(r).role is None
-    r.move_tick(5.0 + TEAM_GRACE)                   # still no claims: somebody is missing, it goes
+    r.move_tick(5.0 + TEAM_GRACE)                   # still none, and their lines are the ones it saw:
+    assert roles(r).role is None                    # their claims are on their way
+    r.move_tick(5.0 + RESERVE_FOR + 0.1)            # none ever came (they decided on another view?)
     assert roles(r).role == 1
+
+
+def test_left_out_by_the_team_a_robot_takes_a_point_whose_robot_said_otherwise(robot_at) -> None:
+    r = robot_at("team", (3.0, 0.0), {1: (0.0, 0.1), 2: (1.0, 0.1)})
+    r.move_tick(5.0)
+    r.on_loop(lambda: r.board.merge([m.Entry(2, 2, 0, 0, True, False, -1, False, start=(0, 1.0, 0.1))]))
+    r.move_tick(5.0 + TEAM_GRACE)                   # robot 2's line changed, no claim: nobody is coming
+    assert roles(r).role == 1                       # to its point
 
 
 def test_view_is_checked_in_the_scenario() -> None:
