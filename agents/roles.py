@@ -214,8 +214,8 @@ class Roles:
         """Is point ``k`` left to the robot the team's assignment gave it?  While that robot
         counts on my board and its line is still the one I saw when I was left out, without
         a claim, its claim is on its way: in a large team claims take longer than
-        ``TEAM_GRACE`` to cross it (500 robots: 2-4 s), and a robot left out that took such
-        a point as free contested it with its holder, and their losers others' points, in a
+        ``TEAM_GRACE`` to cross it (500 robots: 2-4 s), and a robot left out that takes such
+        a point as free contests it with its holder, and the losers others' points, in a
         cascade of negotiations and trades.  Once its line has changed, what it says holds."""
         planned = self.planned.get(k)
         if planned is None or planned[0] == self.me or now - self.surplus_since > RESERVE_FOR:
