@@ -214,10 +214,6 @@ class Board:
             if r not in self._stale:
                 self._news[r] = None
 
-    def digests(self) -> list[int]:
-        """Digests of my sets, newest period first (``Pulse.digests``)."""
-        return self._pulse.digests()
-
     def pulse(self) -> Pulse:
         """The pulse my broadcast carries (agents/pulse.py)."""
         return self._pulse.pulse(self.clock)

@@ -95,12 +95,7 @@ class Liveness:
         move = robots & ~later
         if not move:
             return 0
-        for q2 in [q2 for q2, s in at.items() if q2 < q and s & move]:
-            s = at[q2] & ~move
-            if s:
-                at[q2] = s
-            else:
-                del at[q2]
+        self._unset(move)                       # (from the older periods they were last live in)
         at[q] = at.get(q, 0) | move
         new = move & ~self.live
         self.live |= move
@@ -109,15 +104,19 @@ class Liveness:
     def drop(self, robot: int) -> None:
         """``robot`` is gone: not live, whatever its bits say."""
         b = 1 << robot
-        if not self.live & b:
-            return
-        self.live &= ~b
-        for q in [q for q, s in self.at.items() if s & b]:
-            s = self.at[q] & ~b
+        if self.live & b:
+            self.live &= ~b
+            self._unset(b)
+
+    def _unset(self, robots: int) -> None:
+        """``robots`` out of every period's set of the robots last live in it."""
+        at = self.at
+        for q in [q for q, s in at.items() if s & robots]:
+            s = at[q] & ~robots
             if s:
-                self.at[q] = s
+                at[q] = s
             else:
-                del self.at[q]
+                del at[q]
 
     def merge(self, pulse: Pulse, exclude: int):
         """A neighbour's sets merged into mine: yields, set by set, the robots (a set, not

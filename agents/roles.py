@@ -33,8 +33,8 @@ TEAM_GRACE = 2.0            # s a robot the team view leaves without a role wait
                             # point the board shows free (the others' claims are still on their
                             # way); and at most this long for every start before its Hungarian
 RESERVE_FOR = 20.0          # s at most that such a robot leaves a point to the robot the team's
-                            # assignment gave it, while that robot's line claims nothing (a
-                            # robot that decided on another view may never claim it)
+                            # assignment gave it, while that robot's line is unchanged, claiming
+                            # nothing (a robot that decided on another view may never claim it)
 BODY = -1000                # claims[BODY - k]: point k is held by a dead robot's body
 
 Pos = tuple[float, float]
