@@ -156,7 +156,8 @@ class Actor:
 
     # ------------------------------------------------------------------ the actor
     async def run(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
+        self._now = loop.time      # (the clock, bound once: read for every message)
         # spread the robots' ticks
         due = loop.time() + 0.001 * (self.id % 50)
         self._late_at = due + self._pose_timeout
@@ -226,7 +227,7 @@ class Actor:
         late_at, self._late_at = self._late_at, math.inf
         if self.stopped or self.inbox.closed:
             return
-        loop = asyncio.get_running_loop()
+        loop = self._loop
         now = loop.time()
         if now > late_at:
             self._stalled(now, now - late_at + self._pose_timeout)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
+from formation.agents.lsap import linear_sum_assignment
 from formation.agents.memo import remember
 
 _MEMO: dict[tuple, dict[int, int]] = {}

@@ -1,7 +1,8 @@
 """Radio topology and contacts from the true positions.
 
-Small teams use one vectorised distance matrix; large ones a k-d tree (scipy), so the
-cost per query grows with the number of close pairs, not with N^2.  ``RadioRange`` is
+Small teams use one vectorised distance matrix; large ones a k-d tree (scipy, imported
+only then: a small team's process never pays scipy's start-up), so the cost per query
+grows with the number of close pairs, not with N^2.  ``RadioRange`` is
 the world's radio model as the in-memory bus asks it, at send time.
 """
 
@@ -11,7 +12,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 if TYPE_CHECKING:
     from formation.world.world import World
@@ -20,6 +20,12 @@ DENSE_MAX = 48      # up to this many robots: one dense distance matrix
 
 
 _PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _kdtree(xy: np.ndarray):
+    from scipy.spatial import cKDTree  # (a large team only)
+
+    return cKDTree(xy)
 
 
 def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +53,7 @@ def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
         i, j, d2 = _pair_d2(xy)
         near = d2 < radius * radius
         return np.column_stack([i[near], j[near]])
-    p = cKDTree(xy).query_pairs(radius * (1 - 1e-12), output_type="ndarray")
+    p = _kdtree(xy).query_pairs(radius * (1 - 1e-12), output_type="ndarray")
     return p if len(p) else np.empty((0, 2), dtype=int)
 
 
@@ -127,7 +133,7 @@ def nearest_distance(xy: np.ndarray) -> float:
         return float("inf")
     if n <= DENSE_MAX:
         return float(np.sqrt(_pair_d2(xy)[2].min()))
-    d, _ = cKDTree(xy).query(xy, k=2)
+    d, _ = _kdtree(xy).query(xy, k=2)
     return float(d[:, 1].min())
 
 
