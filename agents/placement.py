@@ -184,15 +184,15 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
         return got
     x = np.array([positions[i] for i in sorted(positions)], dtype=float)
 
-    def assign(c: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    def assign(c: tuple[float, float], a: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """The points placed at (c, a), the optimal assignment to them and its cost."""
-        t = np.array(place(points, (float(c[0]), float(c[1])), (float(a[0]), float(a[1]))), dtype=float)
+        t = np.array(place(points, c, a), dtype=float)
         return (t, *min_sq_assignment(x, t))
 
     best: tuple[int, tuple[float, float], tuple[float, float], float] | None = None
     for k in range(count):
-        c = np.asarray(centre, dtype=float)
-        a = np.asarray(candidate_axis(axis, k, count), dtype=float)
+        c = (float(centre[0]), float(centre[1]))
+        a = candidate_axis(axis, k, count)
         prev = None
         for _ in range(rounds):
             t, rows, cols, _ = assign(c, a)
@@ -206,12 +206,15 @@ def fit_candidates(positions: dict[int, tuple[float, float]], points: list[list[
             dot = float((dt * dx).sum())
             cross = float((dt[:, 0] * dx[:, 1] - dt[:, 1] * dx[:, 0]).sum())
             turn = math.atan2(cross, dot) if abs(cross) + abs(dot) > 1e-15 else 0.0
-            rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
-            c = rot @ (c - tm) + xm
-            a = rot @ a
+            # (turned in plain floats: numpy's 2 x 2 products go through the BLAS, whose
+            # kernels, chosen per processor, round differently)
+            cs, sn = math.cos(turn), math.sin(turn)
+            ux, uy = c[0] - float(tm[0]), c[1] - float(tm[1])
+            c = (cs * ux - sn * uy + float(xm[0]), sn * ux + cs * uy + float(xm[1]))
+            a = (cs * a[0] - sn * a[1], sn * a[0] + cs * a[1])
         cost = assign(c, a)[3]
         if best is None or cost < best[3] - 1e-12:
-            best = (k, (float(c[0]), float(c[1])), (float(a[0]), float(a[1])), cost)
+            best = (k, c, a, cost)
     assert best is not None
     return remember(_FIT_MEMO, memo_key, best, _MEMO_MAX)
 

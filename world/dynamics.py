@@ -1,13 +1,28 @@
 """Unicycle kinematics (eq. 6), every robot at once.  Pure functions on numpy arrays.
 
 With constant inputs the motion is exact for any step (a straight segment or a circular
-arc), so the world may integrate lazily, from one event to the next."""
+arc), so the world may integrate lazily, from one event to the next.
+
+The sines, cosines and angles are the C library's (``math``), element by element, not
+numpy's: numpy picks SIMD versions of them by processor (on AVX-512 its own, which round
+some last bits differently), and a run must give the same floats on any machine."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+
+def _each(f, a: np.ndarray) -> np.ndarray:
+    """``f`` (a float function of ``math``) of every element of the 1-D array ``a``."""
+    return np.fromiter(map(f, a.tolist()), dtype=float, count=len(a))
+
+
+def wrap_angles(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (-pi, pi], element by element: atan2(sin a, cos a)."""
+    sin, cos, atan2 = math.sin, math.cos, math.atan2
+    return np.fromiter((atan2(sin(t), cos(t)) for t in a.tolist()), dtype=float, count=len(a))
 
 
 def clamp_commands(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float):
@@ -26,11 +41,11 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float | np.nda
     safe = np.where(straight, 1.0, omega)
     # arc: x' = x + v/w (sin(th + w dt) - sin th); straight: midpoint heading (same limit)
     mid = th + 0.5 * dth
-    chord = np.where(straight, v * dt, 2.0 * v / safe * np.sin(0.5 * dth))
+    chord = np.where(straight, v * dt, 2.0 * v / safe * _each(math.sin, 0.5 * dth))
     out = np.empty_like(poses)
-    out[:, 0] = x + chord * np.cos(mid)
-    out[:, 1] = y + chord * np.sin(mid)
-    out[:, 2] = np.angle(np.exp(1j * (th + dth)))
+    out[:, 0] = x + chord * _each(math.cos, mid)
+    out[:, 1] = y + chord * _each(math.sin, mid)
+    out[:, 2] = wrap_angles(th + dth)
     return out
 
 

@@ -325,7 +325,7 @@ class World:
         noise_th = self.rng.normal(0.0, s.heading_noise, self.n) if s.heading_noise else np.zeros(self.n)
         obs = self.poses.copy()
         obs[:, :2] += noise_xy
-        obs[:, 2] = np.angle(np.exp(1j * (obs[:, 2] + noise_th)))
+        obs[:, 2] = dynamics.wrap_angles(obs[:, 2] + noise_th)
         near: list[list[list[float]]] = [[] for _ in range(self.n)]
         if s.proximity > 0:
             xy = obs[:, :2].tolist()
