@@ -51,10 +51,14 @@ def test_run_over_zenoh_completes_and_verifies(tmp_path: Path, scenario: Path) -
     radio = s["radio"]
     assert 5 < radio["messages_per_robot_s"] < 40 and 0 < radio["max_message_bytes"] < 1200
     assert radio["bytes_per_robot_s"] <= radio["bytes_per_robot_s_max"]
-    # ... split by what they were doing: agreeing at twice the rate of the rest
+    # ... split by what they were doing, the parts adding up to the whole (that agreeing
+    # goes at twice the rate of the rest is test_runs.py's, in memory: here, on the wall
+    # clock, a loaded machine holds back the faster loop more)
     agreeing, moving = radio["agreeing"], radio["moving"]
     assert 0 < agreeing["share"] < 1 and agreeing["share"] + moving["share"] == pytest.approx(1, abs=0.01)
-    assert agreeing["messages_per_robot_s"] > moving["messages_per_robot_s"] > 5
+    assert agreeing["messages_per_robot_s"] > 5 and moving["messages_per_robot_s"] > 5
+    assert agreeing["share"] * agreeing["messages_per_robot_s"] + moving["share"] * moving["messages_per_robot_s"] \
+        == pytest.approx(radio["messages_per_robot_s"], rel=0.05)
     # --record mcap: the world's trace, every frame of it, as MCAP (tools/view/export.py)
     frames = sum(1 for line in (out / "trace.jsonl").read_text().splitlines() if '"frame"' in line)
     with open(out / "run.mcap", "rb") as f:
