@@ -11,21 +11,26 @@ the board's stale window.
 
 ``Bodies`` answers: which points a body blocks (``roles``), what to steer round
 (``obstacles``), and where robots stand still (``standing``, for a robot without a role
-looking for room).  It reads the board and the neighbour table it is given, and says
-"body_sensed" in its outbox.
+looking for room).  It tells a neighbour that claims a point a body blocks (``tell``: a
+robot that never came near the body would hold the point for ever), and says which
+points I was told of my sensor now sees free (``seen_free``).  It reads the board and the
+neighbour table it is given, and puts "body_sensed" and those words in its outbox.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.team import Outbox, Peer, Peers, Report, where
+from formation.transport import messages as m
 
 UNHEARD = -1                # who holds a point blocked by a body sensed, never heard (``watch``)
 SILENT_AFTER = 2.0          # s: a robot that has heard nobody this long is the one cut off
 STANDING = 0.05             # a robot commanding under this fraction of v_max stands (nearly) still
+TELL_EVERY = 1.0            # s between two words of the same body to the same neighbour
 
 
 class Bodies:
@@ -38,6 +43,7 @@ class Bodies:
         self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
         self.unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
         self._silent: tuple[tuple[int, int], frozenset[int]] = ((-1, -1), frozenset())
+        self._telling: dict[tuple[int, int, int], float] = {}   # (epoch, robot, role) -> when told
 
     def silent(self) -> frozenset[int]:
         """The robots I have heard whose line is not counted (usually none); worked out
@@ -119,6 +125,31 @@ class Bodies:
                 self.ghosts.append((qx, qy))
                 self.out.append(Report("body_sensed", {"x": round(qx, 4), "y": round(qy, 4), "role": role}))
         self.unexplained = still
+
+    def tell(self, now: float, epoch: int, blocked: dict[int, int], peers: Mapping[int, Peer]) -> None:
+        """Word of a body: a neighbour that claims a point of formation ``epoch`` that I
+        know a body holds (``blocked``: mine, from ``roles`` — not what I was told), and is
+        not done on it, is told so — an unasked ``Verdict`` with ``winner`` BODY_HOLDS —
+        every TELL_EVERY s while it claims it."""
+        entries, cfg = self.board.entries, self.cfg
+        for j in peers:
+            e = entries.get(j)
+            if e is None or e.epoch != epoch or e.done or e.role not in blocked or blocked[e.role] == j:
+                continue
+            if now - self._telling.get((epoch, j, e.role), -math.inf) >= TELL_EVERY:
+                self._telling[(epoch, j, e.role)] = now
+                self.out.append(m.Verdict(self.me, cfg.team, epoch, j, e.role, m.BODY_HOLDS, -1))
+
+    def seen_free(self, told: set[int], targets: list[tuple[float, float]], pos: tuple[float, float]) -> set[int]:
+        """Of the points ``told`` a body holds, those near enough that my proximity sensor
+        would see a body on them, and sees none (its robot restarted and drove off, or the
+        word was wrong): free again, on my own evidence."""
+        cfg = self.cfg
+        reach = cfg.tolerance + cfg.diameter
+        view = 0.9 * cfg.proximity - reach
+        return {k for k in told
+                if math.hypot(targets[k][0] - pos[0], targets[k][1] - pos[1]) < view
+                and not any(math.hypot(qx - targets[k][0], qy - targets[k][1]) <= reach for qx, qy in self.nearby)}
 
     def obstacles(self, now: float, pos: tuple[float, float]) -> list[tuple[float, float]]:
         """Where the other robots are, as far as I know: what the sensor sees, neighbours

@@ -8,7 +8,9 @@ the higher id asks (``Negotiate``), the other answers (``Verdict``), and the los
 the nearest point nobody claims.  Neighbours trade roles when that saves enough
 (``Swap``); a robot without a role takes a point the board shows free.  A point a body
 blocks (agents/bodies.py) is lost at once; a role the board shows a done robot holding
-too.  My task is done on my point within ``tolerance`` with no conflict open — or,
+too.  A robot that knows of a body on a point tells a neighbour that claims it (word of a
+body): one that never came near enough to the body to sense it, nor heard its robot,
+would hold the point for ever.  My task is done on my point within ``tolerance`` with no conflict open — or,
 without a role, once every point is claimed and I keep clear of them.
 
 ``Roles`` holds my role and task on one formation; the messages and reports it has to
@@ -62,6 +64,7 @@ class Roles:
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
         self.nonce = 0
+        self.told: set[int] = set()          # roles a neighbour said a body holds (word of a body)
 
     def place(self, targets: list[Pos], centre: Pos) -> None:
         self.targets, self.centre = targets, centre
@@ -107,11 +110,12 @@ class Roles:
         trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
         claims = self.board.claims(self.epoch, stale_too=not trusted)
         bodies = self.bodies.roles(self.targets, now, trusted)
-        if bodies:
+        if bodies or self.told:
             taken = set(claims.values())
-            for role in bodies:
+            for role in [*bodies, *self.told]:
                 if role not in taken:
                     claims[BODY - role] = role      # one pseudo-claimant per blocked point
+                    taken.add(role)
         return claims
 
     def lose(self, role: int, to: int, now: float, pos: Pos) -> None:
@@ -191,10 +195,17 @@ class Roles:
         a robot without one, negotiation and trading, where to stand without a role, and
         whether my task is done."""
         cfg, targets, rule = self.cfg, self.targets, self.cfg.rule
+        if self.told:
+            self.told -= self.bodies.seen_free(self.told, targets, pos)
+        blocked = self.bodies.roles(targets, now)
         if self.role is not None:
-            body = self.bodies.roles(targets, now).get(self.role)
+            body = blocked.get(self.role)
+            if body is None and self.role in self.told and not self.done:
+                body = BODY - self.role            # (word of it)
             if body is not None:                   # a dead robot's body stands on my point
                 self.lose(self.role, body, now, pos)
+        if blocked:
+            self.bodies.tell(now, self.epoch, blocked, peers)
         if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
                 and self.board.quorum():          # (a minority cut off decides nothing)
             free = [k for k in assignment.available(len(targets), self.claims(now), self.me)
@@ -300,6 +311,12 @@ class Roles:
             self.lose(msg.role, msg.sender, now, pos)
 
     def on_verdict(self, msg: m.Verdict, now: float, pos: Pos) -> None:
+        if msg.winner == m.BODY_HOLDS:             # word of a body (Bodies.tell)
+            if 0 <= msg.role < len(self.targets) and not (self.done and msg.role == self.role) \
+                    and msg.role not in self.told:
+                self.told.add(msg.role)
+                self._report("body_told", role=msg.role, by=msg.sender)
+            return
         offer = self.offer
         if offer is not None and msg.nonce == offer[3] and msg.sender == offer[0]:
             self.offer = None
@@ -340,7 +357,7 @@ class Roles:
             if gain > assignment.SWAP_MARGIN and (best is None or gain > best[0]):
                 if blocked is None:
                     blocked = self.bodies.roles(self.targets, now)
-                if e.role not in blocked:
+                if e.role not in blocked and e.role not in self.told:
                     best = (gain, j, e.role, share)
         if best is None:
             return
@@ -359,7 +376,8 @@ class Roles:
               and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY))
         if ok:
             ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
-                > assignment.SWAP_MARGIN and (mine is None or mine not in self.bodies.roles(self.targets, now))
+                > assignment.SWAP_MARGIN and (mine is None or (mine not in self.told
+                                                               and mine not in self.bodies.roles(self.targets, now)))
         self.out.append(m.Verdict(self.me, self.team, self.epoch, msg.sender, msg.yours,
                                   msg.sender if ok else -1, msg.nonce))
         if ok:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from formation.agents.board import Board
-from formation.agents.bodies import UNHEARD, Bodies
+from formation.agents.bodies import TELL_EVERY, UNHEARD, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, TEAM_GRACE, Roles
 from formation.agents.team import Out, Peer, Peers, Report
@@ -140,6 +140,55 @@ def test_a_body_on_a_point_claims_it_and_a_robot_holding_it_moves_on() -> None:
     r.set_role(1, "hungarian")
     r.step(1.0, (0.9, 0.0), {})
     assert r.role == 0
+
+
+def test_word_of_a_body_reaches_a_neighbour_that_claims_its_point_and_never_saw_it() -> None:
+    knower, claimant = roles_of(0), roles_of(2)
+    knower.bodies.ghosts = [(1.02, 0.0)]      # I sensed a body on point 1
+    claim(knower, 2, 1)                       # my neighbour 2 claims point 1 (it saw no body)
+    claim(knower, 3, 1, done=True)            # robot 3 is done on it: what stands there is robot 3
+    knower.step(1.0, (0.5, 1.0), {2: peer(1.5, 0.5), 3: peer(1.0, 0.0)})
+    words = [x for x in outbox(knower) if isinstance(x, m.Verdict)]
+    assert [(w.to, w.role, w.winner, w.nonce) for w in words] == [(2, 1, m.BODY_HOLDS, -1)]
+    knower.step(1.0 + 0.5 * TELL_EVERY, (0.5, 1.0), {2: peer(1.5, 0.5)})
+    assert not any(isinstance(x, m.Verdict) for x in outbox(knower))     # again only after a while
+
+    claimant.set_role(1, "hungarian")
+    claim(claimant, 1, 0)                     # point 0 is held
+    outbox(claimant)
+    claimant.on_verdict(words[0], 1.1, (1.5, 0.5))
+    assert outbox(claimant) == [Report("body_told", {"role": 1, "by": 0})]
+    claimant.step(1.2, (1.5, 0.5), {})
+    assert claimant.role is None              # point 1 lost to the body, point 0 held: surplus
+    assert claimant.claims(1.2) == {1: 0, BODY - 1: 1}
+    claimant._check_done(1.3, (1.5, 1.5), {})
+    assert claimant.done                      # every point held, one of them by the body
+
+    # near enough to see the point, my own sensor shows nothing on it: free again
+    claimant.step(1.4, (1.35, 0.0), {})
+    assert 1 in claimant.told                 # (35 cm off: a body on it could be out of view)
+    claimant.bodies.nearby = [(0.9, 0.2)]     # a robot beside it, not on it
+    claimant.step(1.5, (1.05, 0.0), {})
+    assert claimant.told == set() and claimant.role == 1     # and it is mine to take
+
+
+def test_a_robot_told_of_a_body_takes_no_trade_onto_its_point() -> None:
+    r = roles_of(2)
+    r.set_role(0, "hungarian")
+    r.on_verdict(m.Verdict(0, "t", 0, 2, 1, m.BODY_HOLDS, -1), 1.0, (0.9, 0.0))
+    outbox(r)
+    r.on_swap(m.Swap(5, "t", 0, 2, 1, 0, 10.0, 3), 1.1, (0.9, 0.0))   # point 1 for my 0: a big saving
+    (v,) = outbox(r)
+    assert isinstance(v, m.Verdict) and v.winner == -1 and r.role == 0
+
+
+def test_a_robot_done_on_its_point_ignores_word_of_a_body_there() -> None:
+    r = roles_of(2)
+    r.set_role(1, "hungarian")
+    r.done = True
+    outbox(r)
+    r.on_verdict(m.Verdict(0, "t", 0, 2, 1, m.BODY_HOLDS, -1), 1.0, (1.0, 0.0))
+    assert r.told == set() and r.role == 1 and outbox(r) == []
 
 
 def test_regrouping_leaves_the_point_done_and_the_role_in_that_order() -> None:

@@ -126,15 +126,19 @@ class Swap(msgspec.Struct, frozen=True, tag="swap", array_like=True):
 
 class Verdict(msgspec.Struct, frozen=True, tag="verdict", array_like=True):
     """The answer to a ``Negotiate`` (``winner`` keeps ``role``; -1: no conflict) or to a
-    ``Swap`` (``winner`` = the asker: traded)."""
+    ``Swap`` (``winner`` = the asker: traded); or, unasked (``nonce`` -1, ``winner`` -2), word
+    that a dead robot's body lies on ``role``'s point, to a robot that claims it."""
 
     sender: int                    # robot id, the one the key names
     team: str                      # team name
     epoch: int                     # formation index
     to: int                        # the robot that asked
     role: int                      # the role asked about (a Swap's ``yours``)
-    winner: int                    # robot id, or -1 (see above)
+    winner: int                    # robot id, -1 or -2 (see above)
     nonce: int                     # the request's nonce
+
+
+BODY_HOLDS = -2     # Verdict.winner: a body holds the role (agents/roles.py, "word of a body")
 
 
 class Pose(msgspec.Struct, frozen=True, tag="pose", array_like=True):
