@@ -264,12 +264,24 @@ class Roles:
             claims = self.claims(now)
             if len(set(claims.values())) < len(self.targets):
                 return
-            near = min(math.hypot(tx - pos[0], ty - pos[1]) for tx, ty in self.targets)
-            if near < 0.9 * self.cfg.clearance:
+            if not self._clear(pos, claims):
                 return
         self.done = True
         self.board.set_own(done=True)
         self._report("done", role=self.role, d=self.dist(pos) if self.role is not None else None)
+
+    def _clear(self, pos: Pos, claims: dict[int, int]) -> bool:
+        """Without a role, do I keep clear of the points?  0.9 x clearance from a point
+        still being taken; off a point its robot is done on (or a body holds), beyond
+        tolerance + diameter: nobody is coming to it.  Inside a grid whose points are
+        all held, no place is a clearance from every point, and a robot left over there
+        could never get out past the robots standing on them (campaign case 9226)."""
+        cfg, entries = self.cfg, self.board.entries
+        settled = {k for j, k in claims.items()
+                   if j < 0 or ((e := entries.get(j)) is not None and e.done and e.epoch == self.epoch and e.role == k)}
+        reach, keep = cfg.tolerance + cfg.diameter, 0.9 * cfg.clearance
+        return all(math.hypot(tx - pos[0], ty - pos[1]) >= (reach if k in settled else keep)
+                   for k, (tx, ty) in enumerate(self.targets))
 
     # ------------------------------------------------------------------ Algorithm 1
     def negotiate(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:

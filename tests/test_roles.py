@@ -121,6 +121,20 @@ def test_without_a_role_done_once_every_point_is_claimed_and_i_keep_clear() -> N
     assert r.done and outbox(r)[-1] == Report("done", {"role": None, "d": None})
 
 
+def test_without_a_role_done_between_points_whose_robots_are_done_on_them() -> None:
+    r = roles_of(2)
+    claim(r, 0, 0)
+    claim(r, 1, 1)
+    r._check_done(1.0, (0.8, 0.0), {})
+    assert not r.done                         # 20 cm from point 1, which robot 1 is still driving to
+    claim(r, 0, 0, done=True, version=2)
+    claim(r, 1, 1, done=True, version=2)
+    r._check_done(1.1, (0.9, 0.0), {})
+    assert not r.done                         # 10 cm from it: on it, for a robot done there
+    r._check_done(1.2, (0.8, 0.0), {})
+    assert r.done                             # off both points, and nobody is coming to either
+
+
 def test_a_role_the_board_shows_a_done_robot_holding_is_lost() -> None:
     r = roles_of(0)
     r.set_role(1, "test")
