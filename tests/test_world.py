@@ -57,6 +57,23 @@ def test_lazy_integration_matches_fine_steps() -> None:
     assert w.position_at(0, 0.37) == (w.poses[0, 0], w.poses[0, 1])
 
 
+def test_a_step_is_the_c_librarys_arithmetic_bit_for_bit() -> None:
+    """The same floats on any processor (world/dynamics.py): every robot's step equals the
+    one-robot step in plain ``math``, and its heading atan2(sin, cos) — which numpy's own
+    SIMD sines and angles (AVX-512) do not always give."""
+    rng = np.random.default_rng(5)
+    n = 200
+    poses = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n), rng.uniform(-math.pi, math.pi, n)])
+    v, omega = rng.uniform(-0.2, 0.2, n), np.where(rng.random(n) < 0.2, 0.0, rng.uniform(-2.0, 2.0, n))
+    dt = rng.uniform(0.0, 3.0, n)
+    out = dynamics.step(poses, v, omega, dt)
+    for i in range(n):
+        x, y, th = poses[i].tolist()
+        assert (out[i, 0], out[i, 1]) == dynamics.position_at(x, y, th, float(v[i]), float(omega[i]), float(dt[i]))
+        t = th + float(omega[i]) * float(dt[i])
+        assert out[i, 2] == math.atan2(math.sin(t), math.cos(t))
+
+
 def test_contact_between_two_checks_is_seen() -> None:
     # head-on, 5 cm apart sideways: at both ends of one interval the two are 80 cm apart,
     # half way through they pass within 5 cm of each other
