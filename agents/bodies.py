@@ -43,7 +43,7 @@ class Bodies:
         self.ghosts: list[tuple[float, float]] = []     # bodies sensed that the radio never told of
         self.unexplained: list[tuple[float, float, float]] = []   # (x, y, since): sensed, not yet a body
         self._silent: tuple[tuple[int, int], frozenset[int]] = ((-1, -1), frozenset())
-        self._telling: dict[tuple[int, int, int], float] = {}   # (epoch, robot, role) -> when told
+        self._telling: tuple[int, dict[tuple[int, int], float]] = (-1, {})   # epoch, (robot, role) -> when told
 
     def silent(self) -> frozenset[int]:
         """The robots I have heard whose line is not counted (usually none); worked out
@@ -131,14 +131,16 @@ class Bodies:
         know a body holds (``blocked``: mine, from ``roles`` — not what I was told), and is
         not done on it, is told so — an unasked ``Verdict`` with ``winner`` BODY_HOLDS —
         every TELL_EVERY s while it claims it."""
-        entries, cfg = self.board.entries, self.cfg
+        if self._telling[0] != epoch:
+            self._telling = (epoch, {})            # (what I told on an earlier formation is over)
+        entries, told = self.board.entries, self._telling[1]
         for j in peers:
             e = entries.get(j)
             if e is None or e.epoch != epoch or e.done or e.role not in blocked or blocked[e.role] == j:
                 continue
-            if now - self._telling.get((epoch, j, e.role), -math.inf) >= TELL_EVERY:
-                self._telling[(epoch, j, e.role)] = now
-                self.out.append(m.Verdict(self.me, cfg.team, epoch, j, e.role, m.BODY_HOLDS, -1))
+            if now - told.get((j, e.role), -math.inf) >= TELL_EVERY:
+                told[(j, e.role)] = now
+                self.out.append(m.Verdict(self.me, self.cfg.team, epoch, j, e.role, m.BODY_HOLDS, -1))
 
     def seen_free(self, told: set[int], targets: list[tuple[float, float]], pos: tuple[float, float]) -> set[int]:
         """Of the points ``told`` a body holds, those near enough that my proximity sensor

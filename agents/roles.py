@@ -10,8 +10,9 @@ the nearest point nobody claims.  Neighbours trade roles when that saves enough
 blocks (agents/bodies.py) is lost at once; a role the board shows a done robot holding
 too.  A robot that knows of a body on a point tells a neighbour that claims it (word of a
 body): one that never came near enough to the body to sense it, nor heard its robot,
-would hold the point for ever.  My task is done on my point within ``tolerance`` with no conflict open — or,
-without a role, once every point is claimed and I keep clear of them.
+would hold the point for ever.  My task is done on my point within ``tolerance`` with no
+conflict open — or, without a role, once every point is claimed and I keep clear of the
+points (``_clear``).
 
 ``Roles`` holds my role and task on one formation; the messages and reports it has to
 send go into its outbox, which the actor publishes.
@@ -109,14 +110,21 @@ class Roles:
         fills the place, and nobody could get there anyway."""
         trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
         claims = self.board.claims(self.epoch, stale_too=not trusted)
-        bodies = self.bodies.roles(self.targets, now, trusted)
-        if bodies or self.told:
+        blocked = self.blocked(now, trusted)
+        if blocked:
             taken = set(claims.values())
-            for role in [*bodies, *self.told]:
+            for role in blocked:
                 if role not in taken:
                     claims[BODY - role] = role      # one pseudo-claimant per blocked point
-                    taken.add(role)
         return claims
+
+    def blocked(self, now: float, trusted: bool | None = None) -> dict[int, int]:
+        """role -> what holds it instead of a robot: a body I know of (Bodies.roles), or
+        one a neighbour told me of (``told``: BODY - role)."""
+        out = self.bodies.roles(self.targets, now, trusted)
+        for k in self.told:
+            out.setdefault(k, BODY - k)
+        return out
 
     def lose(self, role: int, to: int, now: float, pos: Pos) -> None:
         claims = self.claims(now)
@@ -197,15 +205,13 @@ class Roles:
         cfg, targets, rule = self.cfg, self.targets, self.cfg.rule
         if self.told:
             self.told -= self.bodies.seen_free(self.told, targets, pos)
-        blocked = self.bodies.roles(targets, now)
+        known = self.bodies.roles(targets, now)    # (what I know myself: what I tell)
         if self.role is not None:
-            body = blocked.get(self.role)
-            if body is None and self.role in self.told and not self.done:
-                body = BODY - self.role            # (word of it)
+            body = known.get(self.role, BODY - self.role if self.role in self.told else None)
             if body is not None:                   # a dead robot's body stands on my point
                 self.lose(self.role, body, now, pos)
-        if blocked:
-            self.bodies.tell(now, self.epoch, blocked, peers)
+        if known:
+            self.bodies.tell(now, self.epoch, known, peers)
         if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
                 and self.board.quorum():          # (a minority cut off decides nothing)
             free = [k for k in assignment.available(len(targets), self.claims(now), self.me)
@@ -272,10 +278,8 @@ class Roles:
 
     def _clear(self, pos: Pos, claims: dict[int, int]) -> bool:
         """Without a role, do I keep clear of the points?  0.9 x clearance from a point
-        still being taken; off a point its robot is done on (or a body holds), beyond
-        tolerance + diameter: nobody is coming to it.  Inside a grid whose points are
-        all held, no place is a clearance from every point, and a robot left over there
-        could never get out past the robots standing on them (campaign case 9226)."""
+        still being taken; beyond tolerance + diameter of one its robot is done on (or a
+        body holds): nobody is coming to it (docs/decisions.md, "Roles")."""
         cfg, entries = self.cfg, self.board.entries
         settled = {k for j, k in claims.items()
                    if j < 0 or ((e := entries.get(j)) is not None and e.done and e.epoch == self.epoch and e.role == k)}
@@ -368,8 +372,8 @@ class Roles:
             gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)
             if gain > assignment.SWAP_MARGIN and (best is None or gain > best[0]):
                 if blocked is None:
-                    blocked = self.bodies.roles(self.targets, now)
-                if e.role not in blocked and e.role not in self.told:
+                    blocked = self.blocked(now)
+                if e.role not in blocked:
                     best = (gain, j, e.role, share)
         if best is None:
             return
@@ -388,8 +392,7 @@ class Roles:
               and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY))
         if ok:
             ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
-                > assignment.SWAP_MARGIN and (mine is None or (mine not in self.told
-                                                               and mine not in self.bodies.roles(self.targets, now)))
+                > assignment.SWAP_MARGIN and (mine is None or mine not in self.blocked(now))
         self.out.append(m.Verdict(self.me, self.team, self.epoch, msg.sender, msg.yours,
                                   msg.sender if ok else -1, msg.nonce))
         if ok:
