@@ -24,6 +24,7 @@ from collections.abc import Mapping
 
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
+from formation.agents.control import GUARD_TOUCH
 from formation.agents.team import Outbox, Peer, Peers, Report, where
 from formation.transport import messages as m
 
@@ -31,6 +32,16 @@ UNHEARD = -1                # who holds a point blocked by a body sensed, never 
 SILENT_AFTER = 2.0          # s: a robot that has heard nobody this long is the one cut off
 STANDING = 0.05             # a robot commanding under this fraction of v_max stands (nearly) still
 TELL_EVERY = 1.0            # s between two words of the same body to the same neighbour
+
+
+def blocking(diameter: float) -> float:
+    """How near a point a body blocks it, m: nearer than GUARD_TOUCH diameters.  A robot
+    drives onto a point from any side (its own frame: agents/control.py, ``drive``) when a
+    body lies beyond that of it, and not from every side when nearer: the guard keeps it
+    GUARD_STOP diameters from a body ahead, and it comes to rest off the point, pointing
+    at the body (tests/test_control.py).  Nearer, nobody takes the point; within the
+    tolerance of it, the body fills it (world/ledger.py)."""
+    return GUARD_TOUCH * diameter
 
 
 class Bodies:
@@ -70,7 +81,7 @@ class Bodies:
         absence can be judged (``trusted``, else ``absence_trusted``) — its line stale."""
         if not targets:
             return {}
-        reach = self.cfg.tolerance + self.cfg.diameter
+        reach = blocking(self.cfg.diameter)
         out: dict[int, int] = {}
         peers = self.peers
         silent = self.silent()
@@ -107,7 +118,7 @@ class Bodies:
             self.unexplained = []
             return
         tx, ty = point
-        reach = cfg.tolerance + cfg.diameter
+        reach = blocking(cfg.diameter)
         seen = [q for q in nearby if math.hypot(q[0] - tx, q[1] - ty) <= reach]
         if not seen:
             self.unexplained = []
@@ -147,7 +158,7 @@ class Bodies:
         would see a body on them, and sees none (its robot restarted and drove off, or the
         word was wrong): free again, on my own evidence."""
         cfg = self.cfg
-        reach = cfg.tolerance + cfg.diameter
+        reach = blocking(cfg.diameter)
         view = 0.9 * cfg.proximity - reach
         return {k for k in told
                 if math.hypot(targets[k][0] - pos[0], targets[k][1] - pos[1]) < view

@@ -143,6 +143,18 @@ def guard(v: float, x: float, y: float, th: float, others: list[tuple[float, flo
     return v * scale
 
 
+def drive(x: float, y: float, th: float, gx: float, gy: float, others: list[tuple[float, float]],
+          diameter: float, gamma: float, k_c: float, length_scale: float = 1.0, turn: float | None = None,
+          touch: float = GUARD_TOUCH) -> tuple[float, float, float | None]:
+    """One frame of driving the robot at (x, y, th) to (gx, gy) past the robots in
+    ``others``: the goal moved round them (``detour``, influence 3 diameters; ``turn``, the
+    turn it took last frame), eq. 10 to it (``navigate``), and the ``guard``.  Returns
+    (v, omega, the turn taken)."""
+    tx, ty, turn = detour(x, y, gx, gy, others, diameter, 3.0 * diameter, turn)
+    v, w = navigate(x, y, th, tx, ty, gamma, k_c, length_scale)
+    return guard(v, x, y, th, others, diameter, touch), w, turn
+
+
 def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre: tuple[float, float],
                  clearance: float, keep: float, iterations: int = 60,
                  standing: Sequence[tuple[float, float]] = (), room: float = 0.0) -> tuple[float, float]:

@@ -160,10 +160,9 @@ class Robot(Actor):
             self._command(now, 0.0, 0.0)
             return
         others = self.bodies.obstacles(now, (x, y))
-        gx, gy, self._turn = control.detour(x, y, goal[0], goal[1], others, cfg.diameter, 3.0 * cfg.diameter,
-                                            self._turn)
-        v, w = control.navigate(x, y, th, gx, gy, cfg.v_max, cfg.k_c, cfg.length_scale)
-        self._command(now, control.guard(v, x, y, th, others, cfg.diameter), w)
+        v, w, self._turn = control.drive(x, y, th, goal[0], goal[1], others, cfg.diameter, cfg.v_max, cfg.k_c,
+                                         cfg.length_scale, self._turn)
+        self._command(now, v, w)
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:

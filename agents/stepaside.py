@@ -49,9 +49,9 @@ class StepAside:
         if self.aside is not None:
             ax, ay, until = self.aside
             if now < until and math.hypot(ax - x, ay - y) > 0.2 * cfg.diameter:
-                gx, gy, _ = control.detour(x, y, ax, ay, others, cfg.diameter, 3.0 * cfg.diameter)
-                va, wa = control.navigate(x, y, th, gx, gy, 0.5 * cfg.v_max, STEP_K_C)   # (at half speed: in a crowd)
-                return control.guard(va, x, y, th, others, cfg.diameter, GUARD_TOUCH), wa
+                va, wa, _ = control.drive(x, y, th, ax, ay, others, cfg.diameter, 0.5 * cfg.v_max, STEP_K_C,
+                                          touch=GUARD_TOUCH)          # (at half speed: in a crowd)
+                return va, wa
             self.aside = None
             self.blocked_since = now          # (a new wait before the next step aside)
         if abs(wanted) < 0.2 * cfg.speed or abs(v) > 1e-3 or not others:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from formation.agents.board import Board
-from formation.agents.bodies import SILENT_AFTER, STANDING, UNHEARD, Bodies
+from formation.agents.bodies import SILENT_AFTER, STANDING, UNHEARD, Bodies, blocking
 from formation.agents.config import RobotConfig
 from formation.agents.team import Peer, Peers, Report
 from formation.transport.messages import Entry
@@ -88,3 +88,18 @@ def test_obstacles_are_the_sensed_the_heard_and_the_dead_once_each(bodies) -> No
     assert got == [(0.2, 0.0), (pytest.approx(2.02), 0.0), (-2.0, 0.0)]
     assert bodies.standing(10.2) == [(0.21, 0.0), (-2.0, 0.0)]    # robot 2 moves faster than STANDING
     assert 0.1 > STANDING * CFG.v_max
+
+
+@pytest.mark.parametrize(("off", "blocks"), [(-0.005, True), (0.005, False)])
+def test_a_body_blocks_a_point_only_nearer_than_a_robot_could_drive_onto_it(bodies, off: float, blocks: bool) -> None:
+    """Robot 1, dead (its line stale, robot 2 heard lately), lies ``off`` the edge of
+    ``blocking`` round point 1: within it nobody could drive onto the point (tests/test_control.py) and it is
+    blocked; beyond, it is free for a robot to take."""
+    b = bodies.board
+    bodies.peers.put(1, peer(1.0 + blocking(CFG.diameter) + off, 0.0, 0.0))
+    bodies.peers.put(2, peer(3.0, 0.0, 0.0))
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, False), Entry(2, 1, 0, 0, False, False, -1, False)])
+    b.tick(5.0)
+    b.merge([Entry(2, 2, 0, 0, False, False, -1, False)])
+    bodies.peers.put(2, peer(3.0, 0.0, 4.9, seq=2))
+    assert bodies.roles(POINTS, 5.0) == ({1: 1} if blocks else {})

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from formation.agents import control, placement
+from formation.agents import bodies, control, placement
 from formation.world import dynamics
 
 V_MAX = 0.2
@@ -297,3 +297,44 @@ def test_a_detour_once_taken_is_kept_until_another_is_clearly_better() -> None:
     assert again == left and gy > 0                         # having gone left, it goes on left
     # with the way clear there is no detour to keep
     assert control.detour(0.0, 0.0, 1.0, 0.0, [], d, 3 * d, prefer=left) == (1.0, 0.0, None)
+
+
+def _onto(body: tuple[float, float], pose: np.ndarray, tol: float) -> tuple[float | None, float]:
+    """The robot's own frame (``control.drive`` at 10 Hz, arrived at 0.4 of the tolerance,
+    as agents/robot.py) driving to a point at the origin past ``body``: when it first got
+    within ``tol`` of the point (None: not in 120 s), and how near it came to the body."""
+    turn, frame, closest, within = None, 0.1, math.inf, None
+    for n in range(int(120 / frame)):
+        x, y, th = pose[0]
+        if math.hypot(x, y) < 0.4 * tol:
+            within = within if within is not None else n * frame
+            break
+        v, w, turn = control.drive(x, y, th, 0.0, 0.0, [body], D, V_MAX, K_C, 1.0, turn)
+        v_, w_ = dynamics.clamp_commands(np.array([v]), np.array([w]), V_MAX, OMEGA_MAX)
+        for _ in range(10):
+            pose = dynamics.step(pose, v_, w_, frame / 10)
+            closest = min(closest, math.dist(pose[0, :2], body))
+        if within is None and math.hypot(*pose[0, :2]) <= tol:
+            within = (n + 1) * frame
+    return within, closest
+
+
+@pytest.mark.parametrize("approach", [k * math.pi / 6 for k in range(-5, 7)])
+def test_a_robot_drives_onto_a_point_from_any_side_past_a_body_beyond_blocking_range(approach: float) -> None:
+    """agents/bodies.py's ``blocking``: a body farther than that from a point leaves room
+    to drive onto it — from 1 m away, ``approach`` the angle round the point from the side
+    away from the body (0: head on, the body straight behind the point; pi: through it) —
+    within the tolerance, never within a diameter of the body."""
+    r = 1.0
+    pose = np.array([[-r * math.cos(approach), r * math.sin(approach), 0.0]])
+    within, closest = _onto((bodies.blocking(D) + 0.001, 0.0), pose, 0.05)
+    assert within is not None and closest >= D
+
+
+def test_a_body_nearer_than_blocking_range_keeps_a_robot_off_the_point_from_some_side() -> None:
+    """Nearer than ``blocking``, a robot coming round the point (from above, at 2 rad) comes
+    to rest off it, the guard holding it GUARD_STOP diameters from the body it points at:
+    the point is blocked for a reason."""
+    pose = np.array([[-math.cos(2.0), math.sin(2.0), 0.0]])
+    within, closest = _onto((0.11, 0.0), pose, 0.05)
+    assert within is None and closest >= D

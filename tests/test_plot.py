@@ -14,7 +14,8 @@ from formation.scenarios.load import from_dict
 from formation.tools.cli.main import main
 from formation.tools.launch.run import run
 from formation.tools.view.plot import panels, plot_run
-from formation.tools.view.tracefile import kabsch, read_trace, targets
+from formation.tools.view.tracefile import read_trace, targets
+from formation.world.ledger import kabsch
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TRIANGLE = [[0.0, 0.0], [0.4, 0.0], [0.2, 0.3464]]

@@ -69,14 +69,30 @@ def test_a_stall_mid_triangle_is_survived(tmp_path: Path, length: float, seed: i
 
 def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path) -> None:
     """Robot 2 stops 50 s in for 10 s, on its way to its point of the X (five points, six
-    robots): the team takes it for dead, its body near the point blocks it, and the team
-    completes the X without that point — which `formation verify` accepts as blocked, and
-    the world credits the stopped robot with no role."""
-    s, events, _ = _run(tmp_path, 50.0, 10.0, 1)
+    robots; seed 10): the team takes it for dead, its body 10 cm from the point blocks it
+    (agents/bodies.py, ``blocking``), and the team completes the X without that point —
+    which `formation verify` accepts as blocked, and the world credits the stopped robot
+    with no role."""
+    s, events, _ = _run(tmp_path, 50.0, 10.0, 10)
     x = s["formations"][1]
     assert x["completed_at"] < 60.0 and x["assignment"][2] is None
+    assert len([r for r in x["assignment"] if r is not None]) == 4
     assert any(e["kind"] == "peer_down" and e["peer"] == 2 for e in events)
     assert any(e["kind"] == "peer_up" and e["peer"] == 2 and e["t"] >= 60.0 for e in events)
+
+
+def test_a_body_beyond_blocking_range_of_a_point_leaves_it_to_the_surplus_robot(tmp_path: Path) -> None:
+    """The same stall on seed 1 leaves robot 2's body 13.2 cm from its point, just beyond
+    ``blocking``: the surplus robot 5 takes the point while robot 2 is taken for dead and
+    drives onto it round the body; robot 2, back, loses its old claim to robot 5.  The X
+    completes with all five roles held."""
+    s, events, _ = _run(tmp_path, 50.0, 10.0, 1)
+    x = s["formations"][1]
+    assert x["assignment"][2] is None and x["assignment"][5] == 3
+    assert sorted(r for r in x["assignment"] if r is not None) == [0, 1, 2, 3, 4]
+    took = next(e for e in events if e["robot"] == 5 and e["kind"] == "role" and e["epoch"] == 1
+                and 50.0 < e["t"] < 60.0)
+    assert (took["role"], took["reason"]) == (3, "available")
 
 
 def test_a_robot_back_from_a_stall_gives_up_the_role_another_took_meanwhile(tmp_path: Path) -> None:

@@ -20,9 +20,9 @@ from formation.world.overload import Overload
 from formation.world.world import World
 
 
-def _world(starts: list[list[float]], **robots: float) -> World:
+def _world(starts: list[list[float]], points: list[list[float]] | None = None, **robots: float) -> World:
     sc = from_dict({"name": "w", "robots": {"count": len(starts), "start": starts, **robots},
-                    "formations": [{"name": "f", "points": [[0.0, 0.0]]}]})
+                    "formations": [{"name": "f", "points": points or [[0.0, 0.0]]}]})
     return World(sc, MemoryBus(), np.random.default_rng(0), np.array(starts, dtype=float), None)
 
 
@@ -153,6 +153,24 @@ def test_a_robot_gone_silent_holds_what_a_dead_one_would_when_the_formation_comp
         _command(w, i, 1.8, 0.0, 0.0)
     w._on_report(2.0, m.Report(3, 2.0, "switch", 0, {"from": 0, "to": 1, "by": "estimate"}))
     assert w.formations[0].assignment == [0, None, 2, 3]
+
+
+@pytest.mark.parametrize(("off", "credited"), [(0.03, True), (0.07, False)])
+def test_a_body_within_the_tolerance_of_a_point_nobody_holds_fills_it(off: float, credited: bool) -> None:
+    """Robot 2 died on its way, never done, its body ``off`` the point of role 2 (world/
+    ledger.py): within the tolerance it fills the point, as the robots count it (agents/
+    bodies.py) and as an observer fitting the formation onto the robots sees it; beyond,
+    it holds nothing.  The point is where the robots on the others stand it (robot 1 a
+    centimetre off its own): the template fitted onto them."""
+    points = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]]
+    w = _world([[0.0, 0.0, 0.0], [1.01, 0.0, 0.0], [0.5 + off, 0.8, 0.0]], points)
+    for i in range(3):
+        _report(w, i, "role", role=i)
+    _report(w, 0, "done", role=0)
+    _report(w, 1, "done", role=1)
+    w.fault(2, "robot_down")
+    _report(w, 0, "switch", **{"from": 0, "to": 1, "by": "estimate"})
+    assert w.formations[0].assignment == [0, 1, 2 if credited else None]
 
 
 def test_overload_episodes_begin_past_the_threshold_and_end_within_half_of_it() -> None:

@@ -31,6 +31,7 @@ from formation.scenarios.schema import Scenario
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 from formation.world import dynamics, radio
+from formation.world.ledger import Ledger
 from formation.world.overload import Overload
 from formation.world.pathmetrics import PathLog
 from formation.world.trace import TraceWriter
@@ -72,13 +73,8 @@ class World:
         self.contacts = 0
         self._touching: set[tuple[int, int]] = set()
         self.formations = [FormationRecord(f.name) for f in sc.formations]
-        self.roles: list[dict[int, int | None]] = [{} for _ in sc.formations]
+        self.ledger = Ledger(sc)          # who holds which role (world/ledger.py)
         self.events: dict[str, int] = {}
-        self.done_robots: list[set[int]] = [set() for _ in sc.formations]
-        # done and not undone since (a dead robot: when it died — its body holds that point)
-        self._done_now: list[set[int]] = [set() for _ in sc.formations]
-        # where each robot's body stood when it said it was done, and how far off its point
-        self._done_where: list[dict[int, tuple[float, float, float]]] = [{} for _ in sc.formations]
         self.early_estimates = 0          # a z_i fell under the threshold while a robot was unfinished
         self.early_switches = 0           # a robot switched while another was unfinished
         self.in_range = radio.RadioRange(self)      # tools/launch/run.py hands it to the in-memory bus
@@ -249,10 +245,7 @@ class World:
         if robot is not None and 0 <= robot < self.n:
             self.alive[robot] = kind != "robot_down"
             if kind == "robot_up":        # a new incarnation: it holds nothing yet
-                for k, roles in enumerate(self.roles):
-                    roles.pop(robot, None)
-                    self._done_now[k].discard(robot)
-            # (a dead robot's last role and done stay as they were: see _assignment)
+                self.ledger.reborn(robot)
         self._event(robot, "fault", fault=kind, **data)
 
     def close_trace(self) -> None:
@@ -409,22 +402,12 @@ class World:
         k = r.epoch
         if not 0 <= k < len(self.formations):
             return
-        if r.kind == "role" and self.alive[r.sender]:
-            role = r.data.get("role")
-            self.roles[k][r.sender] = role if isinstance(role, int) and role >= 0 else None
-        elif r.kind == "done":
-            self.done_robots[k].add(r.sender)
-            if self.alive[r.sender]:
-                self._done_now[k].add(r.sender)
-                d = r.data.get("d")
-                off = float(d) if isinstance(d, int | float) and math.isfinite(d) else 0.0
-                self._done_where[k][r.sender] = (*self.position_at(r.sender, now), off)
-        elif r.kind == "undone" and self.alive[r.sender]:
-            self._done_now[k].discard(r.sender)
-        elif r.kind == "estimate_crossed" and len(self.done_robots[k]) < self.n:
+        self.ledger.report(r.sender, r.kind, k, r.data, bool(self.alive[r.sender]), lambda i: self.position_at(i, now))
+        done = self.ledger.done_robots[k]
+        if r.kind == "estimate_crossed" and len(done) < self.n:
             self.early_estimates += 1
         elif r.kind == "switch":
-            if r.data.get("by") == "estimate" and len(self.done_robots[k]) < self.n:
+            if r.data.get("by") == "estimate" and len(done) < self.n:
                 self.early_switches += 1
             rec = self.formations[k]
             if rec.completed_at is None:
@@ -434,36 +417,14 @@ class World:
                     self._done_at = now + self.linger
 
     def _assignment(self, k: int, now: float) -> list[int | None]:
-        """Robot -> role held as formation k completes: the live robots' roles, and the
-        role of a robot that died done on its point — its body stands there, and the
-        others count it as filling the point (agents/bodies.py, Bodies.roles) — unless a
-        live robot holds that role now.  Any other dead robot holds none; in path
-        following none at all (the formation moves on, its body does not).  A robot
-        that has gone silent for ``command_timeout`` (its process hangs: the world has
-        stopped it) counts as a dead one — the others take it for dead, and its last
-        report may name a role another robot holds by now.  A dead robot's body holds its
-        point only while it stands within the tolerance of it (``_still_on``)."""
-        roles, silent = self.roles[k], now - self.sc.protocol.command_timeout
-        up = [self.alive[i] and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
-        out = [roles.get(i) if up[i] else None for i in range(self.n)]
-        if self.pathlog is not None:
-            return out
-        held = {r for r in out if r is not None}
-        for i in sorted(self._done_now[k]):
-            role = roles.get(i)
-            if not up[i] and role is not None and role not in held and self._still_on(k, i, now):
-                out[i] = role
-                held.add(role)
-        return out
-
-    def _still_on(self, k: int, i: int, now: float) -> bool:
-        """Does robot i's body still stand within the tolerance of the point it said it was
-        done on (formation k)?  Off it by what it said then, plus how far it has gone since:
-        a body counts as holding a point only within the tolerance of it (a process
-        stopped in the midst of a move leaves its body going on for ``command_timeout``)."""
-        x0, y0, off = self._done_where[k].get(i, (math.nan, math.nan, 0.0))
-        x, y = self.position_at(i, now) if now >= self._t else (float(self.poses[i, 0]), float(self.poses[i, 1]))
-        return math.hypot(x - x0, y - y0) + off <= self.sc.sequencing.tolerance
+        """Robot -> role held as formation k completes (world/ledger.py).  A robot that has
+        gone silent for ``command_timeout`` (its process hangs: the world has stopped it)
+        counts as a dead one — the others take it for dead, and its last report may name a
+        role another robot holds by now."""
+        silent = now - self.sc.protocol.command_timeout
+        up = [bool(self.alive[i]) and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
+        return self.ledger.assignment(k, up, lambda i: self.position_at(i, now) if now >= self._t
+                                      else (float(self.poses[i, 0]), float(self.poses[i, 1])))
 
     def summary(self) -> dict[str, Any]:
         out = {"formations": [{"name": f.name,

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from formation.tools.view.tracefile import Timeline, Trace, kabsch, read_trace
+from formation.tools.view.tracefile import Timeline, Trace, read_trace
+from formation.world.ledger import kabsch
 
 
 def read_run(run: Path) -> tuple[dict, Trace]:

@@ -20,6 +20,7 @@ import numpy as np
 
 from formation.agents.placement import place
 from formation.world import radio
+from formation.world.ledger import kabsch
 
 
 class TraceError(ValueError):
@@ -71,18 +72,6 @@ def read_trace(path: Path) -> Trace:
     except ValueError:
         raise TraceError(f"{path}: frames do not all hold one [x, y, theta] per robot") from None
     return Trace(header, np.asarray(times, float), arr, placements, events)
-
-
-def kabsch(template: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The template moved by the rigid motion (no reflection) taking src (template rows)
-    onto dst best in least squares."""
-    ps, pd = src.mean(0), dst.mean(0)
-    r = np.eye(2)
-    if len(src) >= 2:
-        u, _, vt = np.linalg.svd((src - ps).T @ (dst - pd))
-        d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-        r = vt.T @ np.diag([1.0, d]) @ u.T
-    return (template - ps) @ r.T + pd
 
 
 def targets(tr: Trace, k: int, t: float, assignment: list[int | None], xy: np.ndarray) -> np.ndarray:
@@ -191,7 +180,7 @@ class Timeline:
     def up_at(self, t: float) -> list[bool]:
         """Alive and not silent at ``t``: a robot whose process lives but has sent the world
         no command for its command timeout (stopped, hung) is stopped by the world, and
-        holds no role but a body's (world/world.py, ``_assignment``)."""
+        holds no role but a body's (world/ledger.py)."""
         silent = [False] * self.n
         for te, r, heard in self.silences:
             if te <= t and 0 <= r < self.n:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from formation.agents.bodies import blocking
 from formation.tools.study.analysis import frame_at, kabsch_residual, read_run
 from formation.tools.study.optimum import bottleneck, optimum
 from formation.tools.view.tracefile import Timeline, Trace, targets
@@ -195,19 +196,19 @@ def _roles(k: int, rec: dict[str, Any], m: int, up: int, n: int, failures: list[
 
 def _blocked(tr: Trace, k: int, at: float, assignment: list[int | None], up: list[int]) -> set[int]:
     """The points of formation k that, at its completion ``at``, the body of a robot not up
-    (down, or silent: world/world.py) and holding no role lies within reach of —
-    tolerance + diameter, the robots' own rule (agents/bodies.py): a robot on such a point
-    could touch the body, so nobody takes it — with FIT_MARGIN to spare for where the
-    others last heard the body against where it stands.  Nobody can hold them: they are
-    not wanted.  A body holds a point (its role in the assignment) only as the world
-    credits it: done on it, within the tolerance (world/world.py, ``_assignment``)."""
+    (down, or silent: world/world.py) and holding no role lies within reach of — the
+    robots' own rule (agents/bodies.py, ``blocking``: a robot could not drive onto such a
+    point, so nobody takes it) — with FIT_MARGIN to spare for where the others last heard
+    the body against where it stands.  Nobody can hold them: they are not wanted.  A body
+    holds a point (its role in the assignment) only as the world credits it: within the
+    tolerance of it (world/ledger.py)."""
     h = tr.header
     bodies = [i for i in range(tr.poses.shape[1]) if i not in up and (i >= len(assignment) or assignment[i] is None)]
     if not bodies:
         return set()
     xy = tr.poses[frame_at(tr.times, at), :, :2]
     pts = targets(tr, k, at, assignment, xy)
-    reach = float(h.get("tolerance", 0.05)) + float(h.get("diameter", 0.12)) + FIT_MARGIN
+    reach = blocking(float(h.get("diameter", 0.12))) + FIT_MARGIN
     return {j for j, q in enumerate(pts) if any(math.dist(q, xy[i]) <= reach for i in bodies)}
 
 
