@@ -45,6 +45,9 @@ def kabsch(template: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray
 
 
 class Ledger:
+    """Formation by formation: the role each robot last reported, who is done, and where
+    its body stood when it said so (the module docstring)."""
+
     def __init__(self, sc: Scenario) -> None:
         self.points = [f.points for f in sc.formations]
         self.tolerance = sc.sequencing.tolerance
