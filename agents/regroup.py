@@ -6,31 +6,41 @@ standing still, would never hear the others again.  Without a majority for
 REGROUP_AFTER s, it drives towards where the robots it no longer counts were last heard
 — cut off, or dead: a dead connector's body lies where the two sides of the cut last
 met — leaving its point (agents/roles.py, ``leave``), until the board counts a majority
-again.
+again.  Where they were last heard may be where I stand, still without them (they moved
+on while I was away from them: campaign case 9328, a robot left over 1.75 m from the team
+for 900 s): once there, I drive to the nearest point of the formation the team is on
+instead (not its centre: a vee's centroid lies in the open, far from every robot).
 """
 
 from __future__ import annotations
+
+import math
 
 from formation.agents.board import Board
 from formation.agents.team import Peer, Peers
 
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
+THERE = 0.2                 # m: at where the others were last heard
 
 
 class Regroup:
     """``point``: where to drive to rejoin the team (None: not regrouping)."""
 
-    __slots__ = ("since", "point")
+    __slots__ = ("since", "point", "been")
 
     def __init__(self) -> None:
         self.since: float | None = None        # without a majority since
         self.point: tuple[float, float] | None = None
+        self.been = False                      # at where the others were last heard, and none there
 
-    def check(self, now: float, active: bool, board: Board, peers: Peers[Peer]) -> bool:
+    def check(self, now: float, active: bool, board: Board, peers: Peers[Peer],
+              pos: tuple[float, float] | None = None, targets: list[tuple[float, float]] | None = None) -> bool:
         """Once a second, while agreeing or moving (``active``): True when I am to regroup
-        now — leaving my point — towards ``point``."""
+        now — leaving my point — towards ``point``: where the others were last heard, or,
+        once I have been there (``pos``), the nearest of the formation's ``targets`` (None:
+        not placed)."""
         if board.quorum() or not active:
-            self.since, self.point = None, None
+            self.since, self.point, self.been = None, None, False
             return False
         if self.since is None:
             self.since = now
@@ -41,5 +51,10 @@ class Regroup:
         lost = [(p.x, p.y) for j, p in peers.items() if not is_live(j)]
         if not lost:
             return False
-        self.point = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
+        heard = (sum(x for x, _ in lost) / len(lost), sum(y for _, y in lost) / len(lost))
+        self.been = self.been or (pos is not None and math.dist(pos, heard) < THERE)
+        if self.been and targets and pos is not None:
+            self.point = min(targets, key=lambda q: math.dist(q, pos))
+        else:
+            self.point = heard
         return True

@@ -202,7 +202,10 @@ class Robot(Actor):
 
     def _check_quorum(self, now: float) -> None:
         active = self.phase in (AGREE, MOVE) and self.pose is not None
-        if self.regroup.check(now, active, self.board, self.peers):
+        form = self.form
+        targets = form.roles.targets if form is not None and form.placement is not None else None
+        if self.regroup.check(now, active, self.board, self.peers, self._pos() if self.pose is not None else None,
+                              targets):
             self._form().roles.leave(now)
 
     def _check_taken_by_done(self, now: float) -> None:

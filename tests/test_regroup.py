@@ -47,3 +47,20 @@ def test_with_a_majority_nothing_happens() -> None:
     g = Regroup()
     assert board.quorum()
     assert not any(g.check(t, True, board, peers) for t in (0.0, 10.0, 100.0)) and g.since is None
+
+
+def test_nobody_where_they_were_last_heard_then_the_formations_nearest_point() -> None:
+    """Robot 0 drove to where robots 1-3 were last heard (their centroid) and still counts
+    no majority: they moved on.  It heads for the formation's point nearest to it — the
+    team stands on its points — and keeps to that while it counts no majority, even once
+    away from where they were heard; without a placement, where they were heard it is."""
+    board, peers = cut_off()
+    targets = [(5.0, 1.0), (2.5, 3.0), (9.0, 9.0)]
+    g = Regroup()
+    g.check(20.0, True, board, peers, (0.0, 0.0), targets)
+    assert g.check(20.0 + REGROUP_AFTER, True, board, peers, (0.0, 0.0), targets) and g.point == (2.0, 1.0)
+    assert g.check(21.0 + REGROUP_AFTER, True, board, peers, (2.05, 1.0), targets) and g.point == (2.5, 3.0)
+    assert g.check(22.0 + REGROUP_AFTER, True, board, peers, (2.4, 2.0), targets) and g.point == (2.5, 3.0)
+    h = Regroup()
+    h.check(20.0, True, board, peers, (2.05, 1.0), None)
+    assert h.check(20.0 + REGROUP_AFTER, True, board, peers, (2.05, 1.0), None) and h.point == (2.0, 1.0)
