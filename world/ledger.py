@@ -30,6 +30,7 @@ import numpy as np
 from formation.scenarios.schema import Scenario
 
 Where = Callable[[int], tuple[float, float]]      # robot -> where its body stands
+KINDS = frozenset({"role", "done", "undone"})    # the reports a ledger keeps
 
 
 def kabsch(template: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -68,8 +69,8 @@ class Ledger:
 
     def report(self, robot: int, kind: str, k: int, data: dict[str, Any], alive: bool,
                where: Where) -> None:
-        """Robot ``robot`` (up: ``alive``; its body at ``where(robot)``) reported ``kind`` on
-        formation ``k`` (a valid index).  A dead robot's last role and done stay as they
+        """Robot ``robot`` (up: ``alive``; its body at ``where(robot)``) reported ``kind`` (one
+        of KINDS) on formation ``k`` (a valid index).  A dead robot's last role and done stay as they
         were: see ``assignment``."""
         if kind == "done":
             self.done_robots[k].add(robot)

@@ -31,7 +31,7 @@ from formation.scenarios.schema import Scenario
 from formation.transport import messages as m
 from formation.transport.bus import Bus, HandlingInbox, key, robot_of
 from formation.world import dynamics, radio
-from formation.world.ledger import Ledger
+from formation.world.ledger import KINDS, Ledger
 from formation.world.overload import Overload
 from formation.world.pathmetrics import PathLog
 from formation.world.trace import TraceWriter
@@ -280,7 +280,8 @@ class World:
                 self._event(i, "silent", since=round(since, 6))
 
     def position_at(self, i: int, now: float) -> tuple[float, float]:
-        """Where robot i is at ``now`` (>= ``_t``), without integrating the others."""
+        """Where robot i is at ``now`` (before ``_t``: where it is at ``_t``), without
+        integrating the others."""
         x, y, th = self.poses[i].tolist()
         v, w = float(self.v[i]), float(self.omega[i])
         dt = min(now, float(self.last_cmd[i]) + self.sc.protocol.command_timeout) - self._t
@@ -402,7 +403,9 @@ class World:
         k = r.epoch
         if not 0 <= k < len(self.formations):
             return
-        self.ledger.report(r.sender, r.kind, k, r.data, bool(self.alive[r.sender]), lambda i: self.position_at(i, now))
+        if r.kind in KINDS:
+            self.ledger.report(r.sender, r.kind, k, r.data, bool(self.alive[r.sender]),
+                               lambda i: self.position_at(i, now))
         done = self.ledger.done_robots[k]
         if r.kind == "estimate_crossed" and len(done) < self.n:
             self.early_estimates += 1
@@ -423,8 +426,7 @@ class World:
         role another robot holds by now."""
         silent = now - self.sc.protocol.command_timeout
         up = [bool(self.alive[i]) and not -math.inf < float(self.last_cmd[i]) < silent for i in range(self.n)]
-        return self.ledger.assignment(k, up, lambda i: self.position_at(i, now) if now >= self._t
-                                      else (float(self.poses[i, 0]), float(self.poses[i, 1])))
+        return self.ledger.assignment(k, up, lambda i: self.position_at(i, now))
 
     def summary(self) -> dict[str, Any]:
         out = {"formations": [{"name": f.name,
