@@ -382,6 +382,10 @@ class Board:
         live = len(self.entries) - len(self._stale) + len(self._unlined)
         return 2 * live > len(self.ever)
 
+    def lined(self) -> bool:
+        """Is every live member's line in?  Until it is, the claims I read miss some."""
+        return not self._unlined
+
     def known(self) -> list[int]:
         return sorted(e.robot for e in self.live())
 
@@ -414,6 +418,10 @@ class Board:
         if self._unlined:
             return False
         return all(ep > epoch or (ep == epoch and done) for ep, done in self._done)
+
+    def claimed(self, epoch: int) -> bool:
+        """Does a robot I count claim a point of formation ``epoch``?"""
+        return epoch in self._claims
 
     def claims(self, epoch: int, stale_too: bool = False) -> dict[int, int]:
         """robot -> claimed role, for robots on formation ``epoch`` that claim one (with

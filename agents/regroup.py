@@ -10,6 +10,13 @@ again.  Where they were last heard may be where I stand, still without them (the
 on while I was away from them: campaign case 9328, a robot left over 1.75 m from the team
 for 900 s): once there, I drive to the nearest point of the formation the team is on
 instead (not its centre: a vee's centroid lies in the open, far from every robot).
+
+A robot done on its point waits longer, REGROUP_DONE_AFTER s: a point may lie out of
+radio range of every other point (the loader cautions of such formations), and the
+team, not hearing me, counts my body on it and completes the formation — with me on it
+only if I am still there (campaign cases 9300 and 9326: robots that left 0.1–1.4 s before
+the completion, and the formation was recorded a role short).  The team takes about two
+stale windows to count a body; a robot that regroups after that has not held it up.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from formation.agents.board import Board
 from formation.agents.team import Peer, Peers
 
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
+REGROUP_DONE_AFTER = 30.0   # ... before a robot done on its point does
 THERE = 0.2                 # m: at where the others were last heard
 
 
@@ -34,18 +42,19 @@ class Regroup:
         self.been = False                      # at where the others were last heard, and none there
 
     def check(self, now: float, active: bool, board: Board, peers: Peers[Peer],
-              pos: tuple[float, float] | None = None, targets: list[tuple[float, float]] | None = None) -> bool:
+              pos: tuple[float, float] | None = None, targets: list[tuple[float, float]] | None = None,
+              done: bool = False) -> bool:
         """Once a second, while agreeing or moving (``active``): True when I am to regroup
-        now — leaving my point — towards ``point``: where the others were last heard, or,
-        once I have been there (``pos``), the nearest of the formation's ``targets`` (None:
-        not placed)."""
+        now — leaving my point (``done``: I am done on it) — towards ``point``: where the
+        others were last heard, or, once I have been there (``pos``), the nearest of the
+        formation's ``targets`` (None: not placed)."""
         if board.quorum() or not active:
             self.since, self.point, self.been = None, None, False
             return False
         if self.since is None:
             self.since = now
             return False
-        if now - self.since < REGROUP_AFTER:
+        if now - self.since < (REGROUP_DONE_AFTER if done else REGROUP_AFTER):
             return False
         is_live = board.is_live
         lost = [(p.x, p.y) for j, p in peers.items() if not is_live(j)]

@@ -205,7 +205,7 @@ class Robot(Actor):
         form = self.form
         targets = form.roles.targets if form is not None and form.placement is not None else None
         if self.regroup.check(now, active, self.board, self.peers, self._pos() if self.pose is not None else None,
-                              targets):
+                              targets, done=form is not None and form.roles.done):
             self._form().roles.leave(now)
 
     def _check_taken_by_done(self, now: float) -> None:

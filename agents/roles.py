@@ -14,6 +14,13 @@ would hold the point for ever.  My task is done on my point within ``tolerance``
 conflict open — or, without a role, once every point is claimed and I keep clear of the
 points (``_clear``).
 
+Points are claimed only once a formation is placed, and its rounds end only when every
+robot counted has settled them: claims on my board as I begin agreeing on a formation
+mean the team went on without me (a restart, a stall, a cut).  I then come to a
+formation under way (``joined``): my Hungarian over my neighbours would claim a point
+the team holds, so I claim nothing and take a point the board shows free — after
+``TEAM_GRACE``, once every live robot's line is in (a board missing lines misses claims).
+
 ``Roles`` holds my role and task on one formation; the messages and reports it has to
 send go into its outbox, which the actor publishes.
 """
@@ -66,6 +73,8 @@ class Roles:
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
         self.nonce = 0
         self.told: set[int] = set()          # roles a neighbour said a body holds (word of a body)
+        self.joined = board.claimed(epoch)   # robots claimed its points before I began agreeing
+                                             # on it: I come to a formation under way (``assign``)
 
     def place(self, targets: list[Pos], centre: Pos) -> None:
         self.targets, self.centre = targets, centre
@@ -177,6 +186,10 @@ class Roles:
         elif not self.assigned:
             if self.moving_since is None:
                 self.moving_since = now
+            if self.joined:                      # the team holds its points: a free one,
+                self.set_role(None, "joined")    # once my board has every line (``step``)
+                self.surplus_since = now
+                return True
             if self.cfg.view == "team" and not self.board.all_settled(self.epoch, 0) \
                     and now - self.moving_since < TEAM_GRACE:
                 return False
@@ -213,7 +226,8 @@ class Roles:
         if known:
             self.bodies.tell(now, self.epoch, known, peers)
         if self.role is None and rule == "negotiate" and now - self.surplus_since >= TEAM_GRACE \
-                and self.board.quorum():          # (a minority cut off decides nothing)
+                and self.board.quorum() and self.board.lined():   # (a minority cut off decides
+                                                  # nothing; a board missing lines misses claims)
             free = [k for k in assignment.available(len(targets), self.claims(now), self.me)
                     if not self._planned_for_another(k, now)]
             if free:

@@ -31,7 +31,7 @@ GOLDEN = {
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
     ("stress/loss30", 3): "cc92a53e65b01a00012f8ee42552341d0baaceed8d391ee6080c34c98067e472",
     ("stress/crash_surplus", 2): "c6a635d29971a101d1fff6e2e5f4c3242f851fa1195bf4e42f8cbd6dc222104c",
-    ("stress/partition", 2): "58957303a4a51246013f07bcc0d888aecf463c9076b4cca011b406323ce9807d",
+    ("stress/partition", 2): "ed341ae24d5c2aa3ee63def3edf5e85f2cc75078994ecd00899c862695ac94b2",
 }
 BENCH_25_CHOICE = "5c082d0b4f2a029c7322bbcd48b941525f29016ade53a8f1466e621d2921e4f2"
 

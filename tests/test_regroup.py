@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from formation.agents.board import Board
-from formation.agents.regroup import REGROUP_AFTER, Regroup
+from formation.agents.regroup import REGROUP_AFTER, REGROUP_DONE_AFTER, Regroup
 from formation.agents.team import Peer, Peers
 from formation.transport.messages import Entry
 
@@ -64,3 +64,14 @@ def test_nobody_where_they_were_last_heard_then_the_formations_nearest_point() -
     h = Regroup()
     h.check(20.0, True, board, peers, (2.05, 1.0), None)
     assert h.check(20.0 + REGROUP_AFTER, True, board, peers, (2.05, 1.0), None) and h.point == (2.0, 1.0)
+
+
+def test_a_robot_done_on_its_point_holds_it_longer() -> None:
+    """A point may lie out of radio range of every other point: the team counts my body
+    on it and completes the formation, with me on it only if I am still there."""
+    board, peers = cut_off()
+    g = Regroup()
+    g.check(20.0, True, board, peers, done=True)
+    assert not g.check(20.0 + REGROUP_AFTER, True, board, peers, done=True)
+    assert not g.check(19.0 + REGROUP_DONE_AFTER, True, board, peers, done=True)
+    assert g.check(20.0 + REGROUP_DONE_AFTER, True, board, peers, done=True)

@@ -273,3 +273,29 @@ def test_a_robot_the_team_view_leaves_out_takes_no_point_whose_robot_has_not_cla
     assert r2.role is None
     r2.step(TEAM_GRACE + RESERVE_FOR + 1.0, where[2], {})
     assert r2.role == 1                                        # (the nearer of the two)
+
+
+def test_a_robot_that_comes_to_a_formation_under_way_takes_only_a_point_its_full_board_shows_free() -> None:
+    """Robots claim a formation's points only once it is placed, after every robot counted
+    has settled its rounds; claims on the board as I begin agreeing on it mean the team
+    went on without me (a restart, a stall, a cut).  My own Hungarian over my neighbours
+    would claim a point the team holds (campaign case 9326: the point a robot was done
+    on, claimed by a robot restarted 0.2 s before the completion, recorded as held
+    twice).  I claim nothing, and take a free point only after TEAM_GRACE, once every
+    live robot's line is in."""
+    board, out = Board(2, stale_after=CFG.stale_after), list[Out]()
+    board.merge([Entry(0, 1, 0, 0, False, False, 0, True)])   # robot 0 done on point 0
+    other = Board(1, stale_after=CFG.stale_after)
+    board.merge_pulse(1, other.pulse())                        # robot 1 is live; its line not in
+    board.tick(0.0)
+    r = Roles(2, 0, CFG, board, Bodies(2, CFG, board, Peers(), out), out)
+    r.place(list(POINTS), (0.5, 0.0))
+    assert r.assign(0.0, (0.1, 0.0), {0: peer(0.0, 0.0)}, lambda: None)
+    assert r.role is None and [x.data["reason"] for x in outbox(r) if x.kind == "role"] == ["joined"]
+    r.step(TEAM_GRACE + 0.5, (0.1, 0.0), {})
+    assert r.role is None                                      # robot 1 may hold point 1
+    board.merge(other.gossip())                                # robot 1's line: no role
+    r.step(TEAM_GRACE + 1.0, (0.1, 0.0), {})
+    assert r.role == 1                                         # the free one, not the nearer
+    fresh = roles_of(2)                                        # nobody claims yet: the Hungarian
+    assert fresh.assign(0.0, (0.1, 0.0), {0: peer(0.9, 0.0)}, lambda: None) and fresh.role == 0
