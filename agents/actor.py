@@ -404,6 +404,10 @@ class Actor:
         self.board.merge(s.board)
         if s.pulse is not None:
             self.board.merge_pulse(s.sender, s.pulse)
+            if self.board.back:             # gone robots set their bits since: they live
+                for rid in sorted(self.board.back):
+                    self.peer_up(rid)
+                self._set_nbrs()
         return True
 
     def _broadcast_state(self, build: Callable[[list[m.Entry], m.Pulse], m.State | m.PathState],

@@ -251,7 +251,7 @@ class Agreement:
             known[self.me] = (sx, sy)
             return placement.candidate_shares(self.me, known, self.template, self.centre, self.q,
                                               self.cfg.candidates)
-        if self.cfg.method == "moments":
+        if self.cfg.method == "moments" or (self.round == 0 and self._warm()):
             return placement.moments_input(sx, sy)
         if self.round == 0:
             return [sx, sy]
@@ -261,6 +261,11 @@ class Agreement:
         # the power iterations corrects the centroid and the axis (``_axis_part``) too
         cx, cy = self.centre
         return [*placement.power_input(sx, sy, cx, cy, self.q), sx - cx, sy - cy]
+
+    def _warm(self) -> bool:
+        """Does the power method start from the axis of the second moments (agreed in round
+        0 with the centroid)?  Else from Q0, the same vector on every robot."""
+        return self.cfg.method == "power" and self.cfg.power_start == "moments"
 
     def _start_round(self, nbrs: list[int], peers: Mapping[int, Peer]) -> None:
         values = self._round_values(nbrs, peers)
@@ -279,6 +284,8 @@ class Agreement:
         (metres for the centroid, radians for a power-iteration direction)."""
         if self.choosing:
             return max(abs(x - y) for x, y in zip(a, b)) / EPS_COST
+        if self.round == 0 and self.cfg.method == "power":
+            return max(abs(a[0] - b[0]), abs(a[1] - b[1])) / EPS_POS     # (q(0) needs no more)
         if self.cfg.method == "moments" or self.round == 0:
             return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
         drift = max(abs(a[2] - b[2]), abs(a[3] - b[3])) / EPS_POS
@@ -333,7 +340,7 @@ class Agreement:
             return self._finalize(centre, axis, nbrs, peers)
         if self.round == 0:
             self.centre = (est[0], est[1])
-            self.q = placement.Q0
+            self.q = placement.moments_axis(est) if self._warm() else placement.Q0
             self.round = 1
             self._start_round(nbrs, peers)
             return None

@@ -19,7 +19,10 @@ hop, with digests so that a set the neighbourhood agrees on is not sent again.  
 is *live* while its bit is in one of the last K periods' sets (K = stale_after / PULSE
 - 1): a crashed robot, or one cut off by a partition, stops counting after about
 ``stale_after``, whoever is heard directly.  A set is N/8 bytes, so the pulse costs a
-few bytes per robot per period, not a line per robot per second.
+few bytes per robot per period, not a line per robot per second.  A robot taken for
+gone (dead, by its silence or its liveliness) whose bit is in a period after it went
+is live after all — a cut that healed, a stall — though I may never hear it myself:
+``back`` (the actor takes it back, agents/actor.py).
 
 Why "every robot counted" means every robot: every robot of a connected team sets its
 bit each period, and a bit crosses one hop per broadcast until every digest agrees; so
@@ -75,13 +78,15 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version")
+                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "back")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
         # a restarted robot starts a new incarnation: its versions beat every old line
         self._version = incarnation << 24
         self.gone: set[int] = set()
+        self._gone_at: dict[int, int] = {}        # gone robot -> the pulse period it went in
+        self.back: set[int] = set()               # gone robots the pulse shows live since (``merge_pulse``)
         self.clock = 0.0
         self._pulse = Liveness(me, self.clock)
         self._exclude = 1 << me                   # me and the robots gone: the pulse marks them not
@@ -230,6 +235,11 @@ class Board:
         if live.mark(1 << sender, live.period):
             self._came(sender)
         live.compare(sender, pulse, self.clock)
+        if self._gone_at:
+            sets = live.sets.items()
+            for r, went in self._gone_at.items():
+                if any(q > went and s >> r & 1 for q, s in sets):
+                    self.back.add(r)
 
     # -- lines --
     def merge(self, lines: list[Entry]) -> None:
@@ -265,6 +275,7 @@ class Board:
         """A robot is known to be gone (its process died): stop counting it."""
         if robot != self.me:
             self.gone.add(robot)
+            self._gone_at[robot] = self._pulse.period
             self.ever.discard(robot)
             e = self.entries.pop(robot, None)
             if e is not None:
@@ -285,6 +296,8 @@ class Board:
     def readmit(self, robot: int) -> None:
         """A gone robot is back (a new process): take its lines again, any version."""
         self.gone.discard(robot)
+        self._gone_at.pop(robot, None)
+        self.back.discard(robot)
         self._exclude &= ~(1 << robot)
 
     def lines(self) -> list[Entry]:

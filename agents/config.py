@@ -41,6 +41,7 @@ class RobotConfig(TeamConfig):
 
     method: str = "power"           # placement: "power" (eqs. 7-8), "moments" or "gather" (team view)
     max_iterations: int = 30        # power iterations at most
+    power_start: str = "moments"    # the power method's q(0): "moments" (agents/agreement.py) or "fixed"
     candidates: int = 0             # placement: 0 = the paper's; K = best of K turns (agents/placement.py)
     rule: str = "negotiate"         # roles: "negotiate" (Algorithm 1), "nearest" (baseline), "optimal"
                                     # (baseline: a central planner's placement and roles, in-process only)

@@ -72,6 +72,15 @@ def axis_from_moments(avg: list[float]) -> tuple[tuple[float, float], tuple[floa
     return (cx, cy), principal_axis_of(cov)
 
 
+def moments_axis(avg: list[float]) -> tuple[float, float]:
+    """The first principal axis of averaged [x, y, xx, xy, yy], in plain floats (the same
+    bits on every processor: no LAPACK): half the angle of (xx - yy, 2 xy) about the mean."""
+    cx, cy = avg[0], avg[1]
+    sxx, sxy, syy = avg[2] - cx * cx, avg[3] - cx * cy, avg[4] - cy * cy
+    half = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    return canonical(math.cos(half), math.sin(half))
+
+
 def principal_axis_of(cov: np.ndarray) -> tuple[float, float]:
     w, v = np.linalg.eigh(cov)
     return canonical(float(v[0, 1]), float(v[1, 1]))

@@ -18,8 +18,10 @@ Points are claimed only once a formation is placed, and its rounds end only when
 robot counted has settled them: claims on my board as I begin agreeing on a formation
 mean the team went on without me (a restart, a stall, a cut).  I then come to a
 formation under way (``joined``): my Hungarian over my neighbours would claim a point
-the team holds, so I claim nothing and take a point the board shows free — after
-``TEAM_GRACE``, once every live robot's line is in (a board missing lines misses claims).
+the team holds, so I claim only the point I stand on, within the tolerance (restarted
+where I died: nobody else can be done on it), or else a point the board shows free —
+after ``TEAM_GRACE``, once every live robot's line is in (a board missing lines misses
+claims).
 
 ``Roles`` holds my role and task on one formation; the messages and reports it has to
 send go into its outbox, which the actor publishes.
@@ -186,8 +188,12 @@ class Roles:
         elif not self.assigned:
             if self.moving_since is None:
                 self.moving_since = now
-            if self.joined:                      # the team holds its points: a free one,
-                self.set_role(None, "joined")    # once my board has every line (``step``)
+            if self.joined:
+                # the team holds its points: the one I stand on (restarted where I died: no
+                # robot can be done on it but me), else a free one once my board has every
+                # line (``step``)
+                here = [k for k, t in enumerate(self.targets) if math.dist(pos, t) <= self.cfg.tolerance]
+                self.set_role(here[0] if here else None, "joined")
                 self.surplus_since = now
                 return True
             if self.cfg.view == "team" and not self.board.all_settled(self.epoch, 0) \

@@ -66,6 +66,8 @@ class Placement(_Strict, kw_only=True):
                                       # its share of the candidates) uses: its radio neighbours' (the
                                       # paper's), or every robot's start, passed hop by hop on the board
     max_iterations: int = 30          # power iterations at most
+    power_start: Literal["moments", "fixed"] = "moments"   # q(0) of the power method: the axis of
+                                      # the second moments agreed with the centroid, or (1, 0)
     angle_tolerance: float = 1e-3     # rad: stop iterating once q moves less than this
 
 

@@ -46,8 +46,9 @@ def agree(robots: list[Agreement], links: dict[int, list[int]], ticks: int = 200
     raise AssertionError(f"only {sorted(placed)} placed the formation")
 
 
-def test_the_team_agrees_on_the_centroid_and_the_principal_axis() -> None:
-    placed = agree(team(STARTS), RING)
+@pytest.mark.parametrize("start", ["moments", "fixed"])
+def test_the_team_agrees_on_the_centroid_and_the_principal_axis(start: str) -> None:
+    placed = agree(team(STARTS, power_start=start), RING)
     cx, cy = np.mean(STARTS, axis=0)
     axis = placement.principal_axis(np.array(STARTS))
     for p in placed.values():
@@ -56,6 +57,24 @@ def test_the_team_agrees_on_the_centroid_and_the_principal_axis() -> None:
         assert placement.angle_between_lines((qx, qy), axis) < 2e-3
         assert p.report["adopted"] is False and p.report["rounds"] >= 1    # at least one power iteration
         assert (p.report["cx"], p.report["qx"]) == (pcx, qx)
+
+
+def test_started_from_the_second_moments_one_power_round_places_the_formation() -> None:
+    """q(0), the principal axis of the moments averaged in round 0, is the axis up to the
+    round's precision: the first iteration moves it by less than the tolerance.  From
+    (1, 0) the same team iterates several times."""
+    warm = agree(team(STARTS), RING)
+    cold = agree(team(STARTS, power_start="fixed"), RING)
+    assert {p.report["rounds"] for p in warm.values()} == {1}
+    assert min(p.report["rounds"] for p in cold.values()) > 1
+
+
+def test_the_moments_axis_is_the_principal_axis_in_plain_floats() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pts = rng.normal(size=(7, 2)) * rng.uniform(0.1, 3.0, size=2) + rng.uniform(-5, 5, size=2)
+        avg = np.mean([placement.moments_input(x, y) for x, y in pts], axis=0).tolist()
+        assert placement.angle_between_lines(placement.moments_axis(avg), placement.principal_axis(pts)) < 1e-6
 
 
 def test_the_moments_take_one_round() -> None:
@@ -156,7 +175,7 @@ def test_a_robot_that_comes_late_places_the_team_s_formation_not_its_own() -> No
 
 
 def test_sums_that_come_before_their_round_wait_for_it() -> None:
-    a = team(STARTS)[0]
+    a = team(STARTS, power_start="fixed")[0]          # (round 0: the centroid alone)
     a.hear(1, 0, m.Mass([9.0, 9.0], 1.0, [0, 3], [m.Sums(0, [2.0, 0.4], 0.5)]))   # (the common sums: robot 3's)
     assert a.stash == {1: ([2.0, 0.4], 0.5)}
     a.tick([1, 3], {})                        # the round starts with the mass that came early

@@ -265,3 +265,23 @@ def test_a_line_is_not_sent_again_because_time_passed() -> None:
     b.tick(3.0)                                    # (all still live: heard within the window)
     assert len(b.known()) == 60
     assert len(b.gossip()) == 1 + GOSSIP_SLICE     # my line and the rotation's slice
+
+
+def test_a_robot_taken_for_gone_whose_bit_is_in_a_later_period_is_back() -> None:
+    """Robot 0 took robot 2 for dead (silent through a cut); after the heal robot 2 is
+    not its radio neighbour, but robot 1's pulse carries 2's bit of a period after it
+    went: robot 2 lives.  Bits of the periods before it went are no evidence."""
+    a, b, c = Board(0, stale_after=4.0), Board(1, stale_after=4.0), Board(2, stale_after=4.0)
+    for board in (a, b, c):
+        board.tick(0.0)
+    b.merge_pulse(2, c.pulse())                  # 1 heard 2 in period 0
+    a.forget(2)                                  # 0 takes 2 for gone in period 0
+    a.merge_pulse(1, b.pulse())
+    assert a.back == set()
+    for board in (a, b, c):
+        board.tick(3.0)
+    b.merge_pulse(2, c.pulse())                  # 2 is live in period 3, and 1 passes it on
+    a.merge_pulse(1, b.pulse())
+    assert a.back == {2}
+    a.readmit(2)
+    assert a.back == set() and 2 not in a.gone

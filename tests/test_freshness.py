@@ -105,10 +105,10 @@ def test_a_healthy_run_has_no_halts_and_no_lag(tmp_path: Path) -> None:
 
 
 def test_a_robot_whose_poses_are_withheld_stops_and_resumes_when_they_come_back(tmp_path: Path) -> None:
-    """Robot 2's poses are lost from 7 s to 10 s (it drives to the triangle then): it
+    """Robot 2's poses are lost from 5 s to 8 s (it drives to the triangle then): it
     stops within pose_timeout and a tick — before the world's command timeout (0.5 s) would
-    stop it — stands still, and drives on with the first pose after 6 s."""
-    lost_from, lost_until = 7.0, 10.0
+    stop it — stands still, and drives on with the first pose after 8 s."""
+    lost_from, lost_until = 5.0, 8.0
     sc = from_dict(SMALL)
     pose2 = key(sc.team, "pose", 2)
 
@@ -134,9 +134,9 @@ def test_a_robot_whose_poses_are_withheld_stops_and_resumes_when_they_come_back(
     assert s["overload"]["robot_halts"] == 1 and s["overload"]["events"] == 0
     # it was moving when its poses went; once stopped it stands until they come back
     pos = {round(f["t"], 6): f["poses"][2][:2] for f in frames}
-    assert math.dist(pos[6.5], pos[7.0]) > 0.01
-    assert pos[7.3] == pos[8.0] == pos[9.0] == pos[10.0]
-    assert math.dist(pos[10.0], pos[10.5]) > 0.01
+    assert math.dist(pos[4.5], pos[5.0]) > 0.01
+    assert pos[5.3] == pos[6.0] == pos[7.0] == pos[8.0]
+    assert math.dist(pos[8.0], pos[8.5]) > 0.01
 
 
 def test_a_frozen_process_listens_before_it_decides(tmp_path: Path) -> None:

@@ -26,12 +26,12 @@ from formation.tools.launch.run import run
 from formation.tools.study.bench import variant_scenario
 
 GOLDEN = {
-    ("paper_switching", 1): "0128233e16223a99ac1b49ef6ed2e14d8215781f592f1bc7f486074fec1bbcca",
+    ("paper_switching", 1): "f41faefd88485d55921626ace1216307fc8f4c4092c598ffbd06ab186da1d137",
     ("paper_switching_team", 2): "3c460a03fdec566a3ec01a3083daa0431acb82ae4505780606053df64cd4ee6b",
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
-    ("stress/loss30", 3): "cc92a53e65b01a00012f8ee42552341d0baaceed8d391ee6080c34c98067e472",
-    ("stress/crash_surplus", 2): "c6a635d29971a101d1fff6e2e5f4c3242f851fa1195bf4e42f8cbd6dc222104c",
-    ("stress/partition", 2): "ed341ae24d5c2aa3ee63def3edf5e85f2cc75078994ecd00899c862695ac94b2",
+    ("stress/loss30", 3): "6de5b0de40ea8658ffcababe1d07609d61f835e14e86719194781da3f5352994",
+    ("stress/crash_surplus", 2): "de10be252e7d82d8c7287d5b4d65b48584e47154acc2ff09e57326c362537cfd",
+    ("stress/partition", 2): "29d5d2f53cb9b920d81db1b66adf73819d1e1b0a38703fe3934a3504a1b5f7c7",
 }
 BENCH_25_CHOICE = "5c082d0b4f2a029c7322bbcd48b941525f29016ade53a8f1466e621d2921e4f2"
 

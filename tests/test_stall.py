@@ -25,15 +25,19 @@ from formation.transport.bus import HandlingInbox, Inbox
 STALL = Path(__file__).resolve().parents[1] / "scenarios" / "stress" / "stall.toml"
 
 
-def _scenario(at: float, length: float, robot: int = 2):
+def _scenario(at: float, length: float, robot: int = 2, start: str = "moments"):
     data = tomllib.loads(STALL.read_text())
     data["faults"] = [{"at": at, "until": at + length, "kind": "stall", "robot": robot}]
+    data.setdefault("placement", {})["power_start"] = start
     return from_dict(data, f"stall {length:g} s at {at:g} s")
 
 
-def _run(tmp: Path, at: float, length: float, seed: int, robot: int = 2) -> tuple[dict, list[dict], list[dict]]:
+def _run(tmp: Path, at: float, length: float, seed: int, robot: int = 2,
+         start: str = "moments") -> tuple[dict, list[dict], list[dict]]:
+    """``start = "fixed"``: the power method from (1, 0), the X reached later — the timeline
+    the cases of a stall on the way to the X below were found on."""
     out = tmp / f"stall-{at:g}-{length:g}-{seed}"
-    s = run(_scenario(at, length, robot), seed=seed, out=out)
+    s = run(_scenario(at, length, robot, start), seed=seed, out=out)
     report = verify(out)
     assert report.ok, "\n".join(text(report))
     lines = [json.loads(x) for x in (out / "trace.jsonl").read_text().splitlines()]
@@ -73,7 +77,7 @@ def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path)
     (agents/bodies.py, ``blocking``), and the team completes the X without that point —
     which `formation verify` accepts as blocked, and the world credits the stopped robot
     with no role."""
-    s, events, _ = _run(tmp_path, 50.0, 10.0, 10)
+    s, events, _ = _run(tmp_path, 50.0, 10.0, 10, start="fixed")
     x = s["formations"][1]
     assert x["completed_at"] < 60.0 and x["assignment"][2] is None
     assert len([r for r in x["assignment"] if r is not None]) == 4
@@ -86,7 +90,7 @@ def test_a_body_beyond_blocking_range_of_a_point_leaves_it_to_the_surplus_robot(
     ``blocking``: the surplus robot 5 takes the point while robot 2 is taken for dead and
     drives onto it round the body; robot 2, back, loses its old claim to robot 5.  The X
     completes with all five roles held."""
-    s, events, _ = _run(tmp_path, 50.0, 10.0, 1)
+    s, events, _ = _run(tmp_path, 50.0, 10.0, 1, start="fixed")
     x = s["formations"][1]
     assert x["assignment"][2] is None and x["assignment"][5] == 3
     assert sorted(r for r in x["assignment"] if r is not None) == [0, 1, 2, 3, 4]
@@ -101,7 +105,7 @@ def test_a_robot_back_from_a_stall_gives_up_the_role_another_took_meanwhile(tmp_
     Continued with its old line, robot 2 still claims the role: the two settle it by
     Algorithm 1 — robot 5, nearer, wins — and robot 2 becomes the surplus.  The X
     completes with every role held once."""
-    s, events, _ = _run(tmp_path, 44.6, 10.0, 1)
+    s, events, _ = _run(tmp_path, 44.6, 10.0, 1, start="fixed")
     took = [e for e in events if e["robot"] == 5 and e["kind"] == "role" and e["epoch"] == 1
             and 44.6 < e["t"] < 54.6]
     assert [e["role"] for e in took] == [3]     # (by "available" or its own Hungarian: the same claim)

@@ -105,15 +105,17 @@ def test_stress_command_writes_results(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_a_done_robot_that_leaves_its_point_to_regroup_is_no_longer_done(tmp_path: Path) -> None:
     """A 3 | 3 partition leaves neither half a majority, and after a while both drive
-    towards the others to rejoin.  With the team's quick placement (gather) every robot
-    is done on the triangle before that: leaving its point must take its "done" back, or
-    the team completes the triangle at the heal with robots 0.7 m off their points."""
+    towards the others to rejoin (a robot done on its point after REGROUP_DONE_AFTER: the
+    cut lasts 55 s here).  With the team's quick placement (gather) every robot is done on
+    the triangle before that: leaving its point must take its "done" back, or the team
+    completes the triangle at the heal with robots 0.7 m off their points."""
     import tomllib
 
     from formation.scenarios.load import from_dict
 
     data = tomllib.loads((STRESS / "partition.toml").read_text())
     data["placement"] = {"method": "gather", "view": "team", "candidates": 12}
+    data["faults"][0]["until"] = 60.0
     out = tmp_path / "partition-team"
     run(from_dict(data, "partition-team"), seed=1, out=out)
     a = analyse(out)

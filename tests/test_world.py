@@ -155,13 +155,17 @@ def test_a_robot_gone_silent_holds_what_a_dead_one_would_when_the_formation_comp
     assert w.formations[0].assignment == [0, None, 2, 3]
 
 
+@pytest.mark.parametrize("restarted", [False, True])
 @pytest.mark.parametrize(("off", "credited"), [(0.03, True), (0.07, False)])
-def test_a_body_within_the_tolerance_of_a_point_nobody_holds_fills_it(off: float, credited: bool) -> None:
+def test_a_body_within_the_tolerance_of_a_point_nobody_holds_fills_it(off: float, credited: bool,
+                                                                      restarted: bool) -> None:
     """Robot 2 died on its way, never done, its body ``off`` the point of role 2 (world/
     ledger.py): within the tolerance it fills the point, as the robots count it (agents/
     bodies.py) and as an observer fitting the formation onto the robots sees it; beyond,
     it holds nothing.  The point is where the robots on the others stand it (robot 1 a
-    centimetre off its own): the template fitted onto them."""
+    centimetre off its own): the template fitted onto them.  ``restarted``: robot 2 came
+    back as a new process that has claimed nothing yet when the others complete (they
+    counted its old body on the point): the same."""
     points = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]]
     w = _world([[0.0, 0.0, 0.0], [1.01, 0.0, 0.0], [0.5 + off, 0.8, 0.0]], points)
     for i in range(3):
@@ -169,6 +173,8 @@ def test_a_body_within_the_tolerance_of_a_point_nobody_holds_fills_it(off: float
     _report(w, 0, "done", role=0)
     _report(w, 1, "done", role=1)
     w.fault(2, "robot_down")
+    if restarted:
+        w.fault(2, "robot_up")
     _report(w, 0, "switch", **{"from": 0, "to": 1, "by": "estimate"})
     assert w.formations[0].assignment == [0, 1, 2 if credited else None]
 

@@ -16,6 +16,11 @@ its body stands within the tolerance of a point nobody holds, for that point is 
   the contract's verifier judges it.  With fewer than two such robots the formation's
   turn is unknown, and no body is credited so.
 
+A robot up that holds no role is credited the same way where it stands within the
+tolerance of a point nobody holds: a robot restarted where it died, on the point the team
+counted its old body on, that has not claimed it yet (campaign case 9627: restarted 0.4 s
+before the completion, 4.7 cm from the point).
+
 In path following none is credited: the formation moves on, a body does not.
 """
 
@@ -100,7 +105,7 @@ class Ledger:
             if not up[i] and role is not None and role not in held and self._still_on(k, i, where(i)):
                 out[i] = role
                 held.add(role)
-        bodies = [i for i in range(n) if not up[i] and out[i] is None]
+        bodies = [i for i in range(n) if out[i] is None]        # (down or silent, or up without a role)
         points = self.points[k]
         if bodies and points is not None and 2 <= len(held) < len(points):
             targets = self._stood(k, out, where)

@@ -49,6 +49,7 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
         refresh = min(RobotConfig.command_refresh, 0.4 * sc.protocol.command_timeout)
         return RobotConfig(
             **team, command_refresh=refresh, method=pl.method, max_iterations=pl.max_iterations,
+            power_start=pl.power_start,
             candidates=pl.candidates, rule=pl.rule, view=pl.view, angle_tolerance=pl.angle_tolerance,
             k_c=sc.control.k_c, length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate,
             proximity=sc.sensing.proximity)
