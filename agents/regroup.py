@@ -15,8 +15,10 @@ A robot done on its point waits longer, REGROUP_DONE_AFTER s: a point may lie ou
 radio range of every other point (the loader cautions of such formations), and the
 team, not hearing me, counts my body on it and completes the formation — with me on it
 only if I am still there (campaign cases 9300 and 9326: robots that left 0.1–1.4 s before
-the completion, and the formation was recorded a role short).  The team takes about two
-stale windows to count a body; a robot that regroups after that has not held it up.
+the completion, 6-8 s after they lost the majority, and the formation was recorded a
+role short).  Not much longer: a robot done on its point when the team switched, out of
+its range, learns of the switch only by regrouping (case 9908: waiting 30 s, it came
+back after the team had completed the next formation without it).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from formation.agents.board import Board
 from formation.agents.team import Peer, Peers
 
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
-REGROUP_DONE_AFTER = 30.0   # ... before a robot done on its point does
+REGROUP_DONE_AFTER = 15.0   # ... before a robot done on its point does
 THERE = 0.2                 # m: at where the others were last heard
 
 

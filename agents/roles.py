@@ -375,8 +375,11 @@ class Roles:
         neighbour holding one (who never offers it: only a holder is offered to) — so two
         offers never cross, and a surplus robot nearer a point than its holder takes it
         whatever their ids (with M < N, who is left out is otherwise down to the order
-        in which conflicts were settled)."""
-        if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY):
+        in which conflicts were settled).  Without a majority I offer nothing, as I take
+        no free point (``step``): cut off, I may be regrouping and would drop the point
+        again (campaign case 9739: a point lost so just before the completion)."""
+        if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY) \
+                or not self.board.quorum():
             return
         self.offer = None
         mine = self._point(self.role)
@@ -405,11 +408,12 @@ class Roles:
 
     def on_swap(self, msg: m.Swap, now: float, pos: Pos) -> None:
         """A trade offer: made when I still hold ``yours``, am free (not done, nothing
-        open) and, with my own share from where I stand, it saves enough."""
+        open), count a majority (``offer_trade``) and, with my own share from where I
+        stand, it saves enough."""
         n = len(self.targets)
         mine = None if msg.mine < 0 else msg.mine
         ok = (self.role == msg.yours and (mine is None or mine < n) and not self.done and not self.pending
-              and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY))
+              and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY) and self.board.quorum())
         if ok:
             ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \
                 > assignment.SWAP_MARGIN and (mine is None or mine not in self.blocked(now))

@@ -247,6 +247,24 @@ def test_a_crossed_pair_trades_when_it_saves_enough() -> None:
     assert r1.role == 0 and r1.offer is None and r1.traded.keys() == {0}
 
 
+def test_a_robot_without_a_majority_takes_no_point_in_a_trade() -> None:
+    """A robot without a role nearer a point than its holder offers to take it — unless
+    it counts no majority (its lines stale: it may be regrouping, and it would drop the
+    point again, leaving it empty at the completion)."""
+    for cut in (False, True):
+        r = roles_of(1)
+        claim(r, 0, 1)                                          # robot 0 holds point 1, far from it
+        if cut:
+            for j in (2, 3):
+                claim(r, j, -1)
+            r.board.tick(10.0)                                  # robots 0, 2, 3 stale: no majority
+            r.board.merge([Entry(0, 2, 0, 0, False, False, 1, False)])
+        assert r.board.quorum() is not cut
+        r.offer_trade(10.0, (0.95, 0.0), {0: peer(0.0, 0.0)})
+        offers = [x for x in outbox(r) if isinstance(x, m.Swap)]
+        assert [(o.to, o.mine, o.yours) for o in offers] == ([] if cut else [(0, -1, 1)])
+
+
 def test_a_robot_the_team_view_leaves_out_takes_no_point_whose_robot_has_not_claimed_yet() -> None:
     """Three robots, two points, the whole team in view: robot 2 is left out.  The points'
     robots have not claimed them on its board yet (their claims are on their way: in a

@@ -52,22 +52,24 @@ def _run(tmp: Path, at: float, length: float, seed: int, robot: int = 2,
 
 @pytest.mark.parametrize("length,seed", [(1.0, 1), (3.0, 2), (10.0, 1), (10.0, 4)])
 def test_a_stall_mid_triangle_is_survived(tmp_path: Path, length: float, seed: int) -> None:
-    """Robot 2 stops 20 s in, driving to its point of the triangle (N = M): it says
+    """Robot 2 stops 12 s in, driving to its point of the triangle (N = M): it says
     nothing while stopped, its body stops at the command timeout, the world calls it
     silent; continued, its loop is late by the stall and it listens before it decides."""
-    s, events, frames = _run(tmp_path, 20.0, length, seed)
-    until = 20.0 + length
-    mine = [e for e in events if e["robot"] == 2 and 20.0 < e["t"] < until]
+    at = 12.0
+    s, events, frames = _run(tmp_path, at, length, seed)
+    until = at + length
+    assert s["formations"][0]["completed_at"] > at                 # (on its way, not done)
+    mine = [e for e in events if e["robot"] == 2 and at < e["t"] < until]
     assert {e["kind"] for e in mine} <= {"silent"}, mine          # a stopped process says nothing
     faults = [(e["t"], e["fault"]) for e in events if e["kind"] == "fault"]
-    assert faults == [(20.0, "stall"), (until, "stall_end")]
+    assert faults == [(at, "stall"), (until, "stall_end")]
     silent = next(e for e in events if e["robot"] == 2 and e["kind"] == "silent")
-    assert 20.0 <= silent["since"] <= 20.5 + 1e-9                  # its last command, plus the world's timeout
+    assert at <= silent["since"] <= at + 0.5 + 1e-9                # its last command, plus the world's timeout
     assert any(e["robot"] == 2 and e["kind"] == "heard" and e["t"] >= until for e in events)
     late = next(e for e in events if e["robot"] == 2 and e["kind"] == "late_loop")
     assert late["t"] == until and late["late"] == pytest.approx(length, abs=0.11)
     # its body stood still from the world's command timeout until it came back
-    held = [f["poses"][2][:2] for f in frames if 20.6 <= f["t"] <= until]
+    held = [f["poses"][2][:2] for f in frames if at + 0.6 <= f["t"] <= until]
     assert max(math.dist(held[0], q) for q in held) < 1e-9, held
 
 

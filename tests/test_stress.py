@@ -79,6 +79,34 @@ def test_crash_without_a_spare_completes_without_it(tmp_path: Path) -> None:
         assert f["assignment"][2] is None and sum(r is not None for r in f["assignment"]) == 4
 
 
+@pytest.mark.parametrize("name,seed", [("crash_exact", 4), ("crash_surplus", 6)])
+def test_a_death_in_the_middle_of_an_agreement_does_not_bias_it(tmp_path: Path, name: str, seed: int) -> None:
+    """Robot 2 dies half-way through the second formation's agreement (timed on the
+    fault-free run, which is the same run until then): the survivors take back the mass
+    on their links to it, and the placement is theirs — the agreed centroid within 1 cm
+    of the survivors' true centroid, the axis within 1° where their positions define one."""
+    import tomllib
+
+    from formation.scenarios.load import from_dict
+
+    data = tomllib.loads((STRESS / f"{name}.toml").read_text())
+    faults, data["faults"] = data["faults"], []
+    free = tmp_path / "fault-free"
+    s = run(from_dict(data, name), seed=seed, out=free)
+    began = s["formations"][0]["completed_at"]
+    placed = min(e["t"] for e in _events(free) if e["kind"] == "placement" and e["epoch"] == 1)
+    data["faults"] = [{**faults[0], "at": (began + placed) / 2}]
+    out = tmp_path / "crash"
+    run(from_dict(data, name), seed=seed, out=out)
+    a = analyse(out)
+    assert a["summary"]["completed"] and a["summary"]["collisions"] == 0
+    died = next(e["t"] for e in _events(out) if e["kind"] == "fault" and e["robot"] == 2)
+    f = a["formations"][1]
+    assert began < died < min(e["t"] for e in _events(out) if e["kind"] == "placement" and e["epoch"] == 1)
+    assert f["centroid_error"] < 0.01
+    assert f["axis_conditioning"] >= 0.5 or f["axis_error_deg"] < 1.0
+
+
 def test_restarted_robot_rejoins_the_current_formation(tmp_path: Path) -> None:
     a = _run("restart", 1, tmp_path)
     s = a["summary"]
