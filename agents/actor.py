@@ -403,9 +403,9 @@ class Actor:
         self.peers.put(s.sender, peer)
         self.board.merge(s.board)
         if s.pulse is not None:
-            self.board.merge_pulse(s.sender, s.pulse)
-            if self.board.back:             # gone robots set their bits since: they live
-                for rid in sorted(self.board.back):
+            back = self.board.merge_pulse(s.sender, s.pulse)
+            if back:                        # gone robots set their bits since: they live
+                for rid in back:
                     self.peer_up(rid)
                 self._set_nbrs()
         return True

@@ -284,10 +284,9 @@ class Agreement:
         (metres for the centroid, radians for a power-iteration direction)."""
         if self.choosing:
             return max(abs(x - y) for x, y in zip(a, b)) / EPS_COST
-        if self.round == 0 and self.cfg.method == "power":
-            return max(abs(a[0] - b[0]), abs(a[1] - b[1])) / EPS_POS     # (q(0) needs no more)
-        if self.cfg.method == "moments" or self.round == 0:
-            return max(abs(x - y) for x, y in zip(a, b)) / (EPS_POS if self.round == 0 else EPS_POS * 0.1)
+        if self.round == 0:        # the centroid: with the power method, q(0)'s moments need no more
+            k = len(a) if self.cfg.method == "moments" else 2
+            return max(abs(x - y) for x, y in zip(a[:k], b[:k])) / EPS_POS
         drift = max(abs(a[2] - b[2]), abs(a[3] - b[3])) / EPS_POS
         a, b = self._axis_part(a), self._axis_part(b)
         qa = placement.power_step(a, self.q)

@@ -21,8 +21,8 @@ is *live* while its bit is in one of the last K periods' sets (K = stale_after /
 ``stale_after``, whoever is heard directly.  A set is N/8 bytes, so the pulse costs a
 few bytes per robot per period, not a line per robot per second.  A robot taken for
 gone (dead, by its silence or its liveliness) whose bit is in a period after it went
-is live after all — a cut that healed, a stall — though I may never hear it myself:
-``back`` (the actor takes it back, agents/actor.py).
+is live after all — a cut that healed, a stall — though I may never hear it myself
+(``merge_pulse`` names it; the actor takes it back, agents/actor.py).
 
 Why "every robot counted" means every robot: every robot of a connected team sets its
 bit each period, and a bit crosses one hop per broadcast until every digest agrees; so
@@ -78,7 +78,7 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "back")
+                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -86,7 +86,6 @@ class Board:
         self._version = incarnation << 24
         self.gone: set[int] = set()
         self._gone_at: dict[int, int] = {}        # gone robot -> the pulse period it went in
-        self.back: set[int] = set()               # gone robots the pulse shows live since (``merge_pulse``)
         self.clock = 0.0
         self._pulse = Liveness(me, self.clock)
         self._exclude = 1 << me                   # me and the robots gone: the pulse marks them not
@@ -223,11 +222,13 @@ class Board:
         """The pulse my broadcast carries (agents/pulse.py)."""
         return self._pulse.pulse(self.clock)
 
-    def merge_pulse(self, sender: int, pulse: Pulse) -> None:
+    def merge_pulse(self, sender: int, pulse: Pulse) -> list[int]:
         """A neighbour's pulse: its sets merged into mine, the robots live by them counted,
-        and the periods of mine it lacks noted for my next broadcast."""
+        and the periods of mine it lacks noted for my next broadcast.  Returns the robots
+        gone whose bit is in a period after they went: they live (the actor takes them
+        back, ``readmit``)."""
         if sender in self.gone:
-            return
+            return []
         live = self._pulse
         for came in live.merge(pulse, self._exclude):
             for r in bits(came):
@@ -235,11 +236,10 @@ class Board:
         if live.mark(1 << sender, live.period):
             self._came(sender)
         live.compare(sender, pulse, self.clock)
-        if self._gone_at:
-            sets = live.sets.items()
-            for r, went in self._gone_at.items():
-                if any(q > went and s >> r & 1 for q, s in sets):
-                    self.back.add(r)
+        if not self._gone_at:
+            return []
+        sets = live.sets.items()
+        return sorted(r for r, went in self._gone_at.items() if any(q > went and s >> r & 1 for q, s in sets))
 
     # -- lines --
     def merge(self, lines: list[Entry]) -> None:
@@ -297,7 +297,6 @@ class Board:
         """A gone robot is back (a new process): take its lines again, any version."""
         self.gone.discard(robot)
         self._gone_at.pop(robot, None)
-        self.back.discard(robot)
         self._exclude &= ~(1 << robot)
 
     def lines(self) -> list[Entry]:

@@ -192,8 +192,9 @@ class Roles:
                 # the team holds its points: the one I stand on (restarted where I died: no
                 # robot can be done on it but me), else a free one once my board has every
                 # line (``step``)
-                here = [k for k, t in enumerate(self.targets) if math.dist(pos, t) <= self.cfg.tolerance]
-                self.set_role(here[0] if here else None, "joined")
+                tol = self.cfg.tolerance
+                self.set_role(next((k for k, t in enumerate(self.targets) if math.dist(pos, t) <= tol), None),
+                              "joined")
                 self.surplus_since = now
                 return True
             if self.cfg.view == "team" and not self.board.all_settled(self.epoch, 0) \

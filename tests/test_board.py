@@ -276,12 +276,11 @@ def test_a_robot_taken_for_gone_whose_bit_is_in_a_later_period_is_back() -> None
         board.tick(0.0)
     b.merge_pulse(2, c.pulse())                  # 1 heard 2 in period 0
     a.forget(2)                                  # 0 takes 2 for gone in period 0
-    a.merge_pulse(1, b.pulse())
-    assert a.back == set()
+    assert a.merge_pulse(1, b.pulse()) == []
     for board in (a, b, c):
         board.tick(3.0)
     b.merge_pulse(2, c.pulse())                  # 2 is live in period 3, and 1 passes it on
-    a.merge_pulse(1, b.pulse())
-    assert a.back == {2}
+    assert a.merge_pulse(1, b.pulse()) == [2]
     a.readmit(2)
-    assert a.back == set() and 2 not in a.gone
+    assert a.merge_pulse(1, b.pulse()) == []
+    assert 2 not in a.gone
