@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from formation.world import plain
+
 
 def _each(f, a: np.ndarray) -> np.ndarray:
     """``f`` (a float function of ``math``) of every element of the 1-D array ``a``."""
@@ -35,6 +37,8 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float | np.nda
 
     Exact for constant inputs: a straight segment when omega = 0, a circular arc otherwise.
     Heading is wrapped to (-pi, pi]."""
+    if len(poses) <= plain.STEP_MAX and not isinstance(dt, np.ndarray):
+        return plain.step(poses, v, omega, dt)
     x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
     dth = omega * dt
     straight = np.abs(dth) < 1e-9

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formation.world import plain
+
 if TYPE_CHECKING:
     from formation.world.world import World
 
@@ -49,6 +51,8 @@ def pairs_within(xy: np.ndarray, radius: float) -> np.ndarray:
     n = len(xy)
     if n < 2:
         return np.empty((0, 2), dtype=int)
+    if n <= plain.PAIRS_MAX:
+        return plain.pairs_within(xy, radius)
     if n <= DENSE_MAX:
         i, j, d2 = _pair_d2(xy)
         near = d2 < radius * radius
@@ -99,6 +103,8 @@ def swept_close_pairs(xy0: np.ndarray, xy1: np.ndarray, within: float) -> tuple[
     n = len(xy0)
     if n < 2:
         return np.empty((0, 2), dtype=int), np.empty(0)
+    if n <= plain.PAIRS_MAX:
+        return plain.swept_close_pairs(xy0, xy1, within)
     if n <= DENSE_MAX:
         i, j = _all_pairs(n)
     else:
@@ -112,9 +118,12 @@ def swept_close_pairs(xy0: np.ndarray, xy1: np.ndarray, within: float) -> tuple[
     z1 = xy1[:, 0] + 1j * xy1[:, 1]
     p = z0[i] - z0[j]                     # relative position at the start
     q = (z1[i] - z1[j]) - p               # its change over the interval
-    qq = q.real * q.real + q.imag * q.imag
-    s = np.clip(-(p * q.conjugate()).real / np.where(qq > 0.0, qq, 1.0), 0.0, 1.0)
-    d = np.abs(p + s * q)
+    # then in reals: numpy's complex product and abs round by processor (SIMD, FMA)
+    pr, pi, qr, qi = p.real, p.imag, q.real, q.imag
+    qq = qr * qr + qi * qi
+    s = np.clip(-(pr * qr + pi * qi) / np.where(qq > 0.0, qq, 1.0), 0.0, 1.0)
+    wr, wi = pr + s * qr, pi + s * qi
+    d = np.sqrt(wr * wr + wi * wi)
     near = np.flatnonzero(d < within)
     return np.column_stack([i[near], j[near]]), d[near]
 
@@ -131,6 +140,8 @@ def nearest_distance(xy: np.ndarray) -> float:
     n = len(xy)
     if n < 2:
         return float("inf")
+    if n <= plain.PAIRS_MAX:
+        return plain.nearest_distance(xy)
     if n <= DENSE_MAX:
         return float(np.sqrt(_pair_d2(xy)[2].min()))
     d, _ = _kdtree(xy).query(xy, k=2)
