@@ -463,9 +463,10 @@ class Actor:
                                lambda: self._roles_filled(now)):
             self._switch(self.epoch + 1, now, by="estimate")
 
-    def _roles_filled(self, now: float) -> bool:
-        """Does the team I count hold my formation's roles (agents/team.py, roles_filled)?"""
-        return roles_filled(self._claims(now), self.board.idle(self.epoch), self._roles[self.epoch])
+    def _roles_filled(self, now: float, absent: int = 0) -> bool:
+        """Does the team I count hold my formation's roles (agents/team.py, roles_filled;
+        ``absent``: robots to wait for, the core's)?"""
+        return roles_filled(self._claims(now), self.board.idle(self.epoch), self._roles[self.epoch], absent)
 
     def _claims(self, now: float) -> dict[int, int]:
         """holder -> role on my formation: the board's claims (the core adds bodies)."""

@@ -78,7 +78,7 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at")
+                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "_lapsed")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -96,6 +96,7 @@ class Board:
         self.changed = True
         # which lines count: robots with a line but no pulse in the last K periods
         self._stale: set[int] = set()
+        self._lapsed: dict[int, float] = {}                # robot -> my clock when it last stopped counting
         # census of the counted lines (mine included), for the questions
         self._rounds: dict[_Round, int] = {}               # (epoch, round, stable, more) -> lines
         self._done: dict[tuple[int, bool], int] = {}       # (epoch, done) -> lines
@@ -191,6 +192,7 @@ class Board:
         self._unlined.discard(r)
         if r in self.entries and r not in self._stale:
             self._stale.add(r)
+            self._lapsed[r] = self.clock
             self.keys_version += 1
             self._count(self.entries[r], -1)
             self.changed = True
@@ -452,6 +454,21 @@ class Board:
         if any(ep > epoch for ep in self._epochs):
             return -1
         return self._epochs.get(epoch, 0) - len(self._claims.get(epoch, ()))
+
+    def dead_since(self, robot: int) -> float | None:
+        """Since when (my clock) I take ``robot`` for dead — known gone, or not counted —
+        as far as the board tells (None: it counts)."""
+        if robot in self._gone_at:
+            return self._gone_at[robot] * PULSE
+        return self._lapsed.get(robot) if robot in self._stale else None
+
+    def lapsed_within(self, within: float) -> set[int]:
+        """Robots I stopped counting less than ``within`` s ago and do not know to be dead
+        (a robot in radio range that falls silent is known dead: robot.py): cut off by a
+        partition or by distance, they may come back — or died where no live robot is in
+        radio range of the body."""
+        clock, lapsed = self.clock, self._lapsed
+        return {r for r in self._stale if clock - lapsed[r] < within}
 
     def stale_robots(self) -> frozenset[int]:
         """Robots whose line is on the board but no longer counted."""

@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.control import GUARD_TOUCH
+from formation.agents.regroup import STILL_THERE
 from formation.agents.team import Outbox, Peer, Peers, Report, where
 from formation.transport import messages as m
 
@@ -32,6 +33,8 @@ UNHEARD = -1                # who holds a point blocked by a body sensed, never 
 SILENT_AFTER = 2.0          # s: a robot that has heard nobody this long is the one cut off
 STANDING = 0.05             # a robot commanding under this fraction of v_max stands (nearly) still
 TELL_EVERY = 1.0            # s between two words of the same body to the same neighbour
+OFF_POINT = 0.5             # tolerances: a body farther than this from the point it blocks moves the formation
+OFF_POINT_WAIT = 10.0       # s: ... if the formation does not move by then, the body holds the point all the same
 
 
 def blocking(diameter: float) -> float:
@@ -87,10 +90,7 @@ class Bodies:
         silent = self.silent()
         if not silent and not self.ghosts:
             return out
-        stale = self.board.stale_robots() & silent
-        if stale and not (self.absence_trusted(now) if trusted is None else trusted):
-            silent = silent - stale
-        for j in sorted(silent):
+        for j in sorted(self._presumed_dead(now, trusted, silent)):
             p = peers[j]
             for k, (tx, ty) in enumerate(targets):
                 if k not in out and math.hypot(p.x - tx, p.y - ty) <= reach:
@@ -163,6 +163,105 @@ class Bodies:
         return {k for k in told
                 if math.hypot(targets[k][0] - pos[0], targets[k][1] - pos[1]) < view
                 and not any(math.hypot(qx - targets[k][0], qy - targets[k][1]) <= reach for qx, qy in self.nearby)}
+
+    def _presumed_dead(self, now: float, trusted: bool | None = None,
+                       silent: frozenset[int] | None = None) -> frozenset[int]:
+        """The robots heard of whose bodies lie where they were last heard: known gone, or
+        — when absence can be judged (``trusted``, else ``absence_trusted``) — with a
+        stale line, for STILL_THERE s: cut off and alive, a robot done on its point leaves
+        it after that (agents/regroup.py)."""
+        silent = self.silent() if silent is None else silent
+        stale = self.board.stale_robots() & silent
+        if stale:
+            if not (self.absence_trusted(now) if trusted is None else trusted):
+                silent = silent - stale
+            else:
+                silent = silent - (stale - self.board.lapsed_within(STILL_THERE))
+        return silent
+
+    def holding(self, blocked: dict[int, int], targets: list[tuple[float, float]], now: float,
+                moved: bool) -> dict[int, int]:
+        """Of the points ``blocked`` (``roles``), those the body fills: within OFF_POINT
+        tolerances of it (a robot known dead, or a ghost), or within the tolerance (a robot
+        whose line went stale: alive and cut off, done on its point, it holds it), where I
+        know the body to be (my sensor's view of it, else where its robot was last heard).
+        A body farther off blocks a point it does not hold — the team moves the formation
+        onto it (``off_point``) — unless the formation has ``moved`` once already, or
+        OFF_POINT_WAIT s went by without a move: then it holds it too.  A body I was told
+        of, its teller judged."""
+        tol, reach = self.cfg.tolerance, blocking(self.cfg.diameter)
+        out = {}
+        for k, j in blocked.items():
+            tx, ty = targets[k]
+            if moved or (j < 0 and j != UNHEARD):
+                out[k] = j
+                continue
+            off = OFF_POINT * tol if j == UNHEARD or j in self.board.gone else tol
+            if j == UNHEARD:
+                at = self.ghosts
+            else:
+                since = self.board.dead_since(j)
+                if since is not None and now - since >= OFF_POINT_WAIT:
+                    out[k] = j
+                    continue
+                p = self.peers[j]
+                at = [q for q in self.nearby if math.hypot(q[0] - p.x, q[1] - p.y) <= reach] or [(p.x, p.y)]
+            if min((math.hypot(x - tx, y - ty) for x, y in at), default=0.0) <= off:
+                out[k] = j
+        return out
+
+    def to_look_at(self, blocked: dict[int, int], targets: list[tuple[float, float]],
+                   now: float) -> tuple[float, float] | None:
+        """Where a body lies that blocks one of ``blocked`` without holding it and that my
+        sensor does not see: a robot without a role goes near enough to see it, for the
+        team to move the formation onto it (``off_point``) — else nobody may be in sensor
+        range of a body nobody can get past, and the team waits OFF_POINT_WAIT s for nothing."""
+        if self.cfg.proximity <= 0.0:
+            return None
+        short = {k: j for k, j in blocked.items() if j in self.board.gone or j == UNHEARD}
+        short = {k: j for k, j in short.items() if k not in self.holding(short, targets, now, False)}
+        reach = blocking(self.cfg.diameter)
+        for k in sorted(short):
+            j = short[k]
+            tx, ty = targets[k]
+            if j == UNHEARD:
+                at = min(self.ghosts, key=lambda g: math.hypot(g[0] - tx, g[1] - ty))
+            else:
+                at = (self.peers[j].x, self.peers[j].y)
+            if not any(math.hypot(q[0] - at[0], q[1] - at[1]) <= reach for q in self.nearby):
+                return at
+        return None
+
+    def off_point(self, blocked: dict[int, int], targets: list[tuple[float, float]],
+                  now: float) -> tuple[int, tuple[float, float]] | None:
+        """Of the points ``blocked`` (``roles``) by a robot known dead or a ghost, one whose
+        body my proximity sensor sees farther than OFF_POINT tolerances from it: (that
+        point, where the sensor shows the body).  Nobody can stand on such a point, nor
+        does the body fill it (world/ledger.py), so the team moves the formation onto the
+        body (agents/robot.py, ``_revise``).  Not for a robot presumed dead from a stale
+        line alone: it may be alive, cut off by a partition.  Where its robot was last
+        heard is not enough: a body goes on for ``command_timeout`` after its robot's
+        last broadcast."""
+        if not self.nearby:
+            return None
+        cfg = self.cfg
+        reach, off, match = blocking(cfg.diameter), OFF_POINT * cfg.tolerance, 0.5 * cfg.diameter
+        heard = [where(p, now) for p in self.peers.values() if now - p.heard <= cfg.peer_timeout]
+        seen = [q for q in self.nearby if not any(math.hypot(x - q[0], y - q[1]) < match for x, y in heard)]
+        for k in sorted(blocked):
+            j = blocked[k]
+            if j == UNHEARD:
+                was = self.ghosts
+            elif j in self.board.gone:        # (only a robot known dead: a stale one may be cut off)
+                was = [(self.peers[j].x, self.peers[j].y)]
+            else:
+                continue                      # (or a body I was told of: I do not know where)
+            tx, ty = targets[k]
+            for qx, qy in seen:
+                if any(math.hypot(qx - x, qy - y) <= reach for x, y in was) \
+                        and off < math.hypot(qx - tx, qy - ty) <= reach:
+                    return k, (qx, qy)
+        return None
 
     def obstacles(self, now: float, pos: tuple[float, float]) -> list[tuple[float, float]]:
         """Where the other robots are, as far as I know: what the sensor sees, neighbours

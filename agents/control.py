@@ -155,6 +155,16 @@ def drive(x: float, y: float, th: float, gx: float, gy: float, others: list[tupl
     return guard(v, x, y, th, others, diameter, touch), w, turn
 
 
+def toward(pos: tuple[float, float], at: tuple[float, float], keep: float) -> tuple[float, float]:
+    """Where to stand to be ``keep`` from ``at``, coming from ``pos`` (``pos`` itself if
+    already that near)."""
+    dx, dy = pos[0] - at[0], pos[1] - at[1]
+    d = math.hypot(dx, dy)
+    if d <= keep:
+        return pos
+    return at[0] + dx * keep / d, at[1] + dy * keep / d
+
+
 def surplus_goal(x: float, y: float, targets: list[tuple[float, float]], centre: tuple[float, float],
                  clearance: float, keep: float, iterations: int = 60,
                  standing: Sequence[tuple[float, float]] = (), room: float = 0.0) -> tuple[float, float]:

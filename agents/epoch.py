@@ -2,7 +2,8 @@
 from the moment it begins agreeing on the formation, replaced at the switch to the next.
 
 * ``agreement``: the consensus on where the formation goes (agents/agreement.py);
-* ``placement`` and ``origin``: the agreed (or adopted) placement, once known;
+* ``placement``, ``origin`` and ``revision``: the agreed (or adopted) placement, once
+  known, and whether it was moved onto a body;
 * ``roles``: my role on its points and my task (agents/roles.py);
 * ``completion``: eq. 11 on this formation (agents/team.py).
 """
@@ -28,6 +29,15 @@ class Epoch:
     completion: Completion
     placement: tuple[float, float, float, float] | None = None     # centroid and axis, once known
     origin: int = -1                        # lowest robot id whose placement this is, -1 = none
+    revision: int = 0                       # 1: moved onto a body (agents/robot.py, ``_revise``)
+    revised_at: float = 0.0                 # my clock when I learnt of the move
+
+    def beaten_by(self, revision: int, origin: int) -> bool:
+        """Does a placement of ``origin`` at ``revision`` replace mine?  A revision beats
+        the placement it moves; of two of the same revision the lower origin wins."""
+        if self.origin < 0:
+            return True
+        return revision > self.revision or (revision == self.revision and origin < self.origin)
 
 
     @classmethod

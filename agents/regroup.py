@@ -30,6 +30,9 @@ from formation.agents.team import Peer, Peers
 
 REGROUP_AFTER = 6.0         # s without a majority before a robot drives to rejoin the others
 REGROUP_DONE_AFTER = 15.0   # ... before a robot done on its point does
+STILL_THERE = REGROUP_DONE_AFTER - 2.0     # s after the others stop counting such a robot, it is
+                                           # still on its point (both sides lapse each other within
+                                           # a pulse period or two of the cut)
 THERE = 0.2                 # m: at where the others were last heard
 
 

@@ -35,7 +35,7 @@ from formation.agents.bodies import SILENT_AFTER, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.epoch import Epoch
 from formation.agents.regroup import Regroup
-from formation.agents.team import SEQ_BITS, Completion, Peer, heard
+from formation.agents.team import ABSENT_FOR, SEQ_BITS, Completion, Peer, heard
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -51,6 +51,7 @@ class Phase(Enum):
 
 
 WAIT, AGREE, MOVE, FINISHED = Phase.WAIT, Phase.AGREE, Phase.MOVE, Phase.FINISHED
+REVISION_GRACE = 4.0        # s after a move onto a body (``_revise``) before a robot completes the formation
 OFF_ROOM = 500              # bytes of links' own running sums one broadcast carries at most
 
 
@@ -135,9 +136,10 @@ class Robot(Actor):
         if self.phase == AGREE:
             form.agreement.hear(s.sender, s.round, s.mass, s.seq >> SEQ_BITS)
         pl = s.placement
-        if len(pl) == 4 and 0 <= s.placement_origin and (form.origin < 0 or s.placement_origin < form.origin):
-            if self.phase in (AGREE, MOVE):
-                self._adopt((pl[0], pl[1], pl[2], pl[3]), s.placement_origin)
+        if len(pl) == 4 or (len(pl) == 5 and pl[4] == 1.0):      # [cx, cy, qx, qy(, revision)]
+            rev = len(pl) - 4
+            if 0 <= s.placement_origin and form.beaten_by(rev, s.placement_origin) and self.phase in (AGREE, MOVE):
+                self._adopt((pl[0], pl[1], pl[2], pl[3]), s.placement_origin, rev)
 
     def _on_pose(self, p: m.Pose, now: float) -> None:
         self.pose = (p.x, p.y, p.theta)
@@ -255,25 +257,52 @@ class Robot(Actor):
             self.report("placement", **placed.report)
             self._set_placement(placed.placement, self.id)
 
-    def _adopt(self, pl: tuple[float, float, float, float], origin: int) -> None:
-        """A neighbour's placement, agreed by a lower robot id than mine: the team's."""
+    def _adopt(self, pl: tuple[float, float, float, float], origin: int, revision: int = 0) -> None:
+        """A neighbour's placement, agreed by a lower robot id than mine, or moved onto a
+        body: the team's."""
         form = self._form()
         first = form.placement is None
-        self._set_placement(pl, origin)
+        self._set_placement(pl, origin, revision)
         if first:
             self.report("placement", cx=pl[0], cy=pl[1], qx=pl[2], qy=pl[3], rounds=form.agreement.round,
                         adopted=True)
 
-    def _set_placement(self, pl: tuple[float, float, float, float], origin: int) -> None:
+    def _set_placement(self, pl: tuple[float, float, float, float], origin: int, revision: int = 0) -> None:
         form = self._form()
-        form.placement, form.origin = pl, origin
-        form.roles.place(placement.place(form.template, (pl[0], pl[1]), (pl[2], pl[3])), (pl[0], pl[1]))
+        moved = form.placement is not None and self.pose is not None
+        if revision > form.revision:
+            form.revised_at = self._now()
+        form.placement, form.origin, form.revision = pl, origin, revision
+        form.roles.moved = revision > 0
+        form.roles.place(placement.place(form.template, (pl[0], pl[1]), (pl[2], pl[3])), (pl[0], pl[1]),
+                         self._pos() if moved else None)
         if self.phase == AGREE:
             self.phase = MOVE
             form.agreement.end()
 
+    def _revise(self, now: float) -> None:
+        """A body known dead blocks a point of my formation without standing on it
+        (``Bodies.off_point``): nobody can hold that point, and the body does not.  So,
+        with a majority, I move the formation onto the body — the centre by the body's
+        offset from the point — as revision 1 of its placement, which my broadcasts carry
+        and the team adopts as it adopts a placement.  Once a formation: two bodies off
+        two points cannot both be put right by one move."""
+        form = self._form()
+        if form.revision or form.placement is None or not self.board.quorum():
+            return
+        hit = self.bodies.off_point(form.roles.blocked(now), form.roles.targets, now)
+        if hit is None:
+            return
+        k, (bx, by) = hit
+        tx, ty = form.roles.targets[k]
+        cx, cy, qx, qy = form.placement
+        pl = (cx + (bx - tx), cy + (by - ty), qx, qy)
+        self.report("revised", role=k, dx=bx - tx, dy=by - ty, cx=pl[0], cy=pl[1])
+        self._set_placement(pl, self.id, 1)
+
     # -- move: roles (Section III, Algorithm 1) and driving (Section IV-B) --
     def _move_tick(self, now: float, peers: dict[int, Peer]) -> None:
+        self._revise(now)
         form, pos = self._form(), self._pos()
         roles = form.roles
         if not roles.assign(now, pos, peers, form.agreement.team_view):
@@ -283,9 +312,19 @@ class Robot(Actor):
         roles.step(now, pos, peers)
 
     # -- the switch (agents/actor.py) --
+    def _roles_filled(self, now: float, absent: int = 0) -> bool:
+        # moved onto a body, the formation is not complete until the move has reached the
+        # team: the done lines on my board until then may be the old placement's; and free
+        # roles wait for robots cut off, not known dead (docs/decisions.md, "Cut off, or dead?")
+        form = self._form()
+        if form.revision and now - form.revised_at < REVISION_GRACE:
+            return False
+        return super()._roles_filled(now, len(self.board.lapsed_within(ABSENT_FOR)))
+
     def _claims(self, now: float) -> dict[int, int]:
-        # the board's, and bodies on their points (agents/roles.py)
-        return self._form().roles.claims(now)
+        # the board's, and bodies on their points (agents/roles.py) — not those only near one
+        form = self._form()
+        return form.roles.claims(now, moved=bool(form.revision))
 
     def _finish(self, now: float) -> None:
         # the last formation is complete: hold the place, keep telling neighbours
@@ -310,8 +349,8 @@ class Robot(Actor):
             return
         mass = self._mass(form.agreement.out_sums) if self.phase == AGREE else None
         est = form.completion.estimator
-        rnd, place, origin, z, eta = (form.agreement.round, list(form.placement) if form.placement else [],
-                                      form.origin, est.z, est.eta)
+        place = [*form.placement, 1.0] if form.revision else list(form.placement) if form.placement else []
+        rnd, origin, z, eta = form.agreement.round, form.origin, est.z, est.eta
         self._broadcast_state(lambda lines, pulse: m.State(*header, rnd, mass, place, origin, z, eta, lines, pulse),
                               HEADER_BYTES + 60 + _mass_bytes(mass))
 

@@ -36,6 +36,7 @@ from formation.agents import assignment, control
 from formation.agents.board import Board
 from formation.agents.bodies import Bodies
 from formation.agents.config import RobotConfig
+from formation.agents.regroup import STILL_THERE
 from formation.agents.team import Outbox, Peer, Report
 from formation.transport import messages as m
 
@@ -48,6 +49,7 @@ RESERVE_FOR = 20.0          # s at most that such a robot leaves a point to the 
                             # assignment gave it, while that robot's line is unchanged, claiming
                             # nothing (a robot that decided on another view may never claim it)
 BODY = -1000                # claims[BODY - k]: point k is held by a dead robot's body
+LOOK_FROM = 0.6             # of the proximity range: how near a robot without a role goes to see a body
 
 Pos = tuple[float, float]
 Extra = int | float | str | bool | None
@@ -75,11 +77,20 @@ class Roles:
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
         self.nonce = 0
         self.told: set[int] = set()          # roles a neighbour said a body holds (word of a body)
+        self.moved = False                   # the formation has moved onto a body (agents/robot.py)
         self.joined = board.claimed(epoch)   # robots claimed its points before I began agreeing
                                              # on it: I come to a formation under way (``assign``)
 
-    def place(self, targets: list[Pos], centre: Pos) -> None:
+    def place(self, targets: list[Pos], centre: Pos, pos: Pos | None = None) -> None:
+        """The formation's points (again: ``pos``, where I stand as they move).  Done on my
+        point, I am done no longer if it moved away from me by more than the tolerance."""
         self.targets, self.centre = targets, centre
+        if pos is not None:
+            self.arrived = False
+            if self.done and self.role is not None and self.dist(pos) > self.cfg.tolerance:
+                self.done = False
+                self.board.set_own(done=False)
+                self._report("undone", role=self.role, reason="moved")
 
     def current_goal(self) -> Pos | None:
         if self.role is not None and self.targets:
@@ -115,19 +126,37 @@ class Roles:
         self.board.set_own(role=-1 if role is None else role, done=False)
         self._report("role", role=role, reason=reason, **extra)
 
-    def claims(self, now: float) -> dict[int, int]:
+    def claims(self, now: float, moved: bool | None = None) -> dict[int, int]:
         """robot -> role it holds on this formation: the board's live claims, and the roles
-        of robots presumed dead whose body stands at (or next to) their point — the body
-        fills the place, and nobody could get there anyway."""
+        of robots presumed dead whose body stands at (or next to) their point — nobody
+        could get there.  For the completion (``moved``: has the formation moved onto a
+        body once?), only the points a body fills (``Bodies.holding``): one that only
+        blocks a point leaves the formation short."""
         trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
         claims = self.board.claims(self.epoch, stale_too=not trusted)
+        if trusted:
+            claims.update(self._cut_off())
         blocked = self.blocked(now, trusted)
+        if blocked and moved is not None:
+            blocked = self.bodies.holding(blocked, self.targets, now, moved)
         if blocked:
             taken = set(claims.values())
             for role in blocked:
                 if role not in taken:
                     claims[BODY - role] = role      # one pseudo-claimant per blocked point
         return claims
+
+    def _cut_off(self) -> dict[int, int]:
+        """The claims of robots I stopped counting less than STILL_THERE s ago that are
+        done on their point, or that I never heard myself: cut off, a robot keeps its point
+        that long (agents/regroup.py).  One I heard that is not done I judge by where it
+        was (``blocked``): its body may lie short of its point."""
+        board, heard, out = self.board, self.bodies.peers, {}
+        for r in board.lapsed_within(STILL_THERE):
+            e = board.entries[r]
+            if e.epoch == self.epoch and e.role >= 0 and (e.done or r not in heard):
+                out[r] = e.role
+        return out
 
     def blocked(self, now: float, trusted: bool | None = None) -> dict[int, int]:
         """role -> what holds it instead of a robot: a body I know of (Bodies.roles), or
@@ -243,9 +272,13 @@ class Roles:
             self.negotiate(now, pos, peers)
             self.offer_trade(now, pos, peers)
         if self.role is None:
-            self.goal = control.surplus_goal(pos[0], pos[1], targets, self.centre, cfg.clearance,
-                                             self._keep_radius(), standing=self.bodies.standing(now),
-                                             room=2.0 * cfg.diameter)
+            look = None if self.moved else self.bodies.to_look_at(known, targets, now)
+            if look is not None:        # a body near a point, that nobody near it has seen: go and see
+                self.goal = control.toward(pos, look, LOOK_FROM * cfg.proximity)
+            else:
+                self.goal = control.surplus_goal(pos[0], pos[1], targets, self.centre, cfg.clearance,
+                                                 self._keep_radius(), standing=self.bodies.standing(now),
+                                                 room=2.0 * cfg.diameter)
         self._check_done(now, pos, peers)
 
     def _planned_for_another(self, k: int, now: float) -> bool:

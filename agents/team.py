@@ -30,6 +30,7 @@ from formation.transport import messages as m
 
 SEQ_BITS = 24           # a broadcast's seq is incarnation << SEQ_BITS plus its count
 MAX_AGE = 0.5           # s: a neighbour's broadcast is extrapolated over at most this age
+ABSENT_FOR = 60.0       # s: roles stand free this long for robots not heard lately and not known dead
 
 
 @dataclass(slots=True)
@@ -153,16 +154,18 @@ class Completion:
         return not confirm or (board.all_done(epoch) and board.quorum() and filled())
 
 
-def roles_filled(claims: Mapping[int, int], idle: int, roles: int) -> bool:
+def roles_filled(claims: Mapping[int, int], idle: int, roles: int, absent: int = 0) -> bool:
     """Is every role of a formation of ``roles`` held once (``claims``: holder -> role),
     or none free while a robot is ``idle`` (counted on it without a role; -1: the team
-    has gone on past it)?  "Every robot done" alone is not that: a robot without a role
-    is done at once, and one that takes the role of a robot it stopped counting is done
-    on the others' boards until its new line reaches them."""
+    has gone on past it) or ``absent`` (``Board.lapsed_within``: not counted lately, and not
+    known dead — a partition's other side, come back to fill the free roles when it
+    heals)?  "Every robot done" alone is not that: a robot without a role is done at
+    once, and one that takes the role of a robot it stopped counting is done on the
+    others' boards until its new line reaches them."""
     if idle < 0:
         return True
     held = set(claims.values())
-    return len(held) == len(claims) and (idle == 0 or len(held) >= roles)
+    return len(held) == len(claims) and (len(held) >= roles or (idle == 0 and absent == 0))
 
 
 class Report(NamedTuple):

@@ -103,3 +103,80 @@ def test_a_body_blocks_a_point_only_nearer_than_a_robot_could_drive_onto_it(bodi
     b.merge([Entry(2, 2, 0, 0, False, False, -1, False)])
     bodies.peers.put(2, peer(3.0, 0.0, 4.9, seq=2))
     assert bodies.roles(POINTS, 5.0) == ({1: 1} if blocks else {})
+
+
+def test_a_stale_robot_not_known_dead_stops_filling_its_point_once_it_would_have_left(bodies) -> None:
+    """Robot 1 fell silent on point 1 and nobody in its radio range found it dead: a
+    partition's other side, perhaps.  Cut off, a robot done on its point leaves it after
+    STILL_THERE s (agents/regroup.py), so its point stays blocked that long, then
+    is free; known dead (silent in radio range), its body blocks it for good."""
+    from formation.agents.regroup import STILL_THERE
+
+    b = bodies.board
+    bodies.peers.put(1, peer(1.02, 0.0, 0.0))
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, True), Entry(2, 1, 0, 0, False, False, -1, False)])
+    t = 1.0
+    while t < 5.0 + STILL_THERE + 2.0:      # robot 2 I hear all along; 1 lapses at 4-5 s
+        b.tick(t)
+        b.merge([Entry(2, int(t) + 1, 0, 0, False, False, -1, False)])
+        bodies.peers.put(2, peer(3.0, 0.0, t, seq=int(t) + 1))
+        if t == 6.0:
+            assert b.stale_robots() == {1} and bodies.roles(POINTS, t) == {1: 1}
+        t += 1.0
+    assert b.stale_robots() == {1} and bodies.roles(POINTS, t) == {}
+    b.forget(1)                                    # found dead: its body is there for good
+    assert bodies.roles(POINTS, t) == {1: 1}
+
+
+def test_a_body_off_a_point_blocks_it_without_holding_it_until_the_formation_moves_onto_it(bodies) -> None:
+    """Robot 1 died 8 cm short of point 1 (known dead: gone), in my sensor's view.  No robot
+    can stand on point 1, and the body, beyond OFF_POINT tolerances of it, does not fill
+    it: ``off_point`` says where the body lies, for the team to move the formation onto it.
+    Moved once already, or OFF_POINT_WAIT s after it died, the body holds the point."""
+    from formation.agents.bodies import OFF_POINT_WAIT
+
+    b = bodies.board
+    bodies.peers.put(1, peer(0.93, 0.0, 0.0))            # last heard 7 cm short, went on 1 cm
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, False)])
+    b.tick(2.0)
+    b.forget(1)                                           # silent in radio range: dead
+    bodies.nearby = [(0.92, 0.0)]
+    blocked = bodies.roles(POINTS, 3.0)
+    assert blocked == {1: 1}
+    assert bodies.holding(blocked, POINTS, 3.0, moved=False) == {}
+    k, at = bodies.off_point(blocked, POINTS, 3.0)
+    assert k == 1 and at == (0.92, 0.0)
+    assert bodies.holding(blocked, POINTS, 3.0, moved=True) == {1: 1}
+    assert bodies.holding(blocked, POINTS, 2.0 + OFF_POINT_WAIT, moved=False) == {1: 1}
+    moved = [(x - 0.08, y) for x, y in POINTS]            # the formation moved onto the body
+    assert bodies.holding(bodies.roles(moved, 3.0), moved, 3.0, moved=False) == {1: 1}
+    assert bodies.off_point(bodies.roles(moved, 3.0), moved, 3.0) is None
+
+
+def test_a_robot_i_hear_where_a_body_lay_does_not_move_the_formation(bodies) -> None:
+    b = bodies.board
+    bodies.peers.put(1, peer(0.93, 0.0, 0.0))
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, False)])
+    b.forget(1)
+    bodies.peers.put(2, peer(0.92, 0.0, 3.0))             # a live robot stands there now
+    bodies.nearby = [(0.92, 0.0)]
+    assert bodies.off_point(bodies.roles(POINTS, 3.0), POINTS, 3.0) is None
+
+
+def test_a_robot_without_a_role_goes_to_see_a_body_off_a_point_nobody_sees(bodies) -> None:
+    """Robot 1 died 8 cm short of point 1; nobody's sensor sees it, so nobody can move the
+    formation onto it: a robot without a role goes near enough to see it."""
+    from formation.agents.control import toward
+
+    b = bodies.board
+    bodies.peers.put(1, peer(0.92, 0.0, 0.0))
+    b.merge([Entry(1, 1, 0, 0, False, False, 1, False)])
+    b.tick(2.0)
+    b.forget(1)
+    bodies.nearby = []
+    blocked = bodies.roles(POINTS, 3.0)
+    assert bodies.to_look_at(blocked, POINTS, 3.0) == (0.92, 0.0)
+    assert toward((0.92, 2.0), (0.92, 0.0), 0.3) == (0.92, 0.3)
+    assert toward((0.92, 0.1), (0.92, 0.0), 0.3) == (0.92, 0.1)        # near enough already
+    bodies.nearby = [(0.92, 0.0)]                                        # there: seen
+    assert bodies.to_look_at(blocked, POINTS, 3.0) is None

@@ -180,6 +180,40 @@ def test_a_side_that_counts_the_other_back_completes_only_with_every_role_held_o
     assert problems(fig) == []
 
 
+def test_a_majority_that_cannot_fill_the_formation_waits_for_the_side_cut_off(tmp_path: Path) -> None:
+    """Campaign case 9638 (9 robots, 7 roles, a 4 | 5 partition from 13 s to 43 s): the
+    five, a majority, held five roles of the vee and counted the four they no longer heard
+    as dead — nobody in radio range had found them silent — and completed it two roles
+    short at 36.6 s.  They wait for them now, and the healed team fills every role."""
+    from formation.tools.study.campaign import scenario
+
+    data = scenario(9638, faults=True)
+    s = run(from_dict(data), seed=data["seed"], out=tmp_path)
+    healed = data["faults"][0]["until"]
+    vee = s["formations"][1]
+    assert vee["completed_at"] > healed
+    assert sum(r is not None for r in vee["assignment"]) == 7
+    assert verify(tmp_path).startswith("ok")
+
+
+def test_a_body_that_blocks_a_point_without_filling_it_gets_the_formation_moved_onto_it(tmp_path: Path) -> None:
+    """Campaign case 10130 (5 robots, a ring of 4): robot 3 died 9 cm from its point of the
+    ring.  The body blocked the point, the team counted it held and completed, and the body
+    was not on it (a role short).  Now a robot that senses the body moves the formation
+    onto it, and the body holds its role within the tolerance."""
+    from formation.tools.study.campaign import scenario
+
+    data = scenario(10130, faults=True)
+    s = run(from_dict(data), seed=data["seed"], out=tmp_path)
+    events = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
+    assert any(e.get("kind") == "revised" and e["epoch"] == 1 for e in events)
+    ring = s["formations"][1]
+    dead = data["faults"][0]["robot"]
+    assert ring["assignment"][dead] is not None
+    assert sum(r is not None for r in ring["assignment"]) == 4
+    assert verify(tmp_path).startswith("ok")
+
+
 def test_scenario_files_all_run(tmp_path: Path) -> None:
     """Every shipped scenario loads and runs (briefly) without error."""
     files = sorted((ROOT / "scenarios").rglob("*.toml"))

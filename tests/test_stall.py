@@ -75,16 +75,18 @@ def test_a_stall_mid_triangle_is_survived(tmp_path: Path, length: float, seed: i
 
 def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path) -> None:
     """Robot 2 stops 50 s in for 10 s, on its way to its point of the X (five points, six
-    robots; seed 10): the team takes it for dead, its body 10 cm from the point blocks it
-    (agents/bodies.py, ``blocking``), and the team completes the X without that point —
-    which `formation verify` accepts as blocked, and the world credits the stopped robot
-    with no role."""
+    robots; seed 10): the team takes it for dead, and its body, 10 cm from the point,
+    blocks it without standing on it (agents/bodies.py, ``holding``).  The surplus robot,
+    which senses the body, moves the X onto it (``revised``); robot 2, back, stands on
+    its point, and the X completes with all five roles held."""
     s, events, _ = _run(tmp_path, 50.0, 10.0, 10, start="fixed")
     x = s["formations"][1]
-    assert x["completed_at"] < 60.0 and x["assignment"][2] is None
-    assert len([r for r in x["assignment"] if r is not None]) == 4
+    moved = [e for e in events if e["kind"] == "revised" and e["epoch"] == 1]
+    assert moved and 50.0 < moved[0]["t"] < 60.0
     assert any(e["kind"] == "peer_down" and e["peer"] == 2 for e in events)
     assert any(e["kind"] == "peer_up" and e["peer"] == 2 and e["t"] >= 60.0 for e in events)
+    assert x["completed_at"] > 60.0 and x["assignment"][2] is not None
+    assert sorted(r for r in x["assignment"] if r is not None) == [0, 1, 2, 3, 4]
 
 
 def test_a_body_beyond_blocking_range_of_a_point_leaves_it_to_the_surplus_robot(tmp_path: Path) -> None:

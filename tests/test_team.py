@@ -7,6 +7,7 @@ import pytest
 
 from formation.agents.board import Board
 from formation.agents.team import (
+    ABSENT_FOR,
     MAX_AGE,
     Completion,
     PathPeer,
@@ -110,3 +111,36 @@ def test_every_robot_done_is_not_enough_while_a_role_is_free_or_held_twice() -> 
     assert board.all_done(0) and not roles_filled(board.claims(0), board.idle(0), 2)
     board.merge([Entry(1, 2, 1, 0, False, False, 0, False)])     # 1 has gone on to the next formation
     assert board.idle(0) == -1 and roles_filled(board.claims(0), board.idle(0), 2)
+
+
+def _three_of_four_held_and_robot_3_cut_off() -> Board:
+    board = Board(0, stale_after=4.0)
+    board.set_own(role=0, done=True)
+
+    def others(v: int) -> list[Entry]:
+        return [Entry(1, v, 0, 0, False, False, 1, True), Entry(2, v, 0, 0, False, False, 2, True)]
+
+    board.merge([*others(1), Entry(3, 1, 0, 0, False, False, -1, False)])
+    for t in range(1, 11):
+        board.tick(float(t))
+        board.merge(others(t + 1))
+    assert board.stale_robots() == {3} and board.idle(0) == 0 and board.quorum() and board.all_done(0)
+    return board
+
+
+def test_roles_stand_free_for_a_robot_cut_off_until_it_is_known_dead_or_long_unheard() -> None:
+    """Robots 0-2 hold three of four roles; robot 3 (no role) falls silent and nobody in
+    its radio range found it dead.  Cut off (a partition), it may come back and fill the
+    fourth: the formation is not complete without it for ABSENT_FOR s — unless it is
+    known dead, or the roles are held all the same."""
+    board = _three_of_four_held_and_robot_3_cut_off()
+    absent = len(board.lapsed_within(ABSENT_FOR))
+    assert absent == 1
+    assert not roles_filled(board.claims(0), board.idle(0), 4, absent)
+    assert roles_filled(board.claims(0), board.idle(0), 3, absent)      # all held: nothing to wait for
+    board.tick(10.0 + ABSENT_FOR)
+    assert 3 not in board.lapsed_within(ABSENT_FOR)                      # long unheard: it may be dead
+    board = _three_of_four_held_and_robot_3_cut_off()
+    board.forget(3)                                                      # found dead by a neighbour
+    assert board.lapsed_within(ABSENT_FOR) == set()
+    assert roles_filled(board.claims(0), board.idle(0), 4, 0)

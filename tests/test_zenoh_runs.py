@@ -124,10 +124,13 @@ def test_kill_9_of_a_robot_is_a_fault_and_the_rest_finish(tmp_path: Path, scenar
     assert [e["robot"] for e in downs] == [3]
     told = {e["robot"] for e in events if e["kind"] == "peer_down" and e["peer"] == 3}
     assert told == {0, 1, 2}                          # the others learnt it through liveliness
-    # three robots can fill both formations: they do, and the dead robot holds no role
+    # three robots can fill both formations: they do, and the dead robot holds no role —
+    # unless its body blocked a point and the team moved the formation onto it (the body
+    # fills that point: agents/robot.py, ``_revise``)
     assert s["completed"], s
-    for f in s["formations"]:
-        assert f["assignment"][3] is None
+    moved = {e["epoch"] for e in events if e["kind"] == "revised"}
+    for k, f in enumerate(s["formations"]):
+        assert f["assignment"][3] is None or k in moved, (k, f)
         roles = [r for r in f["assignment"] if r is not None]
         assert len(roles) == len(set(roles))
     _verify(out)                                      # (three robots up: three roles wanted)

@@ -87,7 +87,7 @@ class State(Header, frozen=True, tag="state", array_like=True):
 
     round: int                     # consensus instance the sums belong to (epoch, round)
     mass: Mass | None              # running sums to the intended receivers (None: none)
-    placement: list[float]         # agreed [cx, cy, theta_f] once known, else []
+    placement: list[float]         # agreed [cx, cy, qx, qy] once known (+ [1.0]: moved onto a body), else []
     placement_origin: int          # lowest robot id whose placement this is, -1 = none
     z: float                       # eq. 11 estimate of the share not yet done
     eta: float                     # eq. 11 integrator state
