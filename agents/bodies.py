@@ -2,19 +2,23 @@
 
 The world stops a robot it no longer hears, so a robot that died stays where it fell —
 an obstacle nobody will report, and a point nobody can take if it lies on one.  A robot
-presumed dead is one I heard of whose board line is gone or stale, when absence can be
-judged at all (``absence_trusted``: not while I am the one cut off, nor without a
-majority).  The proximity sensor sees robots the radio does not: one that died before I
+presumed dead is one I heard of whose board line is gone, or stale for less than
+STILL_THERE s (a robot cut off leaves its point after that), when absence can be judged
+at all (``absence_trusted``: not while I am the one cut off, nor without a majority).
+The proximity sensor sees robots the radio does not: one that died before I
 came into its range never told me where it lies; ``watch`` makes a robot sensed on my
 point, that no robot I hear accounts for, a body ("ghost") once it has stood there for
 the board's stale window.
 
-``Bodies`` answers: which points a body blocks (``roles``), what to steer round
-(``obstacles``), and where robots stand still (``standing``, for a robot without a role
-looking for room).  It tells a neighbour that claims a point a body blocks (``tell``: a
-robot that never came near the body would hold the point for ever), and says which
-points I was told of my sensor now sees free (``seen_free``).  It reads the board and the
-neighbour table it is given, and puts "body_sensed" and those words in its outbox.
+``Bodies`` answers: which points a body blocks (``roles``), which of those it fills
+(``holding``: near enough the point), where the sensor sees a body off the point it
+blocks (``off_point``: the team moves the formation onto it) and where to go to see one
+(``to_look_at``), what to steer round (``obstacles``), and where robots stand still
+(``standing``, for a robot without a role looking for room).  It tells a neighbour
+that claims a point a body blocks (``tell``: a robot that never came near the body would
+hold the point for ever), and says which points I was told of my sensor now sees free
+(``seen_free``).  It reads the board and the neighbour table it is given, and puts
+"body_sensed" and those words in its outbox.
 """
 
 from __future__ import annotations
