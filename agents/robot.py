@@ -288,8 +288,8 @@ class Robot(Actor):
         and the team adopts as it adopts a placement.  Once a formation: two bodies off
         two points cannot both be put right by one move."""
         form = self._form()
-        if form.revision or form.placement is None or not self.board.quorum():
-            return
+        if form.revision or form.placement is None or not self.bodies.nearby or not self.board.quorum():
+            return          # (no body in my sensor's view: nothing to see, the common case)
         hit = self.bodies.off_point(form.roles.blocked(now), form.roles.targets, now)
         if hit is None:
             return
@@ -323,8 +323,7 @@ class Robot(Actor):
 
     def _claims(self, now: float) -> dict[int, int]:
         # the board's, and bodies on their points (agents/roles.py) — not those only near one
-        form = self._form()
-        return form.roles.claims(now, moved=bool(form.revision))
+        return self._form().roles.claims(now, filled=True)
 
     def _finish(self, now: float) -> None:
         # the last formation is complete: hold the place, keep telling neighbours

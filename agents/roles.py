@@ -126,19 +126,18 @@ class Roles:
         self.board.set_own(role=-1 if role is None else role, done=False)
         self._report("role", role=role, reason=reason, **extra)
 
-    def claims(self, now: float, moved: bool | None = None) -> dict[int, int]:
+    def claims(self, now: float, filled: bool = False) -> dict[int, int]:
         """robot -> role it holds on this formation: the board's live claims, and the roles
         of robots presumed dead whose body stands at (or next to) their point — nobody
-        could get there.  For the completion (``moved``: has the formation moved onto a
-        body once?), only the points a body fills (``Bodies.holding``): one that only
-        blocks a point leaves the formation short."""
+        could get there.  With ``filled`` (for the completion), only the points a body fills
+        (``Bodies.holding``): one that only blocks a point leaves the formation short."""
         trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
         claims = self.board.claims(self.epoch, stale_too=not trusted)
         if trusted:
             claims.update(self._cut_off())
         blocked = self.blocked(now, trusted)
-        if blocked and moved is not None:
-            blocked = self.bodies.holding(blocked, self.targets, now, moved)
+        if blocked and filled:
+            blocked = self.bodies.holding(blocked, self.targets, now, self.moved)
         if blocked:
             taken = set(claims.values())
             for role in blocked:
