@@ -87,7 +87,7 @@ HEADER_BYTES = 80      # an upper bound of an encoded Header (its tag and fields
 
 def _pulse_bytes(p: m.Pulse) -> int:
     """An upper bound of an encoded pulse."""
-    return 12 + 6 * len(p.digests) + sum(8 + len(b) for _, b in p.sets)
+    return 15 + 6 * len(p.digests) + sum(8 + len(b) for _, b in p.sets) + 10 * len(p.dead)
 
 
 class _Publisher:
@@ -205,18 +205,23 @@ class Actor:
         if not up and rid != self.id and rid not in self.board.gone:
             self._hints.gone(rid, self.board.clock)
 
-    def peer_down(self, rid: int) -> None:
-        """Liveliness says robot ``rid`` is gone: stop waiting for it (board, neighbours).
-        Its last broadcast stays in ``peers`` if KEEPS_THE_GONE: its body lies there."""
+    def peer_down(self, rid: int, since: int | None = None, told: int | None = None) -> None:
+        """Robot ``rid`` is gone: stop waiting for it (board, neighbours).  With ``since``
+        it was found dead in radio range (``Board.found_since``) — by me, or by another
+        robot that ``told`` me — and the team is told (agents/deaths.py).  Its last
+        broadcast stays in ``peers`` if KEEPS_THE_GONE: its body lies there."""
         if rid == self.id or rid in self.board.gone:
             return
-        self.board.forget(rid)
+        self.board.forget(rid, since)
         if not self.KEEPS_THE_GONE:
             self.peers.pop(rid, None)
         if self.nbrs is not None:
             self.nbrs = [j for j in self.nbrs if j != rid]
             self._nbr_set = frozenset(self.nbrs)
-        self.report("peer_down", peer=rid)
+        if told is None:
+            self.report("peer_down", peer=rid)
+        else:
+            self.report("peer_down", peer=rid, told=told)
 
     def _tick_step(self) -> None:
         """One tick, and the timer for the next ``1 / _tick_rate()`` s on.  A robot's bug
@@ -384,7 +389,7 @@ class Actor:
         self._beat_at = now
         if self._hints.at:
             for rid in self._hints.due(now, self._heard_at, self._topology.__contains__, self.board.is_live):
-                self.peer_down(rid)
+                self.peer_down(rid, self.board.found_since(rid) if rid in self._topology else None)
         return True
 
     def _heard_at(self, rid: int) -> float:
@@ -408,6 +413,8 @@ class Actor:
                 for rid in back:
                     self.peer_up(rid)
                 self._set_nbrs()
+            for rid, since in self.board.told_dead(s.pulse):
+                self.peer_down(rid, since, told=s.sender)
         return True
 
     def _broadcast_state(self, build: Callable[[list[m.Entry], m.Pulse], m.State | m.PathState],

@@ -22,7 +22,9 @@ is *live* while its bit is in one of the last K periods' sets (K = stale_after /
 few bytes per robot per period, not a line per robot per second.  A robot taken for
 gone (dead, by its silence or its liveliness) whose bit is in a period after it went
 is live after all — a cut that healed, a stall — though I may never hear it myself
-(``merge_pulse`` names it; the actor takes it back, agents/actor.py).
+(``merge_pulse`` names it; the actor takes it back, agents/actor.py).  A robot found
+dead by a radio neighbour is told of in the pulse (agents/deaths.py, ``told_dead``):
+the whole team forgets it, not only the robots that could hear it.
 
 Why "every robot counted" means every robot: every robot of a connected team sets its
 bit each period, and a bit crosses one hop per broadcast until every digest agrees; so
@@ -50,6 +52,7 @@ from __future__ import annotations
 
 import math
 
+from formation.agents.deaths import Deaths
 from formation.agents.pulse import PULSE, Liveness, bits
 from formation.transport.messages import Entry, Pulse
 
@@ -78,7 +81,8 @@ class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_news", "_new", "_ring", "_in_ring", "_cursor",
-                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "_lapsed")
+                 "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "_lapsed",
+                 "deaths")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -86,6 +90,7 @@ class Board:
         self._version = incarnation << 24
         self.gone: set[int] = set()
         self._gone_at: dict[int, int] = {}        # gone robot -> the pulse period it went in
+        self.deaths = Deaths()                    # robots found dead by a radio neighbour (mine or another's)
         self.clock = 0.0
         self._pulse = Liveness(me, self.clock)
         self._exclude = 1 << me                   # me and the robots gone: the pulse marks them not
@@ -216,13 +221,14 @@ class Board:
         if self.clock - self._healed_at < (self.stale_after or 0.0):
             return
         self._healed_at = self.clock
+        self.deaths.retell(self.clock)
         for r in self.entries:
             if r not in self._stale:
                 self._news[r] = None
 
     def pulse(self) -> Pulse:
-        """The pulse my broadcast carries (agents/pulse.py)."""
-        return self._pulse.pulse(self.clock)
+        """The pulse my broadcast carries (agents/pulse.py), with the deaths I tell of."""
+        return self._pulse.pulse(self.clock, self.deaths.told(self.clock))
 
     def merge_pulse(self, sender: int, pulse: Pulse) -> list[int]:
         """A neighbour's pulse: its sets merged into mine, the robots live by them counted,
@@ -242,6 +248,21 @@ class Board:
             return []
         sets = live.sets.items()
         return sorted(r for r, went in self._gone_at.items() if any(q > went and s >> r & 1 for q, s in sets))
+
+    def told_dead(self, pulse: Pulse) -> list[tuple[int, int]]:
+        """The deaths a neighbour's pulse tells of that are news to me and that no bit of
+        mine refutes (agents/deaths.py): ``(robot, since)``, to be forgotten
+        (``forget(robot, since)``)."""
+        if not pulse.dead:
+            return []
+        latest, gone, me = self._pulse.latest, self.gone, self.me
+        return [(r, since) for r, since in pulse.dead
+                if r != me and r not in gone and ((q := latest(r)) is None or q < since)]
+
+    def found_since(self, robot: int) -> int:
+        """The period from which ``robot``, found dead now, has no bit by my sets."""
+        q = self._pulse.latest(robot)
+        return q + 1 if q is not None else self._pulse.period - (self._pulse.k or 1)
 
     # -- lines --
     def merge(self, lines: list[Entry]) -> None:
@@ -273,8 +294,12 @@ class Board:
             self._news[r] = None
             self.changed = True
 
-    def forget(self, robot: int) -> None:
-        """A robot is known to be gone (its process died): stop counting it."""
+    def forget(self, robot: int, since: int | None = None) -> None:
+        """A robot is known to be gone (its process died): stop counting it.  With
+        ``since`` (``found_since``, or as told), it was found dead by a radio neighbour,
+        and I tell the team (agents/deaths.py)."""
+        if robot != self.me and since is not None:
+            self.deaths.learn(robot, since, self.clock)
         if robot != self.me:
             self.gone.add(robot)
             self._gone_at[robot] = self._pulse.period
@@ -299,6 +324,7 @@ class Board:
         """A gone robot is back (a new process): take its lines again, any version."""
         self.gone.discard(robot)
         self._gone_at.pop(robot, None)
+        self.deaths.lives(robot)
         self._exclude &= ~(1 << robot)
 
     def lines(self) -> list[Entry]:

@@ -29,6 +29,7 @@ from collections.abc import Mapping
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.control import GUARD_TOUCH
+from formation.agents.deaths import TOLD_WITHIN
 from formation.agents.regroup import STILL_THERE
 from formation.agents.team import Outbox, Peer, Peers, Report, where
 from formation.transport import messages as m
@@ -191,20 +192,30 @@ class Bodies:
         know the body to be (my sensor's view of it, else where its robot was last heard).
         A body farther off blocks a point it does not hold — the team moves the formation
         onto it (``off_point``) — unless the formation has ``moved`` once already, or
-        OFF_POINT_WAIT s went by without a move: then it holds it too.  A body I was told
-        of, its teller judged."""
+        OFF_POINT_WAIT s went by without a move: then it holds it too.  A body I was only
+        told of holds nothing for me: its teller judged that it is in the way, not that it
+        fills the point (the teller, who sees it, completes the formation).  A robot stale
+        for less than TOLD_WITHIN s and not done holds nothing yet: were it dead, its body
+        would lie where it stopped, not where it was last heard going, and its neighbours'
+        word of its death is on its way (agents/deaths.py)."""
         tol, reach = self.cfg.tolerance, blocking(self.cfg.diameter)
+        board = self.board
+        unjudged = board.lapsed_within(TOLD_WITHIN)
         out = {}
         for k, j in blocked.items():
             tx, ty = targets[k]
-            if moved or (j < 0 and j != UNHEARD):
+            if moved:
                 out[k] = j
                 continue
-            off = OFF_POINT * tol if j == UNHEARD or j in self.board.gone else tol
+            if j < 0 and j != UNHEARD:
+                continue
+            off = OFF_POINT * tol if j == UNHEARD or j in board.gone else tol
             if j == UNHEARD:
                 at = self.ghosts
+            elif j in unjudged and not board.entries[j].done:
+                continue
             else:
-                since = self.board.dead_since(j)
+                since = board.dead_since(j)
                 if since is not None and now - since >= OFF_POINT_WAIT:
                     out[k] = j
                     continue

@@ -161,9 +161,14 @@ class Liveness:
             d = self._digests = [sets.get(p - i, 0) % DIGEST for i in range(n)]
         return d
 
-    def pulse(self, clock: float) -> Pulse:
-        """The pulse my broadcast carries: my digests, and the sets that changed since I
-        last sent them or that a neighbour heard lately lacks."""
+    def latest(self, robot: int) -> int | None:
+        """The latest period ``robot`` was live in, by my sets (None: not live)."""
+        b = 1 << robot
+        return next((q for q, s in self.at.items() if s & b), None)
+
+    def pulse(self, clock: float, dead: list[tuple[int, int]]) -> Pulse:
+        """The pulse my broadcast carries: my digests, the sets that changed since I last
+        sent them or that a neighbour heard lately lacks, and the deaths ``dead``."""
         sets = self.sets
         send = self.fresh
         self.fresh = set()
@@ -176,4 +181,4 @@ class Liveness:
                     send.update(qs)
         out = [(q, sets[q].to_bytes((sets[q].bit_length() + 7) // 8, "little"))
                for q in sorted(send, reverse=True) if sets.get(q)]
-        return Pulse(self.period, self.digests(), out)
+        return Pulse(self.period, self.digests(), out, dead)

@@ -192,7 +192,8 @@ class Robot(Actor):
     def _check_silent_neighbours(self, now: float) -> None:
         """A robot the world's topology lists as my radio neighbour, silent for the whole
         stale window, is not cut off from me: it is dead (or its radio is).  It no longer
-        counts towards the majority (agents/board.py, quorum)."""
+        counts towards the majority (agents/board.py, quorum), and I tell the team
+        (agents/deaths.py)."""
         stale = self.cfg.stale_after
         for j in list(self.nbrs or []):
             if j in self.board.gone or j not in self.board.entries:
@@ -200,7 +201,7 @@ class Robot(Actor):
             p = self.peers.get(j)
             if (p is None and now - self.agree_since > stale) or (p is not None and now - p.heard > stale):
                 if not self.board.is_live(j):
-                    self.peer_down(j)
+                    self.peer_down(j, self.board.found_since(j))
 
     def _check_quorum(self, now: float) -> None:
         active = self.phase in (AGREE, MOVE) and self.pose is not None

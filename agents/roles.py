@@ -36,6 +36,7 @@ from formation.agents import assignment, control
 from formation.agents.board import Board
 from formation.agents.bodies import Bodies
 from formation.agents.config import RobotConfig
+from formation.agents.deaths import TOLD_WITHIN
 from formation.agents.regroup import STILL_THERE
 from formation.agents.team import Outbox, Peer, Report
 from formation.transport import messages as m
@@ -134,7 +135,7 @@ class Roles:
         trusted = not self.board.stale_robots() or self.bodies.absence_trusted(now)
         claims = self.board.claims(self.epoch, stale_too=not trusted)
         if trusted:
-            claims.update(self._cut_off())
+            claims.update(self._cut_off(filled))
         blocked = self.blocked(now, trusted)
         if blocked and filled:
             blocked = self.bodies.holding(blocked, self.targets, now, self.moved)
@@ -145,15 +146,19 @@ class Roles:
                     claims[BODY - role] = role      # one pseudo-claimant per blocked point
         return claims
 
-    def _cut_off(self) -> dict[int, int]:
+    def _cut_off(self, filled: bool) -> dict[int, int]:
         """The claims of robots I stopped counting less than STILL_THERE s ago that are
         done on their point, or that I never heard myself: cut off, a robot keeps its point
         that long (agents/regroup.py).  One I heard that is not done I judge by where it
-        was (``blocked``): its body may lie short of its point."""
+        was (``blocked``): its body may lie short of its point.  With ``filled`` (for the
+        completion), one I never heard counts only once its death, had its neighbours
+        found one, would have reached me (agents/deaths.py, TOLD_WITHIN): until then its
+        role stands free."""
         board, heard, out = self.board, self.bodies.peers, {}
+        unjudged = board.lapsed_within(TOLD_WITHIN) if filled else ()
         for r in board.lapsed_within(STILL_THERE):
             e = board.entries[r]
-            if e.epoch == self.epoch and e.role >= 0 and (e.done or r not in heard):
+            if e.epoch == self.epoch and e.role >= 0 and (e.done or (r not in heard and r not in unjudged)):
                 out[r] = e.role
         return out
 

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from formation.agents.board import GOSSIP_SLICE, Board
-from formation.transport.messages import Entry
+from formation.agents.deaths import TELL_FOR
+from formation.transport.messages import Entry, Pulse
 
 
 def line(robot: int, version: int, epoch: int = 0, rnd: int = 0, stable: bool = False, more: bool = False,
@@ -284,3 +285,45 @@ def test_a_robot_taken_for_gone_whose_bit_is_in_a_later_period_is_back() -> None
     a.readmit(2)
     assert a.merge_pulse(1, b.pulse()) == []
     assert 2 not in a.gone
+
+
+def test_a_death_found_in_radio_range_is_told_hop_by_hop_and_refuted_by_life() -> None:
+    """Robot 1 finds robot 2 dead (silent in its radio range); robot 0, which never heard
+    2 — its own pulse stops counting 2 as it would a robot cut off — learns it from 1's
+    pulse, forgets 2, and passes the word on.  A robot whose sets hold 2's bit of a period at or after the death's
+    ``since`` takes the word for stale: 2 was live after its finder last heard of it."""
+    a, b, c = Board(0, stale_after=4.0), Board(1, stale_after=4.0), Board(2, stale_after=4.0)
+    for board in (a, b, c):
+        board.tick(0.0)
+    b.merge([c.own])
+    b.merge_pulse(2, c.pulse())
+    a.merge([c.own])
+    a.merge_pulse(1, b.pulse())                  # 0 knows 2 by 1's word only
+    for board in (a, b):
+        board.tick(4.0)                          # (2 is silent from period 0 on)
+    assert not b.is_live(2)
+    b.forget(2, b.found_since(2))                # found dead by its radio neighbour
+    told = b.pulse().dead
+    assert told and told[0][0] == 2
+    assert a.told_dead(b.pulse()) == told
+    a.forget(*told[0])
+    assert 2 in a.gone and 2 not in a.ever and a.pulse().dead == told   # passed on
+    assert a.told_dead(b.pulse()) == []          # (news once)
+    d = Board(3, stale_after=4.0)                # a robot that heard 2 live after it "died"
+    d.tick(4.0)
+    d.merge_pulse(2, Pulse(4, [0] * 5, [(4, (1 << 2).to_bytes(1, "little"))]))
+    assert d.told_dead(b.pulse()) == []
+    for board in (a, b):
+        board.tick(4.0 + TELL_FOR + 0.5)
+    assert b.pulse().dead == [] and a.pulse().dead == []     # told for TELL_FOR s
+
+
+def test_a_robot_taken_for_dead_that_comes_back_is_no_longer_told_of() -> None:
+    b = Board(1, stale_after=4.0)
+    b.tick(0.0)
+    b.merge([Entry(2, 1, 0, 0, False, False, -1, False)])
+    b.tick(5.0)
+    b.forget(2, b.found_since(2))
+    assert b.pulse().dead
+    b.readmit(2)
+    assert b.pulse().dead == [] and 2 not in b.deaths.since

@@ -30,7 +30,7 @@ GOLDEN = {
     ("paper_switching_team", 2): "3c460a03fdec566a3ec01a3083daa0431acb82ae4505780606053df64cd4ee6b",
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
     ("stress/loss30", 3): "6de5b0de40ea8658ffcababe1d07609d61f835e14e86719194781da3f5352994",
-    ("stress/crash_surplus", 2): "11f7d2d823ebb0a17fa40534b3a043649d552dda605527b67d710f464f4a8d67",
+    ("stress/crash_surplus", 2): "99de7706637c4b7365e0b5405fea26a772734d263a4db197fe7d0aafbd931a68",
     ("stress/partition", 2): "06e82d0067de893b50de80cae62272d619b52bed5323243e2a22a5f1ff6f8863",
 }
 BENCH_25_CHOICE = "5c082d0b4f2a029c7322bbcd48b941525f29016ade53a8f1466e621d2921e4f2"

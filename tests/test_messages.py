@@ -54,7 +54,7 @@ STATE_BYTES = bytes.fromhex(
     "3333333333cb3fc3333333333333029492cb3fe0000000000000cbbfd0000000000000cb3fe800000000000092010590"
     "94cb3ff0000000000000cb4000000000000000cb3fe0000000000000cb3ff000000000000000cb3fe3333333333333cb"
     "bfb999999999999a929903050102c3c204c2c09901020102c2c3ffc39301cb3fe0000000000000cbbfe0000000000000"
-    "930c95070005000091920cc4010a")
+    "940c95070005000091920cc4010a91920409")
 PATH_STATE_BYTES = bytes.fromhex(
     "dc0011aa706174685f737461746502a47465616d0009cb400a000000000000cb3ff8000000000000cb3fe00000000000"
     "00cbbfe8000000000000cb3fb999999999999acb4010000000000000cb3fb851eb851eb852cb3ff0000000000000cb3f"
@@ -66,7 +66,7 @@ def test_the_broadcasts_wire_bytes_are_fixed() -> None:
                 [1.0, 2.0, 0.5, 1.0], 0, 0.6, -0.1,
                 [m.Entry(3, 5, 1, 2, True, False, 4, False),
                  m.Entry(1, 2, 1, 2, False, True, -1, True, start=(1, 0.5, -0.5))],
-                m.Pulse(12, [7, 0, 5, 0, 0], [(12, bytes([0b1010]))]))
+                m.Pulse(12, [7, 0, 5, 0, 0], [(12, bytes([0b1010]))], [(4, 9)]))
     p = m.PathState(2, "team", 0, 9, 3.25, 1.5, 0.5, -0.75, 0.1, 4.0, 0.095, 1.0, 0.8, 0.05,
                     [m.Entry(2, 7, 0, 0, False, False, 1, True)])
     assert m.encode(s) == STATE_BYTES and m.encode(p) == PATH_STATE_BYTES
@@ -146,10 +146,13 @@ def test_non_finite_numbers_are_rejected(build, bad: float) -> None:
 
 
 def test_a_broadcast_with_lists_no_team_sends_is_rejected() -> None:
-    """A pulse's set, or the receivers of its sums, past a team of 8192 robots: refused
-    before anything of it is believed."""
+    """A pulse's set, its deaths, or the receivers of its sums, past a team of 8192 robots
+    (or more deaths than a robot tells at once): refused before anything of it is believed."""
     huge = m.Pulse(3, [0] * 5, [(3, b"\xff" * (m.MAX_SET_BYTES + 1))])
-    for msg in (state(pulse=huge), state(mass=m.Mass([1.0, 1.0], 1.0, list(range(9000)), []))):
+    no_such_robot = m.Pulse(3, [0] * 5, [], [(m.MAX_ROBOTS, 2)])
+    many_dead = m.Pulse(3, [0] * 5, [], [(r, 2) for r in range(m.MAX_DEAD + 1)])
+    for msg in (state(pulse=huge), state(pulse=no_such_robot), state(pulse=many_dead),
+                state(mass=m.Mass([1.0, 1.0], 1.0, list(range(9000)), []))):
         with pytest.raises(m.Rejected) as exc:
             m.decode(m.encode(msg))
         assert exc.value.reason == "oversized"

@@ -196,6 +196,25 @@ def test_a_majority_that_cannot_fill_the_formation_waits_for_the_side_cut_off(tm
     assert verify(tmp_path).startswith("ok")
 
 
+def test_a_death_its_neighbours_find_reaches_the_robots_that_never_heard_it(tmp_path: Path) -> None:
+    """Campaign case 10303 (13 robots, 9 roles, robot 4 crashes on its way to its point):
+    robots out of its range counted its claim when their pulse stopped counting it, as a
+    robot cut off keeps its point, and completed 3.9 s after the crash a role short.  Now
+    its neighbours tell the team it is dead, the others forget it, and a robot left over
+    takes its role before the formation completes."""
+    from formation.tools.study.campaign import scenario
+
+    data = scenario(10303, faults=True)
+    dead = data["faults"][0]["robot"]
+    s = run(from_dict(data), seed=data["seed"], out=tmp_path)
+    events = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
+    told = {e["robot"] for e in events if e.get("kind") == "peer_down" and e["peer"] == dead and "told" in e}
+    assert len(told) >= 3
+    second = s["formations"][1]
+    assert sum(r is not None for r in second["assignment"]) == 9
+    assert verify(tmp_path).startswith("ok")
+
+
 def test_a_body_that_blocks_a_point_without_filling_it_gets_the_formation_moved_onto_it(tmp_path: Path) -> None:
     """Campaign case 10130 (5 robots, a ring of 4): robot 3 died 9 cm from its point of the
     ring.  The body blocked the point, the team counted it held and completed, and the body

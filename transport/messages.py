@@ -45,6 +45,8 @@ class Pulse(msgspec.Struct, frozen=True, array_like=True):
     digests: list[int]             # digests[i]: the sender's set of period - i, modulo a prime
     sets: list[tuple[int, bytes]]  # (period, set): bit r of the little-endian bytes is robot r;
                                    # only the sets a neighbour of the sender lacks
+    dead: list[tuple[int, int]] = []   # (robot, since): found dead by a radio neighbour, no bit
+                                       # from period since on (agents/deaths.py); told for a while
 
 
 class Sums(msgspec.Struct, frozen=True, array_like=True):
@@ -266,11 +268,13 @@ EVENT_FIELDS = frozenset({"type", "t", "robot", "kind", "epoch"})   # a trace ev
 
 
 MAX_PULSE = 16            # a pulse's digests, and its sets: at most this many of each
+MAX_DEAD = 64             # a pulse's deaths told (a robot tells those it learned in the last 2 s)
 
 
 def _pulse_ok(p: Pulse | None) -> bool:
     return p is None or (len(p.digests) <= MAX_PULSE and len(p.sets) <= MAX_PULSE
-                         and all(len(b) <= MAX_SET_BYTES for _, b in p.sets))
+                         and all(len(b) <= MAX_SET_BYTES for _, b in p.sets)
+                         and len(p.dead) <= MAX_DEAD and all(0 <= r < MAX_ROBOTS for r, _ in p.dead))
 
 
 def _fits(s: State | PathState) -> bool:

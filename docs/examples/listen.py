@@ -53,7 +53,7 @@ STRUCTS = {
     "Mass": "values weight to off:[Sums]",
     "Sums": "to values weight",
     "Entry": "robot version epoch round stable more role done start=nil",
-    "Pulse": "period digests sets",
+    "Pulse": "period digests sets dead=[]",
 }
 CONTEXT = b"formation-auth-v2\x00"      # the envelope: body | counter (8 bytes) | tag (16 bytes)
 CTR_LEN, TAG_LEN = 8, 16
