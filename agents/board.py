@@ -32,17 +32,14 @@ within the team's diameter in broadcasts every live robot is a member on every b
 A member whose line has not arrived yet answers "no" to every question (``_unlined``),
 and a member's line is the newest I know: every change of a line is news, passed on
 in the next broadcast (one hop per broadcast, in order, none skipped), and what a lost
-message fails to bring the rotation (below) brings.  So "every robot settled", "every
-robot done" are asked of every live robot and answered from its own latest word.
+message fails to bring the rotation (agents/gossip.py) brings.  So "every robot
+settled", "every robot done" are asked of every live robot and answered from its own
+latest word.
 
-What goes in a broadcast (``gossip``), within ``room`` bytes: my line; the lines that
-changed since my last broadcast (news, oldest first; what does not fit waits for the
-next); the lines first heard in the last ``GOSSIP_NEW_FOR`` seconds (a robot new to me
-is likely new to my neighbours); and a rotating slice of the rest (a line a neighbour
-missed, or a new neighbour, is made up within one rotation).  When robots I had
-stopped counting come back (a partition heals), every line I count is news once: the
-other side missed all of it.  No line is re-sent because time passed: a team that
-agrees is quiet, and its airtime per robot does not grow with its size.
+What goes in a broadcast, within the room a datagram leaves, is agents/gossip.py's:
+my line, the news, the lines first heard lately and a rotating slice of the rest.  When
+robots I had stopped counting come back (a partition heals), every line I count is news
+once: the other side missed all of it.  No line is re-sent because time passed.
 
 The questions are asked every tick, so the board keeps a census of the lines it counts
 (by epoch, round, flags, claims) and answers from it without a pass over the lines.
@@ -53,14 +50,9 @@ from __future__ import annotations
 import math
 
 from formation.agents.deaths import Deaths
+from formation.agents.gossip import Gossip
 from formation.agents.pulse import PULSE, Liveness, bits
 from formation.transport.messages import Entry, Pulse
-
-GOSSIP_FULL = 24           # a board of up to this many counted lines goes whole, room permitting
-GOSSIP_SLICE = 4           # larger: this many of the other lines per broadcast, in rotation
-GOSSIP_NEW_FOR = 2.0       # s (my clock): a line first heard this recently goes in every broadcast
-LINE_BYTES = 20            # upper bounds of an encoded line (robot ids < 65536, versions < 2^32)
-START_LINE_BYTES = 40      # ... with a start (team view)
 
 _Round = tuple[int, int, bool, bool]        # (epoch, round, stable, more)
 
@@ -73,14 +65,10 @@ def _bump(census: dict, k: object, by: int) -> None:
         del census[k]
 
 
-def line_bytes(e: Entry) -> int:
-    return LINE_BYTES if e.start is None else START_LINE_BYTES
-
-
 class Board:
     __slots__ = ("me", "entries", "_version", "changed", "gone", "clock", "_stale_after", "ever",
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
-                 "_news", "_new", "_ring", "_in_ring", "_cursor",
+                 "_gossip",
                  "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "_lapsed",
                  "deaths")
 
@@ -110,11 +98,7 @@ class Board:
         # (epoch, round) of every other robot's line, counted or not (see ``ahead``)
         self._others: dict[tuple[int, int], int] = {}
         # gossip: news since my last broadcast, lines first heard lately, the rotation
-        self._news: dict[int, None] = {}
-        self._new: dict[int, float] = {}                   # robot -> my clock when first heard
-        self._ring: list[int] = []
-        self._in_ring: set[int] = set()
-        self._cursor = 0
+        self._gossip = Gossip()
         self._unlined: set[int] = set()                    # live robots whose line I lack
         self._healed_at = -math.inf
         own = Entry(me, self._version, 0, 0, False, False, -1, False)
@@ -178,7 +162,7 @@ class Board:
         self._version += 1
         new["version"] = self._version
         self._replace(e, Entry(**new), True)
-        self._news[self.me] = None
+        self._gossip.news[self.me] = None
         self.changed = True
 
     # -- the pulse --
@@ -224,7 +208,7 @@ class Board:
         self.deaths.retell(self.clock)
         for r in self.entries:
             if r not in self._stale:
-                self._news[r] = None
+                self._gossip.news[r] = None
 
     def pulse(self) -> Pulse:
         """The pulse my broadcast carries (agents/pulse.py), with the deaths I tell of."""
@@ -280,18 +264,15 @@ class Board:
             if cur is None:
                 self.keys_version += 1
                 self.ever.add(r)
-                self._new[r] = self.clock
+                self._gossip.first_heard(r, self.clock)
                 self._unlined.discard(r)
-                if r not in self._in_ring:
-                    self._in_ring.add(r)
-                    self._ring.append(r)
             elif not counted:
                 self._stale.discard(r)     # heard of again: counted again
                 self.keys_version += 1
             self._replace(cur, e, counted)
             # a line that advanced is word from its robot: live in this period
             self._pulse.mark(1 << r, self._pulse.period)
-            self._news[r] = None
+            self._gossip.news[r] = None
             self.changed = True
 
     def forget(self, robot: int, since: int | None = None) -> None:
@@ -316,8 +297,7 @@ class Board:
             self._exclude |= 1 << robot
             self._unlined.discard(robot)
             self._pulse.lack.pop(robot, None)
-            self._news.pop(robot, None)
-            self._new.pop(robot, None)
+            self._gossip.drop(robot)
             self.changed = True
 
     def readmit(self, robot: int) -> None:
@@ -332,64 +312,12 @@ class Board:
         return list(self.live())
 
     def gossip(self, room: int = 1 << 30) -> list[Entry]:
-        """What I pass on in one broadcast, within ``room`` bytes (see the module's
-        docstring); news that does not fit stays news."""
-        entries, stale, me = self.entries, self._stale, self.me
-        news = self._news
-        cost = line_bytes(entries[me])
-        pick = {me: None}
-        if len(entries) - len(stale) <= GOSSIP_FULL:
-            whole = [r for r in entries if r != me and r not in stale]
-            if cost + sum(line_bytes(entries[r]) for r in whole) <= room:
-                news.clear()
-                return [entries[me], *(entries[r] for r in whole)]
-            # (the whole board does not fit: news first and the rest in rotation, as a
-            # large board goes — cut at the room in the board's own order, the same lines
-            # would be left out of every broadcast, and their news would never leave)
-        new = self._new
-        cutoff = self.clock - GOSSIP_NEW_FOR
-        while new:
-            r = next(iter(new))
-            if new[r] >= cutoff:
-                break
-            del new[r]
-        full = False
-        for r in (*news, *new):
-            if r in pick or r not in entries or r in stale:
-                continue
-            c = line_bytes(entries[r])
-            if cost + c > room:
-                full = True
-                break
-            cost += c
-            pick[r] = None
-        for r in pick:
-            news.pop(r, None)
-        if not full:
-            for r in [r for r in news if r not in entries or r in stale]:
-                del news[r]
-        ring, n = self._ring, len(self._ring)
-        i, taken = self._cursor, 0
-        for _ in range(n):
-            if taken >= GOSSIP_SLICE:
-                break
-            r = ring[i % n]
-            i += 1
-            if r not in pick and r in entries and r not in stale:
-                c = line_bytes(entries[r])
-                if cost + c > room:
-                    break
-                cost += c
-                pick[r] = None
-                taken += 1
-        self._cursor = i % n if n else 0
-        return [entries[r] for r in pick]
+        """What I pass on in one broadcast, within ``room`` bytes (agents/gossip.py)."""
+        return self._gossip.pick(self.entries, self._stale, self.me, self.clock, room)
 
     def requeue(self, lines: list[Entry]) -> None:
         """Lines a broadcast had to leave out after all: news again, first in line."""
-        again = {e.robot: None for e in lines}
-        again.update(self._news)
-        self._news = again
+        self._gossip.requeue(lines)
 
     def live(self):
         """Lines still counted: mine, and those of robots live in the pulse (robots stop

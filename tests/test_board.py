@@ -7,8 +7,9 @@ import itertools
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation.agents.board import GOSSIP_SLICE, Board
+from formation.agents.board import Board
 from formation.agents.deaths import TELL_FOR
+from formation.agents.gossip import GOSSIP_SLICE
 from formation.transport.messages import Entry, Pulse
 
 
