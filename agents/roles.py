@@ -150,15 +150,21 @@ class Roles:
         """The claims of robots I stopped counting less than STILL_THERE s ago that are
         done on their point, or that I never heard myself: cut off, a robot keeps its point
         that long (agents/regroup.py).  One I heard that is not done I judge by where it
-        was (``blocked``): its body may lie short of its point.  With ``filled`` (for the
-        completion), one I never heard counts only once its death, had its neighbours
-        found one, would have reached me (agents/deaths.py, TOLD_WITHIN): until then its
-        role stands free."""
+        was (``blocked``): its body may lie short of its point.  For TOLD_WITHIN s after it
+        stopped counting — until word of its death, had its neighbours found one, would
+        have reached me (agents/deaths.py) — any claim stands for what I take, and only a
+        done one for the completion (``filled``): its point is neither free nor filled yet.
+        A partition's far side does not lapse at once (each robot's last bit crossed the
+        cut or did not), and a robot of the minority that still counted a majority took
+        the point of one lapsed early, done on it since — campaign case 10365: a role held
+        twice."""
         board, heard, out = self.board, self.bodies.peers, {}
-        unjudged = board.lapsed_within(TOLD_WITHIN) if filled else ()
+        unjudged = board.lapsed_within(TOLD_WITHIN)
         for r in board.lapsed_within(STILL_THERE):
             e = board.entries[r]
-            if e.epoch == self.epoch and e.role >= 0 and (e.done or (r not in heard and r not in unjudged)):
+            if e.epoch != self.epoch or e.role < 0:
+                continue
+            if e.done or ((not filled) if r in unjudged else r not in heard):
                 out[r] = e.role
         return out
 
@@ -183,14 +189,18 @@ class Roles:
         heal with me away; nor do I hold it: a majority on the other side of the cut
         counts my line stale and gives the point to another robot — claiming it still
         would hold the role twice when they complete.  Back in touch, I take a point that
-        is free, like any robot without a role."""
+        is free, like any robot without a role — TEAM_GRACE s after I last regrouped (called
+        once a second while I do): my board, cut off, lacks what the team said meanwhile,
+        and the heal's news takes a broadcast or two (campaign case 10276: a robot took a
+        point as free 2 ms after it heard the team again, on which another robot had been
+        done for 6 s, and the team completed with the role held twice)."""
         if self.done:
             self.done = self.arrived = False
             self.board.set_own(done=False)
             self._report("undone", role=self.role, reason="regroup")
+        self.surplus_since = now
         if self.role is not None:
             self.set_role(None, "regroup")
-            self.surplus_since = now
             self.planned = {}
 
     def check_taken_by_done(self, now: float, pos: Pos) -> None:

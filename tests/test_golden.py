@@ -31,7 +31,7 @@ GOLDEN = {
     ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
     ("stress/loss30", 3): "6de5b0de40ea8658ffcababe1d07609d61f835e14e86719194781da3f5352994",
     ("stress/crash_surplus", 2): "99de7706637c4b7365e0b5405fea26a772734d263a4db197fe7d0aafbd931a68",
-    ("stress/partition", 2): "06e82d0067de893b50de80cae62272d619b52bed5323243e2a22a5f1ff6f8863",
+    ("stress/partition", 2): "02a0e21a43f4ff490d276430724c91295415f6e6f9dec3b0b9fba6a12889caf8",
 }
 BENCH_25_CHOICE = "5c082d0b4f2a029c7322bbcd48b941525f29016ade53a8f1466e621d2921e4f2"
 

@@ -9,6 +9,7 @@ import pytest
 from formation.agents.board import Board
 from formation.agents.bodies import TELL_EVERY, UNHEARD, Bodies
 from formation.agents.config import RobotConfig
+from formation.agents.deaths import TOLD_WITHIN
 from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, TEAM_GRACE, Roles
 from formation.agents.team import Out, Peer, Peers, Report
 from formation.transport import messages as m
@@ -317,3 +318,36 @@ def test_a_robot_that_comes_to_a_formation_under_way_takes_only_a_point_its_full
     assert r.role == 1                                         # the free one, not the nearer
     fresh = roles_of(2)                                        # nobody claims yet: the Hungarian
     assert fresh.assign(0.0, (0.1, 0.0), {0: peer(0.9, 0.0)}, lambda: None) and fresh.role == 0
+
+
+def test_a_claim_just_lapsed_stands_for_what_i_take_and_a_told_body_fills_nothing() -> None:
+    """Robot 1 claims point 1, not done, and stops counting on my board (crashed, or cut
+    off: a partition's far side lapses robot by robot).  For TOLD_WITHIN s its point is
+    neither free for me to take nor filled for the completion — word of its death would
+    come by then (agents/deaths.py).  After that, a robot I heard is judged by its body,
+    which lies off the point: the point is free.  A body I was only told of blocks the
+    point but does not fill it."""
+    r = roles_of(0)
+    board, peers = r.board, r.bodies.peers
+    board.tick(0.0)
+    claim(r, 1, 1)
+    peers.put(1, peer(0.6, 0.0))              # heard directly, last 40 cm short of point 1
+    board.merge([Entry(2, 1, 0, 0, False, False, 0, False)])     # robot 2: never heard directly
+
+    def still_there(t: float) -> None:        # robots 3 and 4, heard, without a role: my majority
+        for j in (3, 4):
+            board.merge([Entry(j, int(10 * t), 0, 0, False, False, -1, False)])
+            peers.put(j, Peer(2.0, 2.0, 0.0, 0.0, t, t, 0, 1.0, 0.0, int(10 * t)))
+
+    still_there(0.0)
+    board.tick(4.0)                           # robots 1 and 2 lapse
+    still_there(4.0)
+    assert board.lapsed_within(TOLD_WITHIN) == {1, 2}
+    assert r.claims(4.5) == {1: 1, 2: 0}
+    assert r.claims(4.5, filled=True) == {}
+    board.tick(8.5)
+    still_there(8.5)
+    assert r.claims(8.5) == {2: 0}            # 1 judged by its body; 2, never heard, stands
+    r.told.add(1)                             # a neighbour says a body holds point 1
+    assert r.claims(8.5) == {2: 0, BODY - 1: 1}
+    assert r.claims(8.5, filled=True) == {2: 0}

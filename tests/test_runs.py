@@ -215,6 +215,21 @@ def test_a_death_its_neighbours_find_reaches_the_robots_that_never_heard_it(tmp_
     assert verify(tmp_path).startswith("ok")
 
 
+def test_a_minority_robot_takes_no_point_of_a_robot_its_side_lost_a_moment_ago(tmp_path: Path) -> None:
+    """Campaign case 10365 (21 robots, a ring of 19, a 7 | 14 partition from 18 s): the
+    far side lapses robot by robot on a minority robot's board, as each robot's last bit
+    crossed the cut or did not.  Still counting a majority, robot 20 took the point of
+    robot 11, lapsed first, that had been done on it for 0.7 s; the majority completed
+    with the role held twice.  A claim just lapsed now stands for TOLD_WITHIN s."""
+    from formation.tools.study.campaign import scenario
+
+    data = scenario(10365, faults=True)
+    s = run(from_dict(data), seed=data["seed"], out=tmp_path)
+    roles = [r for r in s["formations"][0]["assignment"] if r is not None]
+    assert len(roles) == len(set(roles)) == 19
+    assert verify(tmp_path).startswith("ok")
+
+
 def test_a_body_that_blocks_a_point_without_filling_it_gets_the_formation_moved_onto_it(tmp_path: Path) -> None:
     """Campaign case 10130 (5 robots, a ring of 4): robot 3 died 9 cm from its point of the
     ring.  The body blocked the point, the team counted it held and completed, and the body

@@ -91,13 +91,18 @@ def test_a_stall_of_a_robot_the_team_cannot_do_without_for_the_x(tmp_path: Path)
 
 def test_a_body_beyond_blocking_range_of_a_point_leaves_it_to_the_surplus_robot(tmp_path: Path) -> None:
     """The same stall on seed 1 leaves robot 2's body 13.2 cm from its point, just beyond
-    ``blocking``: the surplus robot 5 takes the point while robot 2 is taken for dead and
-    drives onto it round the body; robot 2, back, loses its old claim to robot 5.  The X
-    completes with all five roles held."""
+    ``blocking``: the surplus robot 5, out of robot 2's radio range, takes the point once
+    its neighbours' word that robot 2 is dead reaches it (agents/deaths.py), and drives
+    onto it round the body; robot 2, back before robot 5 got there and nearer, wins it
+    back by Algorithm 1.  The X completes with all five roles held once."""
     s, events, _ = _run(tmp_path, 50.0, 10.0, 1, start="fixed")
     x = s["formations"][1]
-    assert x["assignment"][2] is None and x["assignment"][5] == 3
+    told = next(e["t"] for e in events if e["kind"] == "peer_down" and e["robot"] == 5 and e["peer"] == 2)
+    took = next(e["t"] for e in events if e["kind"] == "role" and e["robot"] == 5 and e["t"] > 50.0
+                and e["reason"] == "available")
+    assert 50.0 < told <= took < 60.0
     assert sorted(r for r in x["assignment"] if r is not None) == [0, 1, 2, 3, 4]
+    assert [x["assignment"][2], x["assignment"][5]].count(3) == 1
     took = next(e for e in events if e["robot"] == 5 and e["kind"] == "role" and e["epoch"] == 1
                 and 50.0 < e["t"] < 60.0)
     assert (took["role"], took["reason"]) == (3, "available")
