@@ -49,6 +49,8 @@ TEAM_GRACE = 2.0            # s a robot the team view leaves without a role wait
 RESERVE_FOR = 20.0          # s at most that such a robot leaves a point to the robot the team's
                             # assignment gave it, while that robot's line is unchanged, claiming
                             # nothing (a robot that decided on another view may never claim it)
+STUCK_AFTER = 15.0          # s without coming PROGRESS m nearer my point: I am stuck, and may
+PROGRESS = 0.05             # offer a trade to a robot done on its point
 BODY = -1000                # claims[BODY - k]: point k is held by a dead robot's body
 LOOK_FROM = 0.6             # of the proximity range: how near a robot without a role goes to see a body
 
@@ -77,6 +79,7 @@ class Roles:
         self.offer: tuple[int, int | None, int, int, float] | None = None  # (to, mine, yours, nonce, sent at)
         self.traded: dict[int, float] = {}                 # robot -> when we traded roles
         self.nonce = 0
+        self._best: tuple[int | None, float, float] = (None, math.inf, -math.inf)   # (role, nearest, when)
         self.told: set[int] = set()          # roles a neighbour said a body holds (word of a body)
         self.moved = False                   # the formation has moved onto a body (agents/robot.py)
         self.joined = board.claimed(epoch)   # robots claimed its points before I began agreeing
@@ -284,7 +287,7 @@ class Roles:
                 self.set_role(assignment.nearest(pos, targets, free), "available")
         if rule == "negotiate":
             self.negotiate(now, pos, peers)
-            self.offer_trade(now, pos, peers)
+            self.offer_trade(now, pos, peers, self._stuck(now, pos))
         if self.role is None:
             look = None if self.moved else self.bodies.to_look_at(known, targets, now)
             if look is not None:        # a body near a point, that nobody near it has seen: go and see
@@ -415,7 +418,19 @@ class Roles:
             self.lose(msg.role, msg.sender, now, pos)
 
     # ------------------------------------------------------------------ trading
-    def offer_trade(self, now: float, pos: Pos, peers: Mapping[int, Peer]) -> None:
+    def _stuck(self, now: float, pos: Pos) -> bool:
+        """Have I come no PROGRESS m nearer my point for STUCK_AFTER s?  Held off by the
+        robots done around an inner point (their fields close the gaps between them, a
+        local minimum), I would wait there for good: campaign case 10325, three robots
+        0.5-0.95 m from points of a grid for 1,100 s."""
+        role, best, since = self._best
+        d = self.dist(pos)
+        if self.role != role or d < best - PROGRESS:
+            self._best = (self.role, d, now)
+            return False
+        return self.role is not None and not self.done and now - since >= STUCK_AFTER
+
+    def offer_trade(self, now: float, pos: Pos, peers: Mapping[int, Peer], stuck: bool = False) -> None:
         """Offer the neighbour with whom a trade of roles saves most (see
         agents/assignment.py, trading roles) to trade; one offer at a time, none while a
         negotiation is open or once done (a done robot keeps its role).  Between two
@@ -425,7 +440,10 @@ class Roles:
         whatever their ids (with M < N, who is left out is otherwise down to the order
         in which conflicts were settled).  Without a majority I offer nothing, as I take
         no free point (``step``): cut off, I may be regrouping and would drop the point
-        again (campaign case 9739: a point lost so just before the completion)."""
+        again (campaign case 9739: a point lost so just before the completion).  Stuck
+        (``_stuck``), I offer robots done on their points too, whatever their ids (a done
+        robot offers nothing): the one whose point I stand nearer, with the trade's saving,
+        goes on to mine from beside it."""
         if self.done or self.pending or (self.offer is not None and now - self.offer[4] < NEGOTIATE_RETRY) \
                 or not self.board.quorum():
             return
@@ -436,8 +454,8 @@ class Roles:
         blocked: dict[int, int] | None = None        # points a body stands on: not worth taking
         for j, p in peers.items():
             e = entries.get(j)
-            if (j > self.me and self.role is not None) or e is None or e.epoch != self.epoch or e.done \
-                    or not 0 <= e.role < n or e.role == self.role:
+            if e is None or e.epoch != self.epoch or not 0 <= e.role < n or e.role == self.role \
+                    or (e.done and not stuck) or (j > self.me and self.role is not None and not e.done):
                 continue
             share = assignment.swap_gain(pos, mine, self.targets[e.role])
             gain = share + assignment.swap_gain((p.x, p.y), self.targets[e.role], mine)
@@ -452,15 +470,16 @@ class Roles:
         self.nonce += 1
         self.offer = (j, self.role, yours, self.nonce, now)
         self.out.append(m.Swap(self.me, self.team, self.epoch, j, -1 if self.role is None else self.role, yours,
-                               share, self.nonce))
+                               share, self.nonce, stuck))
 
     def on_swap(self, msg: m.Swap, now: float, pos: Pos) -> None:
-        """A trade offer: made when I still hold ``yours``, am free (not done, nothing
-        open), count a majority (``offer_trade``) and, with my own share from where I
-        stand, it saves enough."""
+        """A trade offer: made when I still hold ``yours``, am free (not done — unless the
+        offer is a stuck robot's, for its point — and nothing open), count a majority
+        (``offer_trade``) and, with my own share from where I stand, it saves enough."""
         n = len(self.targets)
         mine = None if msg.mine < 0 else msg.mine
-        ok = (self.role == msg.yours and (mine is None or mine < n) and not self.done and not self.pending
+        ok = (self.role == msg.yours and (mine is None or mine < n) and not self.pending
+              and (not self.done or (msg.stuck and mine is not None))
               and (self.offer is None or now - self.offer[4] >= NEGOTIATE_RETRY) and self.board.quorum())
         if ok:
             ok = msg.gain + assignment.swap_gain(pos, self.targets[msg.yours], self._point(mine)) \

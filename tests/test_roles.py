@@ -10,7 +10,7 @@ from formation.agents.board import Board
 from formation.agents.bodies import TELL_EVERY, UNHEARD, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.deaths import TOLD_WITHIN
-from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, TEAM_GRACE, Roles
+from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, STUCK_AFTER, TEAM_GRACE, Roles
 from formation.agents.team import Out, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.messages import Entry
@@ -351,3 +351,36 @@ def test_a_claim_just_lapsed_stands_for_what_i_take_and_a_told_body_fills_nothin
     r.told.add(1)                             # a neighbour says a body holds point 1
     assert r.claims(8.5) == {2: 0, BODY - 1: 1}
     assert r.claims(8.5, filled=True) == {2: 0}
+
+
+def test_a_robot_stuck_short_of_its_point_trades_with_a_robot_done_beside_it() -> None:
+    """Robot 0 holds point 0 but stands held off beyond robot 1, done on point 1: it
+    offers robot 1 nothing until it has come no nearer for STUCK_AFTER s, then a trade
+    marked ``stuck``, which robot 1, done, takes (the pair saves 0.6 m^2); an offer not
+    marked so it refuses, as a done robot keeps its role."""
+    stuck, done = roles_of(0), roles_of(1)
+    for r in (stuck, done):
+        claim(r, 2, -1)                       # a third robot: my majority
+    stuck.set_role(0, "hungarian")
+    claim(stuck, 1, 1, done=True)
+    outbox(stuck)
+    where = (1.3, 0.0)
+    stuck.step(1.0, where, {1: peer(1.0, 0.0)})
+    stuck.step(1.0 + STUCK_AFTER - 0.5, where, {1: peer(1.0, 0.0)})
+    assert not [x for x in outbox(stuck) if isinstance(x, m.Swap)]
+    stuck.step(1.0 + STUCK_AFTER + 0.5, where, {1: peer(1.0, 0.0)})
+    (offer,) = [x for x in outbox(stuck) if isinstance(x, m.Swap)]
+    assert (offer.to, offer.mine, offer.yours, offer.stuck) == (1, 0, 1, True)
+
+    done.set_role(1, "hungarian")
+    claim(done, 0, 0)
+    done._check_done(2.0, (1.0, 0.0), {})
+    assert done.done
+    outbox(done)
+    done.on_swap(m.Swap(0, "t", 0, 1, 0, 1, offer.gain, 7), 20.0, (1.0, 0.0))    # not stuck
+    (no,) = outbox(done)
+    assert isinstance(no, m.Verdict) and no.winner == -1 and done.done and done.role == 1
+    done.on_swap(offer, 20.1, (1.0, 0.0))
+    got = outbox(done)
+    assert isinstance(got[0], m.Verdict) and got[0].winner == 0
+    assert done.role == 0 and not done.done

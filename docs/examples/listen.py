@@ -39,7 +39,7 @@ HEADER = "sender team epoch seq t x y theta v"
 MESSAGES = {
     "state": f"{HEADER} round mass:Mass placement placement_origin z eta board:[Entry] pulse:Pulse=nil",
     "negotiate": "sender team epoch to role d done nonce",
-    "swap": "sender team epoch to mine yours gain nonce",
+    "swap": "sender team epoch to mine yours gain nonce stuck=false",
     "verdict": "sender team epoch to role winner nonce",
     "pose": "robot t x y theta nearby=[]",
     "nbrs": "robot t ids",
