@@ -10,7 +10,8 @@ from formation.agents.board import Board
 from formation.agents.bodies import TELL_EVERY, UNHEARD, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.deaths import TOLD_WITHIN
-from formation.agents.roles import BODY, NEGOTIATE_RETRY, RESERVE_FOR, STUCK_AFTER, TEAM_GRACE, Roles
+from formation.agents.negotiation import NEGOTIATE_RETRY, STUCK_AFTER
+from formation.agents.roles import BODY, RESERVE_FOR, TEAM_GRACE, Roles
 from formation.agents.team import Out, Peer, Peers, Report
 from formation.transport import messages as m
 from formation.transport.messages import Entry
