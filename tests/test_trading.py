@@ -1,4 +1,4 @@
-"""Neighbours trading roles (agents/roles.py, offer_trade / on_swap; agents/assignment.py):
+"""Neighbours trading roles (agents/negotiation.py, offer_trade / on_swap; agents/assignment.py):
 a trade is offered when it lowers the pair's summed squared distance by the margin, made
 by the asked robot from where it stands, and completed by the asker on the answer; done
 robots keep their roles (but for a stuck robot: tests/test_roles.py)."""

@@ -125,7 +125,7 @@ class Swap(msgspec.Struct, frozen=True, tag="swap", array_like=True):
     gain: float                    # m^2
     nonce: int                     # the sender's count of its requests, echoed by the Verdict
     stuck: bool = False            # the sender came no nearer its point for a while: a robot done
-                                   # on ``yours`` may trade too (agents/roles.py, STUCK_AFTER)
+                                   # on ``yours`` may trade too (agents/negotiation.py, STUCK_AFTER)
 
 
 class Verdict(msgspec.Struct, frozen=True, tag="verdict", array_like=True):
