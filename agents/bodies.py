@@ -29,7 +29,6 @@ from collections.abc import Mapping
 from formation.agents.board import Board
 from formation.agents.config import RobotConfig
 from formation.agents.control import GUARD_TOUCH
-from formation.agents.deaths import TOLD_WITHIN
 from formation.agents.regroup import STILL_THERE
 from formation.agents.team import Outbox, Peer, Peers, Report, where
 from formation.transport import messages as m
@@ -188,22 +187,25 @@ class Bodies:
                 moved: bool) -> dict[int, int]:
         """Of the points ``blocked`` (``roles``), those the body fills: within OFF_POINT
         tolerances of it (a robot known dead, or a ghost), or within the tolerance (a robot
-        whose line went stale: alive and cut off, done on its point, it holds it), where I
-        know the body to be (my sensor's view of it, else where its robot was last heard).
+        whose line went stale, done on its point: cut off, it keeps it STILL_THERE s), where
+        I know the body to be (my sensor's view of it, else where its robot was last heard).
         A body farther off blocks a point it does not hold — the team moves the formation
         onto it (``off_point``) — unless the formation has ``moved`` once already, or
         OFF_POINT_WAIT s went by without a move: then it holds it too.  A body I was only
         told of holds nothing for me: its teller judged that it is in the way, not that it
         fills the point (the teller, who sees it, completes the formation).  A robot stale
-        for less than TOLD_WITHIN s and not done holds nothing yet: were it dead, its body
-        would lie where it stopped, not where it was last heard going, and its neighbours'
-        word of its death is on its way (agents/deaths.py)."""
+        and not done holds nothing: were it dead, its neighbours would tell (agents/deaths.py),
+        and its body would lie where it stopped, not where it was last heard going; cut off,
+        it leaves for where the others were after REGROUP_AFTER s (campaign case 10530: a
+        robot cut off alone, not done, was counted on its point by the majority, which
+        completed 5.5 s after it had left to regroup)."""
         tol, reach = self.cfg.tolerance, blocking(self.cfg.diameter)
         board = self.board
-        unjudged = board.lapsed_within(TOLD_WITHIN)
         out = {}
         for k, j in blocked.items():
             tx, ty = targets[k]
+            if j >= 0 and j not in board.gone and not board.entries[j].done:
+                continue
             if moved:
                 out[k] = j
                 continue
@@ -212,8 +214,6 @@ class Bodies:
             off = OFF_POINT * tol if j == UNHEARD or j in board.gone else tol
             if j == UNHEARD:
                 at = self.ghosts
-            elif j in unjudged and not board.entries[j].done:
-                continue
             else:
                 since = board.dead_since(j)
                 if since is not None and now - since >= OFF_POINT_WAIT:

@@ -148,15 +148,17 @@ class Roles(Negotiation):
 
     def _cut_off(self, filled: bool) -> dict[int, int]:
         """The claims of robots I stopped counting less than STILL_THERE s ago that are
-        done on their point, or that I never heard myself: cut off, a robot keeps its point
-        that long (agents/regroup.py).  One I heard that is not done I judge by where it
-        was (``blocked``): its body may lie short of its point.  For TOLD_WITHIN s after it
-        stopped counting — until word of its death, had its neighbours found one, would
-        have reached me (agents/deaths.py) — any claim stands for what I take, and only a
-        done one for the completion (``filled``): its point is neither free nor filled yet.
-        A partition's far side does not lapse at once (each robot's last bit crossed the
-        cut or did not), and a robot of the minority that still counted a majority took
-        the point of one lapsed early, done on it since — campaign case 10365: a role held
+        done on their point: cut off, a robot keeps its point that long (agents/regroup.py).
+        For what I take, also those I never heard myself (one I heard I judge by where it
+        was, ``blocked``: its body may lie short of its point), and for TOLD_WITHIN s after
+        it stopped counting any claim — until word of its death, had its neighbours found
+        one, would have reached me (agents/deaths.py).  For the completion (``filled``) a
+        claim not done fills nothing: cut off, its robot leaves to regroup after
+        REGROUP_AFTER s; dead, its death is told (campaign case 10530: a robot cut off alone,
+        never heard by the robot that completed the formation 5.5 s after it had left).  A
+        partition's far side does not lapse at once (each robot's last bit crossed the cut
+        or did not), and a robot of the minority that still counted a majority took the
+        point of one lapsed early, done on it since — campaign case 10365: a role held
         twice."""
         board, heard, out = self.board, self.bodies.peers, {}
         unjudged = board.lapsed_within(TOLD_WITHIN)
@@ -164,7 +166,7 @@ class Roles(Negotiation):
             e = board.entries[r]
             if e.epoch != self.epoch or e.role < 0:
                 continue
-            if e.done or ((not filled) if r in unjudged else r not in heard):
+            if e.done or (not filled and (r in unjudged or r not in heard)):
                 out[r] = e.role
         return out
 
