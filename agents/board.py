@@ -70,7 +70,7 @@ class Board:
                  "_stale", "_rounds", "_done", "_epochs", "_claims", "_others",
                  "_gossip",
                  "_pulse", "_exclude", "_unlined", "_healed_at", "keys_version", "_gone_at", "_lapsed",
-                 "deaths")
+                 "deaths", "_last")
 
     def __init__(self, me: int, incarnation: int = 0, stale_after: float | None = None) -> None:
         self.me = me
@@ -79,6 +79,7 @@ class Board:
         self.gone: set[int] = set()
         self._gone_at: dict[int, int] = {}        # gone robot -> the pulse period it went in
         self.deaths = Deaths()                    # robots found dead by a radio neighbour (mine or another's)
+        self._last: dict[int, Entry] = {}         # gone robot -> its last line
         self.clock = 0.0
         self._pulse = Liveness(me, self.clock)
         self._exclude = 1 << me                   # me and the robots gone: the pulse marks them not
@@ -287,6 +288,7 @@ class Board:
             self.ever.discard(robot)
             e = self.entries.pop(robot, None)
             if e is not None:
+                self._last[robot] = e
                 if robot in self._stale:
                     self._stale.discard(robot)
                 else:
@@ -304,6 +306,7 @@ class Board:
         """A gone robot is back (a new process): take its lines again, any version."""
         self.gone.discard(robot)
         self._gone_at.pop(robot, None)
+        self._last.pop(robot, None)
         self.deaths.lives(robot)
         self._exclude &= ~(1 << robot)
 
@@ -408,6 +411,12 @@ class Board:
         if any(ep > epoch for ep in self._epochs):
             return -1
         return self._epochs.get(epoch, 0) - len(self._claims.get(epoch, ()))
+
+    def done_when_gone(self, epoch: int) -> dict[int, int]:
+        """robot -> role: robots known gone whose last line said done on a point of
+        formation ``epoch`` (a robot done on its point stays on it: its body is there)."""
+        return {r: e.role for r, e in self._last.items()
+                if e.epoch == epoch and e.done and e.role >= 0 and r in self.gone}
 
     def dead_since(self, robot: int) -> float | None:
         """Since when (my clock) I take ``robot`` for dead — known gone, or not counted —

@@ -34,6 +34,8 @@ from formation.agents.team import Outbox, Peer, Peers, Report, where
 from formation.transport import messages as m
 
 UNHEARD = -1                # who holds a point blocked by a body sensed, never heard (``watch``)
+BURIED = -2                 # ... by the body of a robot known dead that I never heard, whose last
+                            # line said it was done on the point (agents/roles.py, ``blocked``)
 SILENT_AFTER = 2.0          # s: a robot that has heard nobody this long is the one cut off
 STANDING = 0.05             # a robot commanding under this fraction of v_max stands (nearly) still
 TELL_EVERY = 1.0            # s between two words of the same body to the same neighbour
@@ -193,7 +195,9 @@ class Bodies:
         onto it (``off_point``) — unless the formation has ``moved`` once already, or
         OFF_POINT_WAIT s went by without a move: then it holds it too.  A body I was only
         told of holds nothing for me: its teller judged that it is in the way, not that it
-        fills the point (the teller, who sees it, completes the formation).  A robot stale
+        fills the point (the teller, who sees it, completes the formation); a body of a
+        robot known dead that I never heard, done on the point by its own last line, fills
+        it (``BURIED``).  A robot stale
         and not done holds nothing: were it dead, its neighbours would tell (agents/deaths.py),
         and its body would lie where it stopped, not where it was last heard going; cut off,
         it leaves for where the others were after REGROUP_AFTER s (campaign case 10530: a
@@ -206,7 +210,7 @@ class Bodies:
             tx, ty = targets[k]
             if j >= 0 and j not in board.gone and not board.entries[j].done:
                 continue
-            if moved:
+            if moved or j == BURIED:
                 out[k] = j
                 continue
             if j < 0 and j != UNHEARD:

@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 
 from formation.agents import assignment, control
 from formation.agents.board import Board
-from formation.agents.bodies import Bodies
+from formation.agents.bodies import BURIED, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.deaths import TOLD_WITHIN
 from formation.agents.negotiation import Negotiation
@@ -171,12 +171,23 @@ class Roles(Negotiation):
         return out
 
     def blocked(self, now: float, trusted: bool | None = None) -> dict[int, int]:
-        """role -> what holds it instead of a robot: a body I know of (Bodies.roles), or
-        one a neighbour told me of (``told``: BODY - role)."""
+        """role -> what holds it instead of a robot: a body I know of (Bodies.roles), one a
+        neighbour told me of (``told``: BODY - role), or the body of a robot told dead that
+        I never heard, whose last line said done on the point (``_buried``)."""
         out = self.bodies.roles(self.targets, now, trusted)
         for k in self.told:
             out.setdefault(k, BODY - k)
+        for k in self._buried():
+            out.setdefault(k, BURIED)
         return out
+
+    def _buried(self) -> set[int]:
+        """The points of robots known dead, never heard by me, whose last line said done on
+        them: word of its death came from its neighbours (agents/deaths.py), and I know no
+        body to judge — but a done robot stays on its point (campaign case 10550: a robot
+        told of such a death took the point as free 0.05 s before the team completed)."""
+        peers = self.bodies.peers
+        return {k for r, k in self.board.done_when_gone(self.epoch).items() if r not in peers}
 
     def lose(self, role: int, to: int, now: float, pos: Pos) -> None:
         claims = self.claims(now)
@@ -273,6 +284,8 @@ class Roles(Negotiation):
         known = self.bodies.roles(targets, now)    # (what I know myself: what I tell)
         if self.role is not None:
             body = known.get(self.role, BODY - self.role if self.role in self.told else None)
+            if body is None and not self.done and self.role in self._buried():
+                body = BURIED
             if body is not None:                   # a dead robot's body stands on my point
                 self.lose(self.role, body, now, pos)
         if known:

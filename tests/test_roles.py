@@ -386,3 +386,18 @@ def test_a_robot_stuck_short_of_its_point_trades_with_a_robot_done_beside_it() -
     got = outbox(done)
     assert isinstance(got[0], m.Verdict) and got[0].winner == 0
     assert done.role == 0 and not done.done
+
+
+def test_a_robot_told_dead_that_was_done_on_its_point_leaves_its_body_there() -> None:
+    """Robot 1, done on point 1, is told dead (I never heard it, and know no body): its
+    own last line put its body on the point, which stays held, for what I take and for
+    the completion; a robot that claims it loses it."""
+    r = roles_of(0)
+    claim(r, 1, 1, done=True)
+    r.board.forget(1, 0)                      # told dead by its neighbours
+    assert r.claims(1.0) == {BODY - 1: 1} and r.claims(1.0, filled=True) == {BODY - 1: 1}
+    r.set_role(1, "available")
+    r.step(1.1, (0.5, 0.0), {})
+    assert r.role == 0
+    r.board.readmit(1)                        # (back after all: its new line will say where)
+    assert r.claims(1.2) == {0: 0}
