@@ -200,9 +200,8 @@ class Bodies:
         it (``BURIED``).  A robot stale
         and not done holds nothing: were it dead, its neighbours would tell (agents/deaths.py),
         and its body would lie where it stopped, not where it was last heard going; cut off,
-        it leaves for where the others were after REGROUP_AFTER s (campaign case 10530: a
-        robot cut off alone, not done, was counted on its point by the majority, which
-        completed 5.5 s after it had left to regroup)."""
+        it leaves for where the others were after REGROUP_AFTER s.  (Claims of robots I
+        never heard, with no body to judge, are agents/roles.py's ``_cut_off``.)"""
         tol, reach = self.cfg.tolerance, blocking(self.cfg.diameter)
         board = self.board
         out = {}

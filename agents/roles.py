@@ -148,25 +148,27 @@ class Roles(Negotiation):
 
     def _cut_off(self, filled: bool) -> dict[int, int]:
         """The claims of robots I stopped counting less than STILL_THERE s ago that are
-        done on their point: cut off, a robot keeps its point that long (agents/regroup.py).
-        For what I take, also those I never heard myself (one I heard I judge by where it
-        was, ``blocked``: its body may lie short of its point), and for TOLD_WITHIN s after
-        it stopped counting any claim — until word of its death, had its neighbours found
-        one, would have reached me (agents/deaths.py).  For the completion (``filled``) a
-        claim not done fills nothing: cut off, its robot leaves to regroup after
-        REGROUP_AFTER s; dead, its death is told (campaign case 10530: a robot cut off alone,
-        never heard by the robot that completed the formation 5.5 s after it had left).  A
-        partition's far side does not lapse at once (each robot's last bit crossed the cut
-        or did not), and a robot of the minority that still counted a majority took the
-        point of one lapsed early, done on it since — campaign case 10365: a role held
-        twice."""
+        done on their point, or that I never heard myself: cut off, a robot keeps its point
+        that long (agents/regroup.py).  One I heard that is not done I judge by where it
+        was (``blocked``): its body may lie short of its point.  For TOLD_WITHIN s after it
+        stopped counting — until word of its death, had its neighbours found one, would
+        have reached me (agents/deaths.py) — any claim stands for what I take, and only a
+        done one for the completion (``filled``): its point is neither free nor filled yet.
+        A partition's far side does not lapse at once (each robot's last bit crossed the
+        cut or did not), and a robot of the minority that still counted a majority took
+        the point of one lapsed early, done on it since — campaign case 10365: a role held
+        twice.  A claim I never heard and not done still fills its point after that: on a
+        formation the radio cannot hold, robots cut off by distance on their way to points
+        out of everybody's range are never heard done (no-fault cases 10319, 10330, 10386
+        never completed without it) — and a robot cut off alone by a partition on its way,
+        which regroups after REGROUP_AFTER s, is counted on its point then (10530)."""
         board, heard, out = self.board, self.bodies.peers, {}
         unjudged = board.lapsed_within(TOLD_WITHIN)
         for r in board.lapsed_within(STILL_THERE):
             e = board.entries[r]
             if e.epoch != self.epoch or e.role < 0:
                 continue
-            if e.done or (not filled and (r in unjudged or r not in heard)):
+            if e.done or ((not filled) if r in unjudged else r not in heard):
                 out[r] = e.role
         return out
 

@@ -326,9 +326,8 @@ def test_a_claim_just_lapsed_stands_for_what_i_take_and_a_told_body_fills_nothin
     off: a partition's far side lapses robot by robot).  For TOLD_WITHIN s its point is
     neither free for me to take nor filled for the completion — word of its death would
     come by then (agents/deaths.py).  After that, a robot I heard is judged by its body,
-    which lies off the point: the point is free; one I never heard keeps its point for what
-    I take, but a claim not done fills nothing.  A body I was only told of blocks the
-    point but does not fill it."""
+    which lies off the point: the point is free; one I never heard keeps its point.  A
+    body I was only told of blocks the point but does not fill it."""
     r = roles_of(0)
     board, peers = r.board, r.bodies.peers
     board.tick(0.0)
@@ -352,7 +351,7 @@ def test_a_claim_just_lapsed_stands_for_what_i_take_and_a_told_body_fills_nothin
     assert r.claims(8.5) == {2: 0}            # 1 judged by its body; 2, never heard, stands
     r.told.add(1)                             # a neighbour says a body holds point 1
     assert r.claims(8.5) == {2: 0, BODY - 1: 1}
-    assert r.claims(8.5, filled=True) == {}
+    assert r.claims(8.5, filled=True) == {2: 0}
 
 
 def test_a_robot_stuck_short_of_its_point_trades_with_a_robot_done_beside_it() -> None:
