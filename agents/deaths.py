@@ -12,7 +12,7 @@ SWIM spreads them: a few bytes, only while there is news).
 
 A told death is refuted by life: a robot whose bit I hold in a period at or after
 ``since`` was live after the finder last heard of it (a stall that ended, a restart), and
-the word is dropped (``Board.merge_pulse``).  A robot taken for dead whose bit comes later
+the word is dropped (``Board.told_dead``).  A robot taken for dead whose bit comes later
 is taken back as any robot gone is (agents/board.py, ``readmit``).  When a partition
 heals, the deaths each side learned are news again, as its lines are.
 """
