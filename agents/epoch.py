@@ -29,8 +29,13 @@ class Epoch:
     completion: Completion
     placement: tuple[float, float, float, float] | None = None     # centroid and axis, once known
     origin: int = -1                        # lowest robot id whose placement this is, -1 = none
-    revision: int = 0                       # 1: moved onto a body (agents/robot.py, ``_revise``)
-    revised_at: float = 0.0                 # my clock when I learnt of the move
+    revised_at: float = 0.0                 # my clock when I learnt of a move onto a body
+
+    @property
+    def revision(self) -> int:
+        """1: the placement was moved onto a body (agents/robot.py, ``_revise``), which my
+        roles know as ``moved``; 0: as agreed."""
+        return 1 if self.roles.moved else 0
 
     def beaten_by(self, revision: int, origin: int) -> bool:
         """Does a placement of ``origin`` at ``revision`` replace mine?  A revision beats

@@ -273,7 +273,7 @@ class Robot(Actor):
         moved = form.placement is not None and self.pose is not None
         if revision > form.revision:
             form.revised_at = self._now()
-        form.placement, form.origin, form.revision = pl, origin, revision
+        form.placement, form.origin = pl, origin
         form.roles.moved = revision > 0
         form.roles.place(placement.place(form.template, (pl[0], pl[1]), (pl[2], pl[3])), (pl[0], pl[1]),
                          self._pos() if moved else None)

@@ -163,12 +163,12 @@ class Roles(Negotiation):
         never completed without it) — and a robot cut off alone by a partition on its way,
         which regroups after REGROUP_AFTER s, is counted on its point then (10530)."""
         board, heard, out = self.board, self.bodies.peers, {}
-        unjudged = board.lapsed_within(TOLD_WITHIN)
         for r in board.lapsed_within(STILL_THERE):
             e = board.entries[r]
             if e.epoch != self.epoch or e.role < 0:
                 continue
-            if e.done or ((not filled) if r in unjudged else r not in heard):
+            unjudged = board.clock - board.dead_since(r) < TOLD_WITHIN
+            if e.done or ((not filled) if unjudged else r not in heard):
                 out[r] = e.role
         return out
 
