@@ -50,7 +50,7 @@ from formation.agents.board import Board
 from formation.agents.config import TeamConfig
 from formation.agents.freshness import Freshness
 from formation.agents.memo import remember
-from formation.agents.team import SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report, roles_filled
+from formation.agents.team import ABSENT_FOR, SEQ_BITS, Completion, Out, Outbox, Peer, Peers, Report, roles_filled
 from formation.transport import messages as m
 from formation.transport.bus import REJECTED, Bus, HandlingInbox, key, robot_of
 from formation.transport.hints import GoneHints
@@ -392,6 +392,20 @@ class Actor:
                 self.peer_down(rid, self.board.found_since(rid) if rid in self._topology else None)
         return True
 
+    def _check_silent_neighbours(self, now: float, since: float) -> None:
+        """A robot the world's topology lists as my radio neighbour, silent for the whole
+        stale window (``since``: when I began to listen for it), is not cut off from me:
+        it is dead (or its radio is).  It no longer counts towards the majority
+        (agents/board.py, quorum), and I tell the team (agents/deaths.py)."""
+        stale = self.cfg.stale_after
+        for j in list(self.nbrs or []):
+            if j in self.board.gone or j not in self.board.entries:
+                continue
+            p = self.peers.get(j)
+            if (p is None and now - since > stale) or (p is not None and now - p.heard > stale):
+                if not self.board.is_live(j):
+                    self.peer_down(j, self.board.found_since(j))
+
     def _heard_at(self, rid: int) -> float:
         p = self.peers.get(rid)
         return p.heard if p is not None else -math.inf
@@ -470,10 +484,12 @@ class Actor:
                                lambda: self._roles_filled(now)):
             self._switch(self.epoch + 1, now, by="estimate")
 
-    def _roles_filled(self, now: float, absent: int = 0) -> bool:
-        """Does the team I count hold my formation's roles (agents/team.py, roles_filled;
-        ``absent``: robots to wait for, the core's)?"""
-        return roles_filled(self._claims(now), self.board.idle(self.epoch), self._roles[self.epoch], absent)
+    def _roles_filled(self, now: float) -> bool:
+        """Does the team I count hold my formation's roles (agents/team.py, roles_filled)?
+        Free roles wait ``ABSENT_FOR`` for robots I stopped counting that nobody knows to
+        be dead: cut off, they come back (docs/decisions.md, "Cut off, or dead?")."""
+        return roles_filled(self._claims(now), self.board.idle(self.epoch), self._roles[self.epoch],
+                            len(self.board.lapsed_within(ABSENT_FOR)))
 
     def _claims(self, now: float) -> dict[int, int]:
         """holder -> role on my formation: the board's claims (the core adds bodies)."""

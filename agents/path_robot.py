@@ -52,7 +52,7 @@ from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, first_role, role_maps
 from formation.agents.roles import TEAM_GRACE
 from formation.agents.stepaside import GUARD_TOUCH, StepAside
-from formation.agents.team import Completion, PathPeer, Peers, age, heard_path, where
+from formation.agents.team import Completion, PathPeer, Peers, heard_path, where
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -133,7 +133,7 @@ class PathRobot(Actor):
     # ------------------------------------------------------------------ outputs
     def _broadcast(self, now: float) -> None:
         header = self._header(now)
-        s_hat, s_hat_dot = self._centre()
+        s_hat, s_hat_dot = self._centre_at(now)
         est = self.completion.estimator
         started, z, eta = self.started, est.z, est.eta
         self._broadcast_state(
@@ -145,10 +145,28 @@ class PathRobot(Actor):
         """s^_i = sigma_i - a_i and its rate: the formation centre this robot implies."""
         return self.sigma - self.off.along, self.sigma_dot - self.off.d_along
 
+    def _centre_at(self, now: float) -> tuple[float, float]:
+        """The centre and its rate carried from my last control step to ``now``, as eq. 17
+        moves them there: what a broadcast stamped ``now`` says.  (The state as of the
+        step, stamped later, reads to every receiver as a centre behind by its rate times
+        the gap — up to a camera period — and the team's consensus, pulled back by every
+        such lag, runs a few per cent under v_d; a part cut off, dead-reckoning the rest at
+        v_d, would drift from it by as much.)"""
+        s_hat, s_hat_dot = self._centre()
+        if self.t_ctrl is None or self.phase not in (FOLLOW, FINISHED) or self.at_end:
+            return s_hat, s_hat_dot
+        h = min(max(now - self.t_ctrl, 0.0), MAX_DT)
+        return s_hat + s_hat_dot * h + 0.5 * (self.s_ddot - self.off.dd_along) * h * h, \
+            s_hat_dot + (self.s_ddot - self.off.dd_along) * h
+
     def _planned(self, now: float) -> Offset:
         if self.epoch >= self.n_formations:
             return Offset(*self.to_off)
         return blend(self.from_off, self.to_off, now - max(self.started, self.moved), self.cfg.transition)
+
+    def _following(self, j: int) -> bool:
+        e = self.board.entries.get(j)
+        return e is not None and e.role >= 0
 
     def _peers_live(self, now: float) -> list[PathPeer]:
         return self.peers.live(self._nbr_set, now, self.cfg.peer_timeout)
@@ -301,8 +319,12 @@ class PathRobot(Actor):
         plan = self._planned(now)
         rep = self.repulsion
         live_items = self.peers.live_items(self._nbr_set, now, cfg.peer_timeout)
+        heard = [where(p, now) for _, p in live_items]
+        # coordinated with: the robots following, each on a role (one still gathering at
+        # its start — restarted, or cut off before it chose — stands still: coordinating
+        # with it would hold me back, and its ghost would run on without it)
+        live_items = [(j, p) for j, p in live_items if self._following(j)]
         live = [p for _, p in live_items]
-        heard = [where(p, now) for p in live]
         others = self._in_the_way(heard)     # and bodies: robots sensed that no broadcast explains
         ll = plan.lateral + rep.lateral
         ref = (f.x - ll * f.ty, f.y + ll * f.tx)
@@ -330,7 +352,11 @@ class PathRobot(Actor):
         # alone in a team (cut off, or every neighbour gone) my coordination is not known
         worst = 0.0 if live or len(cfg.formations[0][1]) == 1 else math.inf
         for p in live:
-            d = s_hat - (p.s + p.s_dot * age(p, now))
+            # along the path a centre moves on at its rate for as long as it is heard
+            # (a pose's straight line misleads past MAX_AGE; the virtual vehicle's does not:
+            # capped, a neighbour whose broadcasts were lost a few times over lags by v_d
+            # per second and pulls the team back)
+            d = s_hat - (p.s + p.s_dot * max(now - p.t, 0.0))
             coord += d
             rate += s_hat_dot - p.s_dot
             worst = max(worst, abs(d))
@@ -376,7 +402,8 @@ class PathRobot(Actor):
 
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
-        self._beat(now)
+        if self._beat(now) and self.phase != WAIT:
+            self._check_silent_neighbours(now, self.gather_since)
         if self.phase == WAIT:
             return
         if self.phase == GATHER:

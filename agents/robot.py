@@ -35,7 +35,7 @@ from formation.agents.bodies import SILENT_AFTER, Bodies
 from formation.agents.config import RobotConfig
 from formation.agents.epoch import Epoch
 from formation.agents.regroup import Regroup
-from formation.agents.team import ABSENT_FOR, SEQ_BITS, Completion, Peer, heard
+from formation.agents.team import SEQ_BITS, Completion, Peer, heard
 from formation.transport import messages as m
 from formation.transport.bus import Bus
 
@@ -169,7 +169,7 @@ class Robot(Actor):
     # ------------------------------------------------------------------ ticking
     def _tick(self, now: float) -> None:
         if self._beat(now):
-            self._check_silent_neighbours(now)
+            self._check_silent_neighbours(now, self.agree_since)
             self._check_quorum(now)
             if self.phase == MOVE:
                 self._check_taken_by_done(now)
@@ -188,20 +188,6 @@ class Robot(Actor):
         if self.phase == MOVE:
             self._maybe_switch(now)
         self._broadcast_due(now)
-
-    def _check_silent_neighbours(self, now: float) -> None:
-        """A robot the world's topology lists as my radio neighbour, silent for the whole
-        stale window, is not cut off from me: it is dead (or its radio is).  It no longer
-        counts towards the majority (agents/board.py, quorum), and I tell the team
-        (agents/deaths.py)."""
-        stale = self.cfg.stale_after
-        for j in list(self.nbrs or []):
-            if j in self.board.gone or j not in self.board.entries:
-                continue
-            p = self.peers.get(j)
-            if (p is None and now - self.agree_since > stale) or (p is not None and now - p.heard > stale):
-                if not self.board.is_live(j):
-                    self.peer_down(j, self.board.found_since(j))
 
     def _check_quorum(self, now: float) -> None:
         active = self.phase in (AGREE, MOVE) and self.pose is not None
@@ -313,14 +299,13 @@ class Robot(Actor):
         roles.step(now, pos, peers)
 
     # -- the switch (agents/actor.py) --
-    def _roles_filled(self, now: float, absent: int = 0) -> bool:
+    def _roles_filled(self, now: float) -> bool:
         # moved onto a body, the formation is not complete until the move has reached the
-        # team: the done lines on my board until then may be the old placement's; and free
-        # roles wait for robots cut off, not known dead (docs/decisions.md, "Cut off, or dead?")
+        # team: the done lines on my board until then may be the old placement's
         form = self._form()
         if form.revision and now - form.revised_at < REVISION_GRACE:
             return False
-        return super()._roles_filled(now, len(self.board.lapsed_within(ABSENT_FOR)))
+        return super()._roles_filled(now)
 
     def _claims(self, now: float) -> dict[int, int]:
         # the board's, and bodies on their points (agents/roles.py) — not those only near one

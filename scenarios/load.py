@@ -326,7 +326,8 @@ def _check_path(sc: Scenario, source: str) -> None:
         _fail(source, "path.waypoints", f"a '{p.kind}' path takes no waypoints")
     if len(p.origin) != 2 or not all(_finite(v) for v in p.origin):
         _fail(source, "path.origin", f"expected [x, y] of finite numbers, got {p.origin}")
-    positive = [("path.speed", p.speed), ("path.heading_tolerance", p.heading_tolerance),
+    positive = [("path.speed", p.speed), ("path.tolerance", p.tolerance),
+                ("path.heading_tolerance", p.heading_tolerance),
                 *((f"path.k{i}", getattr(p, f"k{i}")) for i in range(1, 7))]
     if p.kind == "sine":
         positive += [("path.wavelength", p.wavelength), ("path.length", p.length)]

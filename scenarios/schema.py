@@ -114,7 +114,8 @@ class PathSpec(_Strict, kw_only=True):
     k6: float = 1.0
     transition: float = 10.0          # s: a switch moves the offsets over this long
     hold: float = 20.0                # s: errors within tolerance this long = a robot's task done
-    heading_tolerance: float = 0.1    # rad: heading error counted as settled
+    tolerance: float = 0.02           # m: distance and coordination errors counted as settled
+    heading_tolerance: float = 0.087  # rad: heading error counted as settled (5 deg)
     schedule: list[float] | None = None   # s after the start at which each formation is complete
                                           # (instead of eq. 11 + the board)
 

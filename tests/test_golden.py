@@ -28,7 +28,7 @@ from formation.tools.study.bench import variant_scenario
 GOLDEN = {
     ("paper_switching", 1): "f41faefd88485d55921626ace1216307fc8f4c4092c598ffbd06ab186da1d137",
     ("paper_switching_team", 2): "3c460a03fdec566a3ec01a3083daa0431acb82ae4505780606053df64cd4ee6b",
-    ("paper_path_following", 1): "a1c9916c3152ae13b173c6a78f1f68ad175b76fddbbcd732e559ad821f9b526c",
+    ("paper_path_following", 1): "6b9c8fad723daa0207b1ff7d83e28223903615ee3307fe244ce6afee40b53b58",
     ("stress/loss30", 3): "6de5b0de40ea8658ffcababe1d07609d61f835e14e86719194781da3f5352994",
     ("stress/crash_surplus", 2): "99de7706637c4b7365e0b5405fea26a772734d263a4db197fe7d0aafbd931a68",
     ("stress/partition", 2): "02a0e21a43f4ff490d276430724c91295415f6e6f9dec3b0b9fba6a12889caf8",

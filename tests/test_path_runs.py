@@ -10,6 +10,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from formation.scenarios.load import ScenarioError, from_dict, load
@@ -113,6 +114,27 @@ def test_noise_free_run_is_an_order_of_magnitude_better(tmp_path: Path) -> None:
             assert f["steady_state"][k] < CLEAN[limit]
 
 
+def test_the_team_runs_at_v_d(tmp_path: Path) -> None:
+    """Held in its formation on a straight-ish stretch, the team moves along the path at
+    v_d: every broadcast says where its sender's centre is at the broadcast's own time,
+    and a centre is carried on over the whole age of its last broadcast (a centre read
+    behind, by a camera period or by lost broadcasts, pulls the consensus back, and the
+    team runs a few per cent slow — and a part cut off, going on at v_d, drifts from it)."""
+    from formation.world.pathmetrics import Polyline
+
+    data = paper(sensing__position_noise=0.0, sensing__heading_noise=0.0, network__loss=0.3)
+    s = run(from_dict(data), seed=1, out=tmp_path)
+    assert s["completed"]
+    frames = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
+    line = Polyline(np.asarray(frames[0]["path"]["points"], dtype=float))
+    poses = [f for f in frames if f["type"] == "frame"]
+    end = s["formations"][2]["completed_at"]            # the last 10 s of the triangle, held
+    a, b = (min(poses, key=lambda f: abs(f["t"] - t)) for t in (end - 10.0, end))
+    (s0, _, _), (s1, _, _) = (line.project(np.asarray(f["poses"], dtype=float)[:, :2]) for f in (a, b))
+    speed = (s1 - s0) / (b["t"] - a["t"])
+    assert np.all(np.abs(speed - data["path"]["speed"]) < 0.002 * data["path"]["speed"]), speed
+
+
 def test_same_seed_gives_byte_identical_trace(tmp_path: Path) -> None:
     sc = from_dict(paper(duration=45.0))
     a = run(sc, seed=3, out=tmp_path / "a")
@@ -169,6 +191,7 @@ BAD = {
                               "formations[0].offsets"),
     "speed-over-v-max": ({"path__speed": 0.25}, "path.speed"),
     "zero-gain": ({"path__k3": 0.0}, "path.k3"),
+    "zero-tolerance": ({"path__tolerance": 0.0}, "path.tolerance"),
     "schedule-length": ({"path__schedule": [10.0, 20.0]}, "path.schedule"),
     "schedule-order": ({"path__schedule": [10.0, 30.0, 20.0]}, "path.schedule"),
     "one-waypoint": ({"path__waypoints": [[0.0, 0.0]]}, "path.waypoints"),
@@ -285,6 +308,11 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (8004, True, "a column's robot up against a dead robot's body, stepping straight across, was held still for ever"),
     (8027, True, "a robot cut off went on at the team's speed, its team at the robot's rate of that moment: 3 cm"),
     (56, True, "a column cut in two by a body, the part ahead gone on out of range: neither a majority, for ever"),
+    (10147, True, "the team ran 2 % under v_d (centres read behind); the robot cut off, at v_d, drifted 7.8 cm"),
+    (10120, True, "a robot cut off during a switch stood 15 cm off; the majority completed without it"),
+    (10138, True, "robots settled within 5 cm behind a body: the team completed with 3.1 cm in the judged window"),
+    (10170, True, "at 30 % loss, a neighbour's centre not carried on past 0.5 s: errors over 2 cm, never done"),
+    (10181, True, "a robot coordinated with a restarted one still standing at its start: held back, never met"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from formation.tools.study.campaign import path_scenario, problems

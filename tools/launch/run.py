@@ -53,6 +53,7 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
             candidates=pl.candidates, rule=pl.rule, view=pl.view, angle_tolerance=pl.angle_tolerance,
             k_c=sc.control.k_c, length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate,
             proximity=sc.sensing.proximity)
+    team["tolerance"] = p.tolerance          # settled: the steady state's own limits (Section V)
     return PathConfig(
         **team, path=build_path(p), speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6),
         transition=p.transition, hold=p.hold, schedule=tuple(p.schedule) if p.schedule is not None else None,
