@@ -207,8 +207,9 @@ class Bodies:
         out = {}
         for k, j in blocked.items():
             tx, ty = targets[k]
-            if j >= 0 and j not in board.gone and not board.entries[j].done:
-                continue
+            line = board.entries.get(j)
+            if j >= 0 and j not in board.gone and (line is None or not line.done):
+                continue        # (no line at all: a robot I know nothing of holds nothing either)
             if moved or j == BURIED:
                 out[k] = j
                 continue

@@ -60,14 +60,16 @@ from formation.transport.bus import Bus
 class Phase(Enum):
     WAIT = "wait"           # for the first observation and the topology
     GATHER = "gather"       # standing at my start: the team's starts, for the first formation's roles
+    CHASE = "chase"         # restarted out of everyone's range: along the path after the team
     FOLLOW = "follow"       # the path, in my formation
     FINISHED = "finished"   # the last formation is complete: following the path in it
 
 
-WAIT, GATHER, FOLLOW, FINISHED = Phase.WAIT, Phase.GATHER, Phase.FOLLOW, Phase.FINISHED
+WAIT, GATHER, CHASE, FOLLOW, FINISHED = Phase.WAIT, Phase.GATHER, Phase.CHASE, Phase.FOLLOW, Phase.FINISHED
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (docs/design.md)
+CHASE_SPEED = 0.9       # share of v_max a robot restarted behind the team runs along the path at
 
 
 class PathRobot(Actor):
@@ -107,6 +109,8 @@ class PathRobot(Actor):
     def _team_speed(self, now: float, s_hat: float | None = None) -> float:
         """v_d where the formation is now, or with its centre at ``s_hat`` (the formations
         in force during a switch)."""
+        if self.phase == CHASE:
+            return CHASE_SPEED * self.cfg.v_max
         ks = {min(self.epoch, self.n_formations - 1)}
         if 0 < self.epoch < self.n_formations and now - self.started < self.cfg.transition:
             ks.add(self.epoch - 1)
@@ -194,7 +198,7 @@ class PathRobot(Actor):
         if self.phase == GATHER:
             self._command(now, 0.0, 0.0)
             return
-        self._control(now, pose)
+        self._control(now, pose)       # (chasing too: on the path itself, no coordination)
 
     # ------------------------------------------------------------------ the first roles
     def _post_start(self, now: float, pose: tuple[float, float, float]) -> None:
@@ -233,6 +237,27 @@ class PathRobot(Actor):
             self._decide(now, "starts")
         elif now - self.gather_since >= TEAM_GRACE:
             self._decide(now, "starts-partial")
+
+    def _behind(self, now: float) -> bool:
+        """Restarted, and no robot following the path within my range after TEAM_GRACE:
+        the team went on without me (a crash leaves the body behind it), so it is ahead
+        along the path — standing at my start, up but out of everyone's range, I would
+        never rejoin it."""
+        return (self.incarnation > 0 and now - self.gather_since >= TEAM_GRACE
+                and not any(self._following(j) for j, _ in self.peers.live_items(self._nbr_set, now,
+                                                                                 self.cfg.peer_timeout)))
+
+    def _chase(self, now: float) -> None:
+        """After the team along the path, at CHASE_SPEED of v_max, on the path itself and
+        avoiding as on the way to a place (``_control``), until I hear it: then I take a
+        role it left free (``_gather``)."""
+        assert self.pose is not None
+        self.phase = CHASE
+        self.sigma, _ = self.path.enter(self.pose[:2])
+        self.sigma_dot = self.s_ddot = 0.0
+        self.from_off = self.to_off = (0.0, 0.0)
+        self.started, self.moved, self.t_ctrl = now, -math.inf, now
+        self.report("chase", s=self.sigma)
 
     def _decide(self, now: float, reason: str) -> None:
         """My first formation's role: the Hungarian over the starts on my board, in the
@@ -392,7 +417,7 @@ class PathRobot(Actor):
             return
         if back:
             self._undo(peer=s.sender)
-        if self.phase in (WAIT, GATHER):
+        if self.phase in (WAIT, GATHER, CHASE):
             return
         if s.epoch > self.epoch:
             self._switch(s.epoch, now, by="follow", via=s.sender, at=s.started)
@@ -406,9 +431,11 @@ class PathRobot(Actor):
             self._check_silent_neighbours(now, self.gather_since)
         if self.phase == WAIT:
             return
-        if self.phase == GATHER:
+        if self.phase in (GATHER, CHASE):
             self._gather(now)
-            if self.phase == GATHER:
+            if self.phase == GATHER and self._behind(now):
+                self._chase(now)
+            if self.phase in (GATHER, CHASE):
                 self._broadcast_due(now)
                 return
         if self.phase == FOLLOW:

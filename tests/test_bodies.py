@@ -180,3 +180,13 @@ def test_a_robot_without_a_role_goes_to_see_a_body_off_a_point_nobody_sees(bodie
     assert toward((0.92, 0.1), (0.92, 0.0), 0.3) == (0.92, 0.1)        # near enough already
     bodies.nearby = [(0.92, 0.0)]                                        # there: seen
     assert bodies.to_look_at(blocked, POINTS, 3.0) is None
+
+
+def test_a_robot_heard_but_without_a_line_on_my_board_holds_no_point(bodies) -> None:
+    """A broadcast heard from a robot whose board line never came (a forged sender, over a
+    network without the team key; a line still on its way) puts a robot on a point that I
+    know nothing else of: it holds nothing, and judging it must not fail."""
+    bodies.peers.put(3, peer(1.0, 0.0, 0.0))             # on point 1, no board line
+    blocked = {1: 3}
+    assert 3 not in bodies.board.entries
+    assert bodies.holding(blocked, POINTS, 0.5, moved=False) == {}

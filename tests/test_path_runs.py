@@ -322,6 +322,22 @@ def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, 
     assert problems(fig) == [], what
 
 
+def test_a_robot_restarted_out_of_range_chases_the_team_and_rejoins(tmp_path: Path) -> None:
+    """Path campaign case 10216: robot 2 crashes at 8 s and restarts at 18 s, by then out of
+    everyone's radio range (1.2 m) — the team went on along the path. Standing at its
+    start it would never be heard again, up but holding no role in any formation; it runs
+    after the team along the path and takes the role left free, in time for the first."""
+    from formation.tools.study.campaign import path_scenario
+
+    s = run(from_dict(path_scenario(10216, faults=True)), seed=10216, out=tmp_path)
+    assert s["completed"] and s["collisions"] == 0
+    events = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
+    assert [e["robot"] for e in events if e.get("kind") == "chase"] == [2]
+    assert all(f["assignment"][2] is not None for f in s["formations"])      # it holds a role in each
+    code, outp = verify(tmp_path)
+    assert code == 0, outp
+
+
 def test_the_team_slows_in_a_bend_only_where_a_place_needs_it() -> None:
     """The speed table: v_d where every place keeps within v_max (the paper's scenario:
     no table at all, so its runs are as before), less on the bends of a sine where the
