@@ -171,7 +171,7 @@ def test_a_robot_that_sees_a_minority_of_the_starts_claims_nothing(alone) -> Non
     starts of a minority of the team in view it claims nothing and stands, gathering;
     once the team's lines come, it takes the place the team has left free — not the one
     its own Hungarian would give it."""
-    from formation.agents.path_robot import FOLLOW, GATHER, TEAM_GRACE
+    from formation.agents.joining import FOLLOW, GATHER, TEAM_GRACE
     from formation.transport import messages as m
 
     r = alone(2, (-0.8, 0.3), {})
