@@ -32,6 +32,7 @@ class Phase(Enum):
 
 
 WAIT, GATHER, CHASE, FOLLOW, FINISHED = Phase.WAIT, Phase.GATHER, Phase.CHASE, Phase.FOLLOW, Phase.FINISHED
+CHASE_SPEED = 0.9       # share of v_max a robot restarted behind the team runs along the path at
 
 
 class Joining:
@@ -94,7 +95,7 @@ class Joining:
         alone holds — two robots cannot both hold one place for ``hold`` s, so no role is
         held twice at completion.  (Two robots that never hear each other again do not
         settle it: the majority rule keeps a robot cut off from the start — or restarted
-        out of range — from claiming at all.)"""
+        out of range — from claiming at all; restarted, it runs after the team: ``_behind``.)"""
         board = self.board
         starts.settle(board, 0, self.nbrs or ())
         if starts.agreed(board, 0, board.ahead(0, 0)):

@@ -46,7 +46,7 @@ from formation.agents import bends, control
 from formation.agents.actor import HEADER_BYTES, Actor
 from formation.agents.config import PathConfig
 from formation.agents.ghosts import Ghosts
-from formation.agents.joining import CHASE, FINISHED, FOLLOW, GATHER, WAIT, Joining
+from formation.agents.joining import CHASE, CHASE_SPEED, FINISHED, FOLLOW, GATHER, WAIT, Joining
 from formation.agents.pathfollow import Offset, law
 from formation.agents.pathswitch import Repulsion, blend, role_maps
 from formation.agents.stepaside import GUARD_TOUCH, StepAside
@@ -57,7 +57,6 @@ from formation.transport.bus import Bus
 MAX_DT = 0.2            # s: longest virtual-vehicle step (a gap in observations)
 APPROACH = 2.0          # diameters from my reference point: still on my way to it (avoid as the core does)
 STEADY = 0.3            # the share of a formation's interval judged as its steady state (docs/design.md)
-CHASE_SPEED = 0.9       # share of v_max a robot restarted behind the team runs along the path at
 
 
 class PathRobot(Joining, Actor):
