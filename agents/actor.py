@@ -150,6 +150,7 @@ class Actor:
         self._pose_timeout = cfg.pose_timeout
         self._late_at = math.inf                   # my clock past which the due tick is late (a stall)
         self._topology: frozenset[int] = frozenset()   # the world's latest word on who is in range
+        self._in_range_since: dict[int, float] = {}      # robot -> since when the topology has it in range
         self._agreeing_now = False                 # as the bus's counters last heard (``_agreeing``)
         self._backlog = getattr(bus, "backlog", None)   # my messages waiting for the medium, if it says
         self._hints = GoneHints(cfg.stale_after)   # robots whose liveliness said "gone"
@@ -347,7 +348,13 @@ class Actor:
             if msg.robot != self.id:
                 self._reject("wrong-sender")
                 return
-            self._topology = frozenset(msg.ids)
+            ids = frozenset(msg.ids)
+            since = self._in_range_since
+            for i in self._topology - ids:
+                since.pop(i, None)
+            for i in ids - self._topology:
+                since[i] = now
+            self._topology = ids
             self._set_nbrs()
         elif isinstance(msg, m.Control) and msg.kind in ("stop", "estop"):
             if msg.kind == "estop":        # zero on the wheels first, whatever was sent last
@@ -394,17 +401,20 @@ class Actor:
 
     def _check_silent_neighbours(self, now: float, since: float) -> None:
         """A robot the world's topology lists as my radio neighbour, silent for the whole
-        stale window (``since``: when I began to listen for it), is not cut off from me:
-        it is dead (or its radio is).  It no longer counts towards the majority
-        (agents/board.py, quorum), and I tell the team (agents/deaths.py)."""
+        stale window while in my range (``since``: when I began to listen for it), is not
+        cut off from me: it is dead (or its radio is).  It no longer counts towards the
+        majority (agents/board.py, quorum), and I tell the team (agents/deaths.py).  (Its
+        silence counts from when it came into range: a robot back in range — a partition
+        healed, a robot that had drifted out — last heard long ago is not dead for that;
+        its next broadcast is on its way.)"""
         stale = self.cfg.stale_after
         for j in list(self.nbrs or []):
             if j in self.board.gone or j not in self.board.entries:
                 continue
             p = self.peers.get(j)
-            if (p is None and now - since > stale) or (p is not None and now - p.heard > stale):
-                if not self.board.is_live(j):
-                    self.peer_down(j, self.board.found_since(j))
+            quiet = max(since if p is None else p.heard, self._in_range_since.get(j, -math.inf))
+            if now - quiet > stale and not self.board.is_live(j):
+                self.peer_down(j, self.board.found_since(j))
 
     def _heard_at(self, rid: int) -> float:
         p = self.peers.get(rid)
