@@ -313,7 +313,7 @@ def test_a_robot_cut_off_is_not_settled_until_it_hears_the_team_again(tmp_path: 
     (10138, True, "robots settled within 5 cm behind a body: the team completed with 3.1 cm in the judged window"),
     (10170, True, "at 30 % loss, a neighbour's centre not carried on past 0.5 s: errors over 2 cm, never done"),
     (10181, True, "a robot coordinated with a restarted one still standing at its start: held back, never met"),
-    (10212, True, "back in range at a heal, a robot last heard 37 s before was found dead at once: completed without it"),
+    (10212, True, "back in range at a heal, a robot last heard 37 s ago was found dead at once: completed without it"),
 ])
 def test_random_path_cases_that_failed(tmp_path: Path, case: int, faults: bool, what: str) -> None:
     from formation.tools.study.campaign import path_scenario, problems
