@@ -71,7 +71,7 @@ class PathConfig(TeamConfig):
     transition: float = 10.0            # s: offsets move to the next formation's over this time
     hold: float = 20.0                  # s: errors within tolerance this long = task done
     schedule: tuple[float, ...] | None = None   # s after the start at which formation k is complete
-    heading_tolerance: float = 0.087    # rad (5 deg); tolerance: the [path] one, for distance and coordination
+    heading_tolerance: float = 0.087    # rad (5 deg); ``tolerance`` here is [path] tolerance's
     command_refresh: float = 0.0        # every observation's command goes out (the law's changes at each)
 
     @property

@@ -118,10 +118,8 @@ class Joining:
         role it left free (``_gather``)."""
         assert self.pose is not None
         self.phase = CHASE
-        self.sigma, _ = self.path.enter(self.pose[:2])
-        self.sigma_dot = self.s_ddot = 0.0
-        self.from_off = self.to_off = (0.0, 0.0)
-        self.started, self.moved, self.t_ctrl = now, -math.inf, now
+        self.moved, self.s_ddot = -math.inf, 0.0
+        self._vehicle_at(now, self.pose, (0.0, 0.0))
         self.report("chase", s=self.sigma)
 
     def _decide(self, now: float, reason: str) -> None:
@@ -177,15 +175,17 @@ class Joining:
     def _begin(self, now: float, pose: tuple[float, float, float], reason: str, known: int) -> None:
         """Start following: the virtual vehicle starts at my closest path point (of the
         path's first pass near me: ``Path.enter``), at rest."""
-        x, y, _ = pose
-        self.sigma, _ = self.path.enter((x, y))
-        self.sigma_dot = 0.0
         self.phase = FOLLOW
-        self.started = now
         first = self.cfg.formations[0][1][self.role]
-        self.from_off = self.to_off = (float(first[0]), float(first[1]))
-        self.off = self._planned(now)
-        self.t_ctrl = now
+        self._vehicle_at(now, pose, (float(first[0]), float(first[1])))
         self.board.set_own(epoch=0, role=self.role, done=False)
         self.report("role", role=self.role, reason=reason, known=known)
 
+    def _vehicle_at(self, now: float, pose: tuple[float, float, float], offset: tuple[float, float]) -> None:
+        """My virtual vehicle at my closest path point (of the path's first pass near me:
+        ``Path.enter``), at rest, my offsets held at ``offset``."""
+        self.sigma, _ = self.path.enter(pose[:2])
+        self.sigma_dot = 0.0
+        self.started = self.t_ctrl = now
+        self.from_off = self.to_off = offset
+        self.off = self._planned(now)

@@ -147,8 +147,8 @@ class PathRobot(Joining, Actor):
         if self.t_ctrl is None or self.phase not in (FOLLOW, FINISHED) or self.at_end:
             return s_hat, s_hat_dot
         h = min(max(now - self.t_ctrl, 0.0), MAX_DT)
-        return s_hat + s_hat_dot * h + 0.5 * (self.s_ddot - self.off.dd_along) * h * h, \
-            s_hat_dot + (self.s_ddot - self.off.dd_along) * h
+        acc = self.s_ddot - self.off.dd_along
+        return s_hat + s_hat_dot * h + 0.5 * acc * h * h, s_hat_dot + acc * h
 
     def _planned(self, now: float) -> Offset:
         if self.epoch >= self.n_formations:

@@ -40,7 +40,8 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
     team = dict(
         team=sc.team, formations=tuple((f.name, points(f)) for f in sc.formations),
         diameter=sc.robots.diameter, v_max=sc.robots.v_max, omega_max=sc.omega_max,
-        tolerance=sc.sequencing.tolerance, threshold=sc.sequencing.threshold,
+        # settled: within the point's tolerance, or the path steady state's own limits (Section V)
+        tolerance=sc.sequencing.tolerance if p is None else p.tolerance, threshold=sc.sequencing.threshold,
         k_z=sc.sequencing.forgetting, confirm=sc.sequencing.confirm, rate=sc.protocol.rate,
         pose_timeout=sc.pose_timeout)
     if p is None:
@@ -53,7 +54,6 @@ def agent_config(sc: Scenario) -> RobotConfig | PathConfig:
             candidates=pl.candidates, rule=pl.rule, view=pl.view, angle_tolerance=pl.angle_tolerance,
             k_c=sc.control.k_c, length_scale=sc.control.length_scale, agree_rate=sc.protocol.agree_rate,
             proximity=sc.sensing.proximity)
-    team["tolerance"] = p.tolerance          # settled: the steady state's own limits (Section V)
     return PathConfig(
         **team, path=build_path(p), speed=p.speed, gains=Gains(p.k1, p.k2, p.k3, p.k4, p.k5, p.k6),
         transition=p.transition, hold=p.hold, schedule=tuple(p.schedule) if p.schedule is not None else None,
